@@ -1,0 +1,32 @@
+# Husarion ROSbot XL as in the WMINet paper: 332 x 325 x 133.5 mm, wheel diameter 100 mm,
+# four-wheel skid steer. Wheelbase and track: Husarion ROSbot XL documentation values used by
+# the paper's follow-up issue (0.170 m, 0.270 m).
+name: rosbot_xl
+drive: skid_steer
+geometry:
+  wheel_radius_m: 0.05
+  wheelbase_m: 0.170
+  track_m: 0.270
+mounting:
+  wheel_imu_radial_offset_m: 0.01     # hub DOTs sit ~1 cm off the axis (WID: 0.6-1.25 cm)
+  wheel_imu_spin_axis_sensor: [0.0, 0.0, 1.0]
+  chassis_imu_lever_arm_m: [0.05, 0.0, 0.06]
+  chassis_imu_rpy_deg: [0.0, 0.0, 0.0]
+  rtk_lever_arm_m: [0.0, 0.0, 0.20]
+simulation:
+  effective_radius_run_spread: 0.02   # per run: r_eff = r (1 + U(-x, x)), tyre wear / pressure / load
+  effective_radius_wheel_spread: 0.003  # per wheel on top of that
+  effective_track_factor: 1.5         # skid-steer turn slip (wheel-speed difference / rigid-body difference)
+  icr_offset_m: 0.01                  # ICR ahead of the centre: lateral scrub of the reference point
+  drive_slip_per_mps2: 0.01           # longitudinal slip ratio per m/s^2 of acceleration
+  roughness:
+    heave_m: 0.0005
+    roll_deg: 0.1
+    pitch_deg: 0.1
+    freq_hz: [2.0, 10.0]
+    components: 3
+    speed_ref_mps: 0.5
+  rtk_noise_m: 0.015                  # 1-2 cm RTK noise, Gauss-Markov in time
+  rtk_noise_vertical_m: 0.02
+  rtk_noise_correlation_s: 1.0
+  gt_yaw_noise_deg: 0.2

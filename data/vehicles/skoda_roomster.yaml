@@ -1,0 +1,39 @@
+# Skoda Roomster of the WID car recordings (../shared/data/wid-car/README.md). Front-wheel drive,
+# Ackermann steering (the simulator models skid steer only; this preset is for the WID adapter and
+# for geometry). Radii are the effective rolling radii fitted there (front 0.288 m, rear 0.2925 m);
+# wheelbase 2.617 m (published specification); track 1.44 m front / 1.475 m rear (effective, from data).
+name: skoda_roomster
+drive: ackermann_fwd
+geometry:
+  wheel_radius_m: 0.29
+  wheelbase_m: 2.617
+  track_m: 1.46
+details:
+  wheel_radius_front_m: 0.288
+  wheel_radius_rear_m: 0.2925
+  track_front_m: 1.435
+  track_rear_m: 1.475
+  overall_width_m: 1.684
+mounting:
+  wheel_imu_radial_offset_m: 0.01     # hub DOTs: 0.6-1.25 cm; radial DOTs: 14.2-16.5 cm
+  wheel_imu_spin_axis_sensor: [0.0, 0.0, 1.0]
+  chassis_imu_lever_arm_m: [0.0, 0.0, 0.0]   # not given in the dataset
+  chassis_imu_rpy_deg: [0.0, 0.0, 90.0]      # CAR DOT: x right, y forward, z up
+  rtk_lever_arm_m: [0.0, 0.0, 0.0]           # unknown in the dataset
+simulation:
+  effective_radius_run_spread: 0.01
+  effective_radius_wheel_spread: 0.008
+  effective_track_factor: 1.0
+  icr_offset_m: 0.0
+  drive_slip_per_mps2: 0.005
+  roughness:
+    heave_m: 0.002
+    roll_deg: 0.2
+    pitch_deg: 0.2
+    freq_hz: [1.0, 12.0]
+    components: 3
+    speed_ref_mps: 7.0
+  rtk_noise_m: 0.01
+  rtk_noise_vertical_m: 0.02
+  rtk_noise_correlation_s: 1.0
+  gt_yaw_noise_deg: 0.1

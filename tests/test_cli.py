@@ -1,0 +1,64 @@
+"""The command line: help everywhere, simulate end to end, errors as one line."""
+
+import subprocess
+import sys
+
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from wmigraph.cli import app
+
+COMMANDS = ["simulate", "check", "presets", "demo"]
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_help_on_every_command(command):
+    result = CliRunner().invoke(app, [command, "--help"])
+    assert result.exit_code == 0, result.output
+    assert "Usage" in result.output
+
+
+def test_every_command_is_listed():
+    registered = {c.name or c.callback.__name__ for c in app.registered_commands}
+    assert registered == set(COMMANDS)
+
+
+def test_simulate_writes_recordings_plain_pandas_reads(tmp_path):
+    out = tmp_path / "sim"
+    result = CliRunner().invoke(app, ["simulate", "--preset", "sample", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    rec = out / "sample_test_00"
+    for name in ("front_left", "front_right", "rear_left", "rear_right", "chassis"):
+        df = pd.read_csv(rec / f"imu_{name}.csv")
+        assert len(df) == 3601 and df.notna().all().all()
+    assert len(pd.read_csv(rec / "gt.csv")) == 151
+    assert (out / "simulation.yaml").is_file()
+    assert not any(p.name.startswith(".") for p in tmp_path.iterdir())  # no temporary leftovers
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "wmigraph.cli", *args], capture_output=True, text=True)
+
+
+def test_simulate_refuses_non_empty_out_without_overwrite(tmp_path):
+    (tmp_path / "keep.txt").write_text("x")
+    proc = _cli("simulate", "--preset", "sample", "--out", str(tmp_path))
+    assert proc.returncode == 2 and "not empty" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.txt"]
+
+
+def test_unknown_preset_is_one_line(tmp_path):
+    proc = _cli("simulate", "--preset", "nope", "--out", str(tmp_path / "x"))
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        "error: unknown sim preset 'nope'; available: headings, paper, sample, varied"
+    ]
+    assert not (tmp_path / "x").exists()
+
+
+def test_bad_yaml_config(tmp_path):
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text("name: [unclosed\n")
+    proc = _cli("simulate", "--config", str(cfg), "--out", str(tmp_path / "x"))
+    assert proc.returncode == 2 and "not valid YAML" in proc.stderr and "Traceback" not in proc.stderr

@@ -1,0 +1,161 @@
+"""Recording format: round trip, and one clear error per kind of bad input."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from wmigraph.errors import DataError
+from wmigraph.recording_io import IMU_COLUMNS, read_recording, write_recording
+
+from conftest import SAMPLE
+
+
+def test_sample_reads_with_plain_pandas():
+    for path in SAMPLE.glob("imu_*.csv"):
+        df = pd.read_csv(path)
+        assert tuple(df.columns) == IMU_COLUMNS
+        assert len(df) == 3601
+    gt = pd.read_csv(SAMPLE / "gt.csv")
+    assert list(gt.columns[:5]) == ["t_s", "x_m", "y_m", "z_m", "yaw_rad"]
+    assert {"front_left_x_m", "rear_right_y_m"} <= set(gt.columns)
+    meta = json.loads((SAMPLE / "meta.json").read_text())
+    assert set(meta["geometry"]) == {"wheel_radius_m", "wheelbase_m", "track_m"}
+    assert set(meta["imus"]) == {"front_left", "front_right", "rear_left", "rear_right", "chassis"}
+    assert meta["split"] == "test"
+
+
+def test_round_trip(tmp_path):
+    rec = read_recording(SAMPLE)
+    write_recording(rec, tmp_path / "copy")
+    again = read_recording(tmp_path / "copy")
+    assert again.geometry == rec.geometry
+    assert again.imus.keys() == rec.imus.keys()
+    for name, s in rec.imus.items():
+        np.testing.assert_allclose(again.imus[name].acc_mps2, s.acc_mps2, atol=1e-6)
+        np.testing.assert_allclose(again.imus[name].gyr_radps, s.gyr_radps, atol=1e-7)
+        assert again.imus[name].mounting == s.mounting
+    np.testing.assert_allclose(again.ground_truth.pos_n_m, rec.ground_truth.pos_n_m, atol=1e-5)
+    assert again.ground_truth.hub_xy_n_m.keys() == rec.ground_truth.hub_xy_n_m.keys()
+
+
+def _edit_csv(path, edit):
+    df = pd.read_csv(path)
+    edit(df)
+    df.to_csv(path, index=False)
+
+
+def _expect(folder, file_part, field_part, problem_part):
+    with pytest.raises(DataError) as exc:
+        read_recording(folder)
+    msg = str(exc.value)
+    assert file_part in msg and problem_part in msg, msg
+    if field_part:
+        assert field_part in msg, msg
+    assert "\n" not in msg
+
+
+def test_missing_meta(sample_copy):
+    (sample_copy / "meta.json").unlink()
+    _expect(sample_copy, "meta.json", None, "missing file")
+
+
+def test_missing_imu_file(sample_copy):
+    (sample_copy / "imu_rear_left.csv").unlink()
+    _expect(sample_copy, "imu_rear_left.csv", None, "missing file")
+
+
+def test_missing_column(sample_copy):
+    _edit_csv(sample_copy / "imu_front_left.csv", lambda df: df.pop("gyr_y_radps"))
+    _expect(sample_copy, "imu_front_left.csv", "gyr_y_radps", "missing column")
+
+
+def test_missing_gt_column(sample_copy):
+    _edit_csv(sample_copy / "gt.csv", lambda df: df.pop("yaw_rad"))
+    _expect(sample_copy, "gt.csv", "yaw_rad", "missing column")
+
+
+def test_missing_geometry_field(sample_copy):
+    meta = json.loads((sample_copy / "meta.json").read_text())
+    del meta["geometry"]["wheelbase_m"]
+    (sample_copy / "meta.json").write_text(json.dumps(meta))
+    _expect(sample_copy, "meta.json", "geometry.wheelbase_m", "missing")
+
+
+def test_nan(sample_copy):
+    _edit_csv(sample_copy / "imu_chassis.csv", lambda df: df.loc.__setitem__((100, "acc_z_mps2"), np.nan))
+    _expect(sample_copy, "imu_chassis.csv", "acc_z_mps2", "non-finite value nan in data row 101")
+
+
+def test_inf(sample_copy):
+    _edit_csv(sample_copy / "imu_front_right.csv", lambda df: df.loc.__setitem__((7, "gyr_x_radps"), np.inf))
+    _expect(sample_copy, "imu_front_right.csv", "gyr_x_radps", "non-finite value inf in data row 8")
+
+
+def test_text_value(sample_copy):
+    path = sample_copy / "gt.csv"
+    lines = path.read_text().splitlines()
+    parts = lines[5].split(",")
+    parts[1] = "abc"
+    lines[5] = ",".join(parts)
+    path.write_text("\n".join(lines) + "\n")
+    _expect(sample_copy, "gt.csv", "x_m", "non-numeric value 'abc' in data row 5")
+
+
+def test_non_increasing_time(sample_copy):
+    def edit(df):
+        df.loc[50, "t_s"] = df.loc[49, "t_s"]
+
+    _edit_csv(sample_copy / "imu_rear_right.csv", edit)
+    _expect(sample_copy, "imu_rear_right.csv", "t_s", "not strictly increasing at data row 51")
+
+
+def test_sample_rate_far_from_declared(sample_copy):
+    meta = json.loads((sample_copy / "meta.json").read_text())
+    meta["imus"]["front_left"]["rate_hz"] = 100
+    (sample_copy / "meta.json").write_text(json.dumps(meta))
+    _expect(sample_copy, "imu_front_left.csv", "t_s", "sample rate 120.00 Hz differs from the declared 100 Hz")
+
+
+def test_gyro_in_degrees(sample_copy):
+    def edit(df):
+        for c in ("gyr_x_radps", "gyr_y_radps", "gyr_z_radps"):
+            df[c] = np.rad2deg(df[c])
+
+    _edit_csv(sample_copy / "imu_rear_left.csv", edit)
+    _expect(sample_copy, "imu_rear_left.csv", "gyr_", "look like deg/s")
+
+
+def test_chassis_gyro_in_degrees(sample_copy):
+    def edit(df):
+        for c in ("gyr_x_radps", "gyr_y_radps", "gyr_z_radps"):
+            df[c] = np.rad2deg(df[c])
+
+    _edit_csv(sample_copy / "imu_chassis.csv", edit)
+    _expect(sample_copy, "imu_chassis.csv", "gyr_", "look like deg/s")
+
+
+def test_acc_in_g(sample_copy):
+    def edit(df):
+        for c in ("acc_x_mps2", "acc_y_mps2", "acc_z_mps2"):
+            df[c] = df[c] / 9.80665
+
+    _edit_csv(sample_copy / "imu_front_left.csv", edit)
+    _expect(sample_copy, "imu_front_left.csv", "acc_", "look like g")
+
+
+def test_invalid_json(sample_copy):
+    (sample_copy / "meta.json").write_text("{not json")
+    _expect(sample_copy, "meta.json", None, "not valid JSON")
+
+
+def test_cli_reports_one_line_and_exit_2(sample_copy):
+    (sample_copy / "imu_rear_left.csv").unlink()
+    proc = subprocess.run([sys.executable, "-m", "wmigraph.cli", "check", str(sample_copy)], capture_output=True, text=True)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "imu_rear_left.csv: missing file" in lines[0], proc.stderr
+    assert "Traceback" not in proc.stderr and proc.stdout == ""

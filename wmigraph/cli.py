@@ -1,0 +1,79 @@
+"""The ``wmigraph`` command line: a thin typer layer over the library.
+
+Every command reports bad input as one line on stderr and exits with code 2 (no traceback).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from wmigraph.errors import WmigraphError
+
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    help="Wheel-mounted IMU positioning: simulator, learned displacements, GTSAM smoother, evaluation.",
+)
+
+
+@app.command()
+def simulate(
+    out: Path = typer.Option(..., "--out", help="Folder to write the recordings into (one sub-folder each)."),
+    preset: str = typer.Option("paper", "--preset", help="Simulator preset name in data/sim/, or a YAML file."),
+    config: Optional[Path] = typer.Option(None, "--config", help="A simulator YAML file (overrides --preset)."),
+    seed: Optional[int] = typer.Option(None, "--seed", help="Override the preset's seed."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it exists."),
+):
+    """Simulate a preset's recordings (wheel IMUs, chassis IMU, 5 Hz RTK ground truth)."""
+    from wmigraph.sim.simulator import simulate_preset
+
+    written = simulate_preset(config if config is not None else preset, out, seed=seed, overwrite=overwrite)
+    typer.echo(f"wrote {len(written)} recordings to {out}")
+
+
+@app.command()
+def check(
+    data: Path = typer.Argument(..., help="A recording folder, or a folder of recording folders."),
+):
+    """Read and validate recordings; print one summary line per recording."""
+    from wmigraph.summary import summarize_recordings
+
+    table = summarize_recordings(data)
+    typer.echo(table.to_string(index=False, float_format=lambda v: f"{v:.2f}"))
+
+
+@app.command()
+def presets():
+    """List the vehicle, sensor and simulator presets shipped in data/."""
+    from wmigraph.presets import available
+
+    for kind in ("vehicles", "sensors", "sim"):
+        typer.echo(f"{kind}: {', '.join(available(kind))}")
+
+
+@app.command()
+def demo(
+    out: Path = typer.Option(Path("results/demo"), "--out", help="Results folder."),
+    overwrite: bool = typer.Option(True, "--overwrite/--no-overwrite", help="Replace OUT if it exists."),
+):
+    """The main job on the built-in simulator: simulate the paper preset (cached) and report on it."""
+    from wmigraph.demo import run_demo
+
+    run_demo(out, overwrite=overwrite)
+
+
+def main() -> None:
+    try:
+        app()
+    except WmigraphError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,24 @@
+"""Errors that reach the user as one line: which file, which field, what is wrong."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+class WmigraphError(Exception):
+    """Base class for errors the CLI reports as a single line with exit code 2."""
+
+
+class DataError(WmigraphError):
+    """Bad input data: names the file, the field and the problem."""
+
+    def __init__(self, path: str | Path, field: str | None, problem: str):
+        self.path = str(path)
+        self.field = field
+        self.problem = problem
+        where = f"{self.path}: {field}" if field else self.path
+        super().__init__(f"{where}: {problem}")
+
+
+class ConfigError(WmigraphError):
+    """Bad configuration (YAML preset, CLI option)."""

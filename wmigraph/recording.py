@@ -1,0 +1,130 @@
+"""The recording model: what every dataset adapter produces and every later stage consumes.
+
+Frames and units follow :mod:`wmigraph.frames` (navigation frame ENU z-up, body frame FLU).
+All arrays are float64 numpy arrays; times are seconds on the recording's common clock.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+WHEEL_NAMES = ("front_left", "front_right", "rear_left", "rear_right")
+CHASSIS_NAME = "chassis"
+LOCATIONS = WHEEL_NAMES + (CHASSIS_NAME,)
+
+
+@dataclass(frozen=True)
+class VehicleGeometry:
+    """Nominal vehicle geometry [m]. The body-frame hub lever arms follow from it."""
+
+    wheel_radius_m: float
+    wheelbase_m: float
+    track_m: float
+
+    def hub_lever_arm_m(self, wheel: str) -> np.ndarray:
+        """Hub position in the body frame (FLU) relative to the reference point at the vehicle centre."""
+        if wheel not in WHEEL_NAMES:
+            raise ValueError(f"unknown wheel {wheel!r}; expected one of {WHEEL_NAMES}")
+        x = 0.5 * self.wheelbase_m if wheel.startswith("front") else -0.5 * self.wheelbase_m
+        y = 0.5 * self.track_m if wheel.endswith("left") else -0.5 * self.track_m
+        return np.array([x, y, 0.0])
+
+    def to_dict(self) -> dict:
+        return {"wheel_radius_m": self.wheel_radius_m, "wheelbase_m": self.wheelbase_m, "track_m": self.track_m}
+
+
+@dataclass(frozen=True)
+class Mounting:
+    """Where an IMU sits and how it is oriented.
+
+    location: one of ``front_left, front_right, rear_left, rear_right`` (wheel IMUs) or ``chassis``.
+    lever_arm_m: body-frame (FLU) position of the IMU's mount point from the vehicle reference
+        point; for a wheel IMU this is the hub centre.
+    spin_axis_sensor: unit vector in the sensor frame of the wheel's spin axis, pointing out of the
+        vehicle (wheel IMUs only; ``None`` for chassis IMUs).
+    radial_offset_m: distance of the sensor from the spin axis [m] (wheel IMUs; 0 for chassis).
+    rpy_body_sensor_rad: nominal roll, pitch, yaw [rad] of the sensor in the body frame
+        (``R_b_s = Rz(yaw) Ry(pitch) Rx(roll)``); for a wheel IMU at spin angle zero.
+    """
+
+    location: str
+    lever_arm_m: tuple[float, float, float]
+    spin_axis_sensor: tuple[float, float, float] | None = None
+    radial_offset_m: float = 0.0
+    rpy_body_sensor_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    @property
+    def is_wheel(self) -> bool:
+        return self.location in WHEEL_NAMES
+
+    def to_dict(self) -> dict:
+        return {
+            "location": self.location,
+            "lever_arm_m": [float(v) for v in self.lever_arm_m],
+            "spin_axis_sensor": None if self.spin_axis_sensor is None else [float(v) for v in self.spin_axis_sensor],
+            "radial_offset_m": float(self.radial_offset_m),
+            "rpy_body_sensor_rad": [float(v) for v in self.rpy_body_sensor_rad],
+        }
+
+
+@dataclass
+class ImuStream:
+    """One IMU's samples.
+
+    t_s: (N,) sample times [s], strictly increasing.
+    acc_mps2: (N, 3) specific force in the sensor frame [m/s^2], gravity included (+g up at rest).
+    gyr_radps: (N, 3) angular rate in the sensor frame [rad/s].
+    """
+
+    name: str
+    t_s: np.ndarray
+    acc_mps2: np.ndarray
+    gyr_radps: np.ndarray
+    mounting: Mounting
+    rate_hz: float
+
+    def __len__(self) -> int:
+        return int(self.t_s.shape[0])
+
+
+@dataclass
+class GroundTruth:
+    """Reference trajectory.
+
+    t_s: (M,) epoch times [s]. pos_n_m: (M, 3) reference-point position in the navigation frame [m].
+    yaw_rad: (M,) body heading, counter-clockwise from east [rad].
+    hub_xy_n_m: per wheel name, (M, 2) hub position in the navigation frame [m], when known.
+    """
+
+    t_s: np.ndarray
+    pos_n_m: np.ndarray
+    yaw_rad: np.ndarray
+    hub_xy_n_m: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return int(self.t_s.shape[0])
+
+
+@dataclass
+class Recording:
+    """One run: named IMU streams, ground truth (optional), geometry and free metadata."""
+
+    name: str
+    imus: dict[str, ImuStream]
+    geometry: VehicleGeometry
+    ground_truth: GroundTruth | None = None
+    split: str | None = None
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def wheel_imus(self) -> dict[str, ImuStream]:
+        return {k: v for k, v in self.imus.items() if v.mounting.is_wheel}
+
+    def imu(self, name: str) -> ImuStream:
+        try:
+            return self.imus[name]
+        except KeyError:
+            raise KeyError(f"recording {self.name!r} has no IMU {name!r}; it has {sorted(self.imus)}") from None

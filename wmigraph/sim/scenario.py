@@ -1,0 +1,131 @@
+"""Draw runs (speed profile and course) from a simulator preset's group description.
+
+A group in ``data/sim/<preset>.yaml`` describes how its recordings vary; every range ``[lo, hi]``
+is drawn uniformly. Courses:
+
+- ``out_and_back``: legs along a course axis and back (U-turns alternating left/right), like driving
+  a slalom up and down a field;
+- ``random``: legs joined by turns of random angle, for varied headings.
+
+Leg shapes: ``slalom`` (snake: heading swings ``2*pi*A/wavelength`` for lateral amplitude A),
+``straight``, ``arc`` (a long smooth turn of ``arc_deg``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from wmigraph.errors import ConfigError
+from wmigraph.sim.motion import HeadingPath, LegPiece, SpeedProfile, TurnPiece
+
+MAX_SWING_RAD = np.deg2rad(70.0)
+
+
+@dataclass
+class RunSpec:
+    """Everything that defines one simulated run's motion (errors are drawn later, from its seed)."""
+
+    name: str
+    split: str | None
+    speed: SpeedProfile
+    path: HeadingPath
+    description: dict
+
+
+def _uniform(rng, spec, key, default=None):
+    value = spec.get(key, default)
+    if value is None:
+        raise ConfigError(f"simulator group {spec.get('name', '?')!r}: missing {key!r}")
+    if isinstance(value, (int, float)):
+        return float(value)
+    try:
+        lo, hi = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"simulator group {spec.get('name', '?')!r}: {key!r} must be a number or [lo, hi]") from None
+    return float(rng.uniform(lo, hi)) if hi > lo else lo
+
+
+def _speed_profile(group, standstill_s, rng) -> SpeedProfile:
+    duration = _uniform(rng, group, "duration_s")
+    transition = _uniform(rng, group, "speed_transition_s", 2.0)
+    n_levels = int(group.get("speed_changes", 0)) + 1
+    speeds = [_uniform(rng, group, "speed_mps") for _ in range(n_levels)]
+    hold_total = duration - 2.0 * standstill_s - (n_levels + 1) * transition
+    if hold_total <= 0:
+        raise ConfigError(f"simulator group {group.get('name', '?')!r}: duration_s too short for the standstills")
+    fractions = rng.dirichlet(np.full(n_levels, 4.0))
+    levels = [(standstill_s, 0.0)] + [(hold_total * f, v) for f, v in zip(fractions, speeds)] + [(standstill_s, 0.0)]
+    return SpeedProfile(levels, transition)
+
+
+def _leg(group, shape, length, heading, rng):
+    if shape == "slalom":
+        amplitude = _uniform(rng, group, "slalom_amplitude_m")
+        wavelength = _uniform(rng, group, "slalom_wavelength_m")
+        swing = min(2.0 * np.pi * amplitude / wavelength, MAX_SWING_RAD)
+        return LegPiece(length, heading, swing, wavelength)
+    if shape == "straight":
+        return LegPiece(length, heading)
+    if shape == "arc":
+        delta = np.deg2rad(_uniform(rng, group, "arc_deg", [90, 360])) * rng.choice([-1.0, 1.0])
+        radius = _uniform(rng, group, "arc_radius_m", [1.0, 3.0])
+        return TurnPiece(abs(delta) * radius, heading, delta)
+    raise ConfigError(f"simulator group {group.get('name', '?')!r}: unknown leg shape {shape!r}")
+
+
+def _course(group, distance_m, rng) -> list:
+    course = group.get("course", "out_and_back")
+    shapes = group.get("shapes", {"slalom": 1.0})
+    names = list(shapes)
+    probs = np.array([float(shapes[k]) for k in names])
+    probs = probs / probs.sum()
+    heading = np.deg2rad(_uniform(rng, group, "axis_heading_deg", 0.0))
+    pieces, covered, turn_sign = [], 0.0, 1.0
+    while covered < distance_m:
+        shape = names[int(rng.choice(len(names), p=probs))]
+        leg = _leg(group, shape, _uniform(rng, group, "leg_length_m"), heading, rng)
+        pieces.append(leg)
+        covered += leg.length_m
+        heading = leg.end_heading_rad
+        if covered >= distance_m:
+            break
+        radius = _uniform(rng, group, "turn_radius_m", [0.5, 1.0])
+        if course == "out_and_back":
+            delta = np.pi * turn_sign
+            turn_sign = -turn_sign
+        elif course == "random":
+            delta = np.deg2rad(_uniform(rng, group, "turn_deg", [30, 180])) * rng.choice([-1.0, 1.0])
+        else:
+            raise ConfigError(f"simulator group {group.get('name', '?')!r}: unknown course {course!r}")
+        turn = TurnPiece(abs(delta) * radius, heading, delta)
+        pieces.append(turn)
+        covered += turn.length_m
+        heading = turn.end_heading_rad
+    # Trim the final piece so the course length equals the distance the speed profile drives.
+    excess = covered - distance_m
+    last = pieces.pop()
+    remaining = last.length_m - excess
+    if isinstance(last, LegPiece):
+        pieces.append(LegPiece(remaining, last.heading_rad, last.swing_rad, last.wavelength_m))
+    else:
+        pieces.append(LegPiece(remaining, last.heading_rad))
+    return pieces
+
+
+def draw_run(group: dict, name: str, standstill_s: float, rng: np.random.Generator) -> RunSpec:
+    """Draw one run of ``group``."""
+    speed = _speed_profile(group, standstill_s, rng)
+    pieces = _course(group, speed.distance_m, rng)
+    description = {
+        "group": group.get("name"),
+        "course": group.get("course", "out_and_back"),
+        "duration_s": speed.t_end_s,
+        "distance_m": speed.distance_m,
+        "speed_levels_mps": [lv for _, _, lv, lv2, _ in speed.segments if lv == lv2 and lv > 0],
+        "pieces": [
+            {"type": type(p).__name__, **{k: float(v) for k, v in vars(p).items()}} for p in pieces
+        ],
+    }
+    return RunSpec(name=name, split=group.get("split"), speed=speed, path=HeadingPath(pieces), description=description)
