@@ -57,6 +57,32 @@ def presets():
 
 
 @app.command()
+def train(
+    config: Path = typer.Option(..., "--config", help="Training YAML, e.g. training/wminet.yaml."),
+    data: Path = typer.Option(..., "--data", help="Folder of recordings (split 'train' ones are used)."),
+    out: Path = typer.Option(..., "--out", help="Checkpoint file to write (.pt)."),
+    resume: bool = typer.Option(False, "--resume", help="Continue the run saved in OUT."),
+    epochs: Optional[int] = typer.Option(None, "--epochs", help="Override the config's epoch count."),
+    device: Optional[str] = typer.Option(None, "--device", help="cpu (default) or cuda."),
+):
+    """Train a displacement network; validation holds out whole recordings."""
+    from wmigraph.training import TrainConfig
+    from wmigraph.training import train as run_training
+
+    cfg = TrainConfig.from_yaml(config)
+    if epochs is not None:
+        cfg.epochs = epochs
+    if device is not None:
+        cfg.device = device
+    ckpt = run_training(cfg, data, out, resume=resume)
+    m = ckpt["metrics"]
+    typer.echo(
+        f"wrote {out}: {ckpt['model_type']}, {ckpt['epoch']} epochs in {m['train_seconds']:.0f} s, "
+        f"train RMSE {m['train_rmse_m']:.4f} m, validation RMSE {m['val_rmse_m']:.4f} m"
+    )
+
+
+@app.command()
 def demo(
     out: Path = typer.Option(Path("results/demo"), "--out", help="Results folder."),
     overwrite: bool = typer.Option(True, "--overwrite/--no-overwrite", help="Replace OUT if it exists."),

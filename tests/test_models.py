@@ -1,0 +1,138 @@
+"""Windows, networks, losses and the training pipeline."""
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import SAMPLE, sim_config
+from wmigraph.errors import WmigraphError
+from wmigraph.models import DNet, WMINet, WMINetConfig, gaussian_nll, wc_loss, wheelbase_residual
+from wmigraph.recording_io import read_recording, write_recording
+from wmigraph.sim.simulator import simulate_run
+from wmigraph.training import TrainConfig, load_model, train
+from wmigraph.windows import make_windows
+
+
+@pytest.fixture(scope="session")
+def tiny_data(tmp_path_factory):
+    """Three 30 s training recordings."""
+    root = tmp_path_factory.mktemp("tiny")
+    cfg = sim_config(count=3, split="train")
+    for spec, ss in cfg.runs():
+        write_recording(simulate_run(cfg, spec, ss).recording, root / spec.name)
+    return root
+
+
+def test_windows_shapes_and_targets():
+    rec = read_recording(SAMPLE)
+    ws = make_windows(rec, "front_left")
+    n = len(ws)
+    assert ws.acc_mps2.shape == (n, 120, 3) and ws.gyr_radps.shape == (n, 120, 3)
+    assert ws.disp_n_m.shape == (n, 5, 2) and ws.disp_w_m.shape == (n, 5, 2)
+    hub = rec.ground_truth.hub_xy_n_m["front_left"]
+    np.testing.assert_allclose(ws.disp_n_m.sum(axis=1), hub[ws.epoch + 5] - hub[ws.epoch], atol=1e-5)
+    np.testing.assert_allclose(np.linalg.norm(ws.disp_w_m, axis=-1), np.linalg.norm(ws.disp_n_m, axis=-1), atol=1e-5)
+    moving = np.linalg.norm(ws.disp_n_m, axis=-1) > 0.05
+    assert moving.sum() > 20 and np.all(ws.disp_w_m[..., 0][moving] > 0)  # forward is forward
+    # Window k starts at the sample of its ground-truth epoch.
+    imu = rec.imus["front_left"]
+    np.testing.assert_allclose(imu.t_s[ws.epoch * 24], rec.ground_truth.t_s[ws.epoch], atol=1e-6)
+
+
+def test_window_stride_must_be_whole_intervals():
+    with pytest.raises(WmigraphError, match="multiples of the 24 IMU samples"):
+        make_windows(read_recording(SAMPLE), "front_left", stride=12)
+
+
+def test_output_shapes():
+    acc, gyr = torch.randn(7, 120, 3), torch.randn(7, 120, 3)
+    assert WMINet()(acc, gyr).shape == (7, 5, 2)
+    mean, log_var = WMINet(WMINetConfig(heading_invariant=True))(acc, gyr)
+    assert mean.shape == log_var.shape == (7, 5, 2)
+    assert DNet().eval()(torch.randn(7, 24, 6)).shape == (7,)
+
+
+def test_network_overfits_one_small_batch():
+    torch.manual_seed(0)
+    ws = make_windows(read_recording(SAMPLE), "front_left")
+    acc, gyr, y = (torch.from_numpy(a[:32]) for a in (ws.acc_mps2, ws.gyr_radps, ws.disp_n_m))
+    net = WMINet()
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    first = None
+    for _ in range(400):
+        loss = torch.mean((net(acc, gyr) - y) ** 2)
+        first = first if first is not None else loss.item()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    assert loss.item() < 0.01 * first
+
+
+def test_wc_term_is_zero_for_exact_predictions():
+    rec = read_recording(SAMPLE)
+    f, r = make_windows(rec, "front_left"), make_windows(rec, "rear_left")
+    t = lambda a: torch.from_numpy(np.asarray(a, dtype=np.float32))  # noqa: E731
+    res = wheelbase_residual(t(f.disp_n_m), t(r.disp_n_m), t(f.start_xy_n_m), t(r.start_xy_n_m), rec.geometry.wheelbase_m)
+    assert float(res.abs().max()) < 1e-5
+    loss, parts = wc_loss(t(f.disp_n_m), t(r.disp_n_m), t(f.disp_n_m), t(r.disp_n_m), t(f.start_xy_n_m), t(r.start_xy_n_m),
+                          rec.geometry.wheelbase_m)
+    assert float(loss) < 1e-10 and parts["ld"] < 1e-10
+    # ...and not zero when the predictions break the wheelbase.
+    res = wheelbase_residual(t(f.disp_n_m) * 1.5, t(r.disp_n_m), t(f.start_xy_n_m), t(r.start_xy_n_m), rec.geometry.wheelbase_m)
+    assert float(res.abs().max()) > 0.01
+
+
+def test_gaussian_nll_prefers_the_right_variance():
+    target = torch.zeros(1000)
+    mean = torch.randn(1000, generator=torch.Generator().manual_seed(0)) * 0.1
+    values = {lv: float(gaussian_nll(mean, torch.full((1000,), lv), target)) for lv in (np.log(0.001), np.log(0.01), np.log(0.1))}
+    assert min(values, key=values.get) == pytest.approx(np.log(0.01))
+
+
+@pytest.mark.parametrize("model", ["wminet", "wminet_wc", "wminet_hi", "dnet"])
+def test_training_loss_falls(tiny_data, tmp_path, model):
+    cfg = TrainConfig(model=model, epochs=6, batch_size=64 if model != "dnet" else 256, val_fraction=0.34,
+                      window=24 if model == "dnet" else 120, imus=["chassis"] if model == "dnet" else ["front_left", "rear_left"],
+                      loss="l1" if model == "dnet" else "mse", lr=0.002 if model != "dnet" else 0.0025)
+    ckpt = train(cfg, tiny_data, tmp_path / "m.pt", progress=False)
+    losses = [h["loss"] for h in ckpt["history"]]
+    assert losses[-1] < losses[0]
+    assert ckpt["metrics"]["windows_train"] > 50 and len(ckpt["recordings"]["validation"]) == 1
+    model_, loaded = load_model(tmp_path / "m.pt", expected_type=model)
+    assert loaded["data_fingerprint"] == ckpt["data_fingerprint"] and loaded["train_config"]["model"] == model
+
+
+def _weights(path):
+    return load_model(path)[0].state_dict()
+
+
+def test_same_seed_same_weights_and_resume_matches(tiny_data, tmp_path):
+    cfg = TrainConfig(model="wminet", epochs=3, batch_size=64, val_fraction=0.34)
+    train(cfg, tiny_data, tmp_path / "a.pt", progress=False)
+    train(cfg, tiny_data, tmp_path / "b.pt", progress=False)
+    wa, wb = _weights(tmp_path / "a.pt"), _weights(tmp_path / "b.pt")
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)
+    other = TrainConfig(model="wminet", epochs=3, batch_size=64, val_fraction=0.34, seed=1)
+    train(other, tiny_data, tmp_path / "c.pt", progress=False)
+    wc = _weights(tmp_path / "c.pt")
+    assert not all(torch.equal(wa[k], wc[k]) for k in wa)
+    # Two epochs, then resume to three: the same weights as three at once.
+    short = TrainConfig(model="wminet", epochs=2, batch_size=64, val_fraction=0.34)
+    train(short, tiny_data, tmp_path / "r.pt", progress=False)
+    with pytest.raises(WmigraphError, match="cannot resume"):
+        train(cfg, tiny_data, tmp_path / "r.pt", resume=True, progress=False)  # config differs in epochs
+    import torch as _t
+
+    ck = _t.load(tmp_path / "r.pt", weights_only=False)
+    ck["train_config"]["epochs"] = 3
+    _t.save(ck, tmp_path / "r.pt")
+    train(cfg, tiny_data, tmp_path / "r.pt", resume=True, progress=False)
+    wr = _weights(tmp_path / "r.pt")
+    assert all(torch.equal(wa[k], wr[k]) for k in wa)
+
+
+def test_wrong_model_type_is_refused(tiny_data, tmp_path):
+    train(TrainConfig(model="dnet", imus=["chassis"], window=24, epochs=1, batch_size=256, val_fraction=0.34), tiny_data,
+          tmp_path / "d.pt", progress=False)
+    with pytest.raises(WmigraphError, match="model_type is 'dnet', expected 'wminet'"):
+        load_model(tmp_path / "d.pt", expected_type="wminet")

@@ -1,0 +1,296 @@
+"""One training pipeline for every displacement network.
+
+``train(config, data_dir, out)`` reads the recordings (split ``train`` only; ``test`` recordings are
+never touched), holds out whole recordings for validation, trains with a progress bar, and writes a
+checkpoint that carries the config, a fingerprint of the training windows and the final metrics.
+Seeded and deterministic on CPU; CUDA when present and asked for.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from wmigraph.atomic import atomic_file
+from wmigraph.errors import ConfigError, WmigraphError
+from wmigraph.models import DNet, WMINet, WMINetConfig, gaussian_nll, wc_loss, wheelbase_residual
+from wmigraph.presets import load_yaml
+from wmigraph.recording_io import list_recordings, read_recording
+from wmigraph.windows import WindowSet, make_windows
+
+MODEL_TYPES = ("wminet", "wminet_wc", "wminet_hi", "dnet")
+CHECKPOINT_FORMAT = "wmigraph-checkpoint-1"
+
+
+@dataclass
+class TrainConfig:
+    """Training settings; ``training/<model>.yaml`` files hold these keys."""
+
+    model: str
+    imus: list[str] = field(default_factory=lambda: ["front_left", "rear_left"])
+    window: int = 120
+    stride: int = 24
+    epochs: int = 400
+    batch_size: int = 128
+    lr: float = 0.002
+    seed: int = 0
+    val_fraction: float = 0.15
+    early_stopping_patience: int | None = None
+    bias_calibration_s: float | None = None
+    wc_weights: tuple[float, float, float] = (0.5, 0.4, 0.1)
+    wc_in_nll: bool = False  # heading-invariant net: add the wheelbase term (needs a front/rear pair)
+    lr_plateau_patience: int | None = None  # D-Net: ReduceLROnPlateau(patience, factor 0.5)
+    loss: str = "mse"  # mse | l1 (D-Net)
+    net: dict = field(default_factory=dict)
+    device: str = "cpu"
+
+    @classmethod
+    def from_yaml(cls, path: str | Path) -> "TrainConfig":
+        raw = load_yaml(path)
+        unknown = set(raw) - set(cls.__dataclass_fields__)
+        if unknown:
+            raise ConfigError(f"{path}: unknown keys {sorted(unknown)}")
+        if raw.get("model") not in MODEL_TYPES:
+            raise ConfigError(f"{path}: model must be one of {MODEL_TYPES}, got {raw.get('model')!r}")
+        cfg = cls(**raw)
+        if cfg.model == "wminet_wc" and len(cfg.imus) != 2:
+            raise ConfigError(f"{path}: wminet_wc needs exactly two imus (front, rear on one side)")
+        return cfg
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def build_model(model_type: str, net: dict) -> torch.nn.Module:
+    if model_type == "dnet":
+        return DNet(**net)
+    cfg = WMINetConfig(**{**net, "heading_invariant": model_type == "wminet_hi"})
+    return WMINet(cfg)
+
+
+# ---------------------------------------------------------------- data
+
+
+def _split_recordings(paths, val_fraction, seed):
+    """Training recordings (split 'train' or unlabelled) split by recording into train / validation."""
+    recs = [read_recording(p) for p in paths]
+    usable = sorted((r for r in recs if r.split != "test"), key=lambda r: r.name)
+    if len(usable) < 2:
+        raise WmigraphError(f"need at least 2 training recordings to validate by recording, found {len(usable)}")
+    order = np.random.default_rng(seed).permutation(len(usable))
+    n_val = max(1, int(round(val_fraction * len(usable))))
+    val_idx = set(order[:n_val].tolist())
+    return [r for i, r in enumerate(usable) if i not in val_idx], [r for i, r in enumerate(usable) if i in val_idx]
+
+
+def _dnet_windows(rec, imu_name, window, stride):
+    """D-Net windows: ``window`` chassis samples, target the horizontal distance over the window."""
+    ws = make_windows(rec, imu_name, window=window, stride=stride)
+    x = np.concatenate([ws.acc_mps2, ws.gyr_radps], axis=-1)
+    return x, np.linalg.norm(ws.disp_n_m.sum(axis=1), axis=-1).astype(np.float32), ws
+
+
+def _tensors(cfg: TrainConfig, recs) -> dict:
+    """Stack the windows of ``recs`` into the tensors the model type needs."""
+    if cfg.model == "dnet":
+        parts = [_dnet_windows(r, name, cfg.window, cfg.stride) for r in recs for name in cfg.imus if name in r.imus]
+        return {"x": torch.from_numpy(np.concatenate([p[0] for p in parts])), "y": torch.from_numpy(np.concatenate([p[1] for p in parts]))}
+    if cfg.model == "wminet_wc" or (cfg.model == "wminet_hi" and cfg.wc_in_nll):
+        front, rear, wheelbase = [], [], []
+        for r in recs:
+            a, b = (make_windows(r, n, cfg.window, cfg.stride, bias_calibration_s=cfg.bias_calibration_s) for n in cfg.imus)
+            common = np.intersect1d(a.epoch, b.epoch)
+            front.append(a.subset(np.isin(a.epoch, common)))
+            rear.append(b.subset(np.isin(b.epoch, common)))
+            wheelbase.append(np.full(len(common), r.geometry.wheelbase_m))
+        f, b = WindowSet.concat(front), WindowSet.concat(rear)
+        wheelbase = np.concatenate(wheelbase)
+        key = "disp_w_m" if cfg.model == "wminet_hi" else "disp_n_m"
+        return {
+            "acc1": torch.from_numpy(f.acc_mps2), "gyr1": torch.from_numpy(f.gyr_radps), "y1": torch.from_numpy(getattr(f, key)),
+            "acc2": torch.from_numpy(b.acc_mps2), "gyr2": torch.from_numpy(b.gyr_radps), "y2": torch.from_numpy(getattr(b, key)),
+            "s1": torch.from_numpy(f.start_xy_n_m.astype(np.float32)), "s2": torch.from_numpy(b.start_xy_n_m.astype(np.float32)),
+            "yaw1": torch.from_numpy(f.yaw0_rad.astype(np.float32)), "yaw2": torch.from_numpy(b.yaw0_rad.astype(np.float32)),
+            "d": torch.from_numpy(wheelbase.astype(np.float32)),
+        }
+    ws = WindowSet.concat([make_windows(r, n, cfg.window, cfg.stride, bias_calibration_s=cfg.bias_calibration_s) for r in recs for n in cfg.imus])
+    key = "disp_w_m" if cfg.model == "wminet_hi" else "disp_n_m"
+    return {"acc": torch.from_numpy(ws.acc_mps2), "gyr": torch.from_numpy(ws.gyr_radps), "y": torch.from_numpy(getattr(ws, key))}
+
+
+def fingerprint(tensors: dict, names: list[str]) -> str:
+    h = hashlib.sha256()
+    for n in sorted(names):
+        h.update(n.encode())
+    for k in sorted(tensors):
+        h.update(k.encode())
+        h.update(tensors[k].numpy().tobytes())
+    return h.hexdigest()[:16]
+
+
+# ---------------------------------------------------------------- loss
+
+
+def _rotate(disp_w, yaw):
+    c, s = torch.cos(yaw), torch.sin(yaw)
+    return torch.stack([c * disp_w[..., 0] - s * disp_w[..., 1], s * disp_w[..., 0] + c * disp_w[..., 1]], -1)
+
+
+def batch_loss(cfg: TrainConfig, model, batch: dict):
+    """Loss and the displacement squared error sum (for RMSE) of one batch."""
+    if cfg.model == "dnet":
+        pred = model(batch["x"])
+        err = pred - batch["y"]
+        loss = torch.mean(torch.abs(err)) if cfg.loss == "l1" else torch.mean(err**2)
+        return loss, float(torch.sum(err.detach() ** 2)), err.numel()
+    if "acc1" in batch:
+        if cfg.model == "wminet_hi":
+            m1, lv1 = model(batch["acc1"], batch["gyr1"])
+            m2, lv2 = model(batch["acc2"], batch["gyr2"])
+            nll = 0.5 * (gaussian_nll(m1, lv1, batch["y1"]) + gaussian_nll(m2, lv2, batch["y2"]))
+            ld = torch.mean(wheelbase_residual(_rotate(m1, batch["yaw1"]), _rotate(m2, batch["yaw2"]), batch["s1"], batch["s2"],
+                                               batch["d"].unsqueeze(1)) ** 2)
+            loss = nll + cfg.wc_weights[2] * ld
+            sq = float(torch.sum((m1.detach() - batch["y1"]) ** 2) + torch.sum((m2.detach() - batch["y2"]) ** 2))
+            return loss, sq, m1.numel() + m2.numel()
+        p1, p2 = model(batch["acc1"], batch["gyr1"]), model(batch["acc2"], batch["gyr2"])
+        loss, _ = wc_loss(p1, p2, batch["y1"], batch["y2"], batch["s1"], batch["s2"], batch["d"].unsqueeze(1), cfg.wc_weights)
+        sq = float(torch.sum((p1.detach() - batch["y1"]) ** 2) + torch.sum((p2.detach() - batch["y2"]) ** 2))
+        return loss, sq, p1.numel() + p2.numel()
+    if cfg.model == "wminet_hi":
+        mean, log_var = model(batch["acc"], batch["gyr"])
+        return gaussian_nll(mean, log_var, batch["y"]), float(torch.sum((mean.detach() - batch["y"]) ** 2)), mean.numel()
+    pred = model(batch["acc"], batch["gyr"])
+    return torch.mean((pred - batch["y"]) ** 2), float(torch.sum((pred.detach() - batch["y"]) ** 2)), pred.numel()
+
+
+def _batches(tensors, batch_size, generator=None):
+    n = next(iter(tensors.values())).shape[0]
+    order = torch.randperm(n, generator=generator) if generator is not None else torch.arange(n)
+    for i in range(0, n, batch_size):
+        idx = order[i : i + batch_size]
+        yield {k: v[idx] for k, v in tensors.items()}
+
+
+def evaluate(cfg, model, tensors, batch_size=4096):
+    """Mean loss and per-component displacement RMSE [m] over ``tensors`` (no gradient)."""
+    model.eval()
+    total, sq, count, n_batches = 0.0, 0.0, 0, 0
+    with torch.no_grad():
+        for batch in _batches(tensors, batch_size):
+            loss, s, c = batch_loss(cfg, model, batch)
+            total += float(loss)
+            sq += s
+            count += c
+            n_batches += 1
+    model.train()
+    return total / max(n_batches, 1), float(np.sqrt(sq / max(count, 1)))
+
+
+# ---------------------------------------------------------------- training
+
+
+def train(cfg: TrainConfig, data_dir: str | Path, out: str | Path, resume: bool = False, progress: bool = True) -> dict:
+    """Train ``cfg.model`` on the recordings under ``data_dir``; write the checkpoint to ``out``."""
+    out = Path(out)
+    device = torch.device(cfg.device if cfg.device != "cuda" or torch.cuda.is_available() else "cpu")
+    torch.manual_seed(cfg.seed)
+    train_recs, val_recs = _split_recordings(list_recordings(data_dir), cfg.val_fraction, cfg.seed)
+    train_t, val_t = _tensors(cfg, train_recs), _tensors(cfg, val_recs)
+    names = [r.name for r in train_recs + val_recs]
+    fp = fingerprint(train_t, names)
+    model = build_model(cfg.model, cfg.net).to(device)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    sched = torch.optim.lr_scheduler.ReduceLROnPlateau(opt, patience=cfg.lr_plateau_patience, factor=0.5) if cfg.lr_plateau_patience else None
+    history, start_epoch, best = [], 0, (float("inf"), None, -1)
+    if resume and out.exists():
+        ckpt = torch.load(out, map_location=device, weights_only=False)
+        if ckpt.get("data_fingerprint") != fp or ckpt.get("train_config") != cfg.to_dict():
+            raise WmigraphError(f"{out}: cannot resume: the checkpoint was trained on other data or another config")
+        model.load_state_dict(ckpt["state_dict"])
+        opt.load_state_dict(ckpt["optimizer"])
+        if sched is not None and ckpt.get("scheduler"):
+            sched.load_state_dict(ckpt["scheduler"])
+        history, start_epoch = ckpt["history"], ckpt["epoch"]
+        best = (ckpt["best_val_loss"], ckpt["best_state_dict"], ckpt["best_epoch"])
+        torch.set_rng_state(ckpt["rng_state"])
+    train_t = {k: v.to(device) for k, v in train_t.items()}
+    val_t = {k: v.to(device) for k, v in val_t.items()}
+    gen = torch.Generator().manual_seed(cfg.seed)
+    for _ in range(start_epoch):  # replay the shuffles so a resumed run matches an uninterrupted one
+        torch.randperm(next(iter(train_t.values())).shape[0], generator=gen)
+    t0 = time.perf_counter()
+    bar = tqdm(range(start_epoch, cfg.epochs), desc=f"train {cfg.model}", unit="epoch", disable=not progress, initial=start_epoch, total=cfg.epochs)
+    epoch = start_epoch
+    for epoch in bar:
+        running, n_batches = 0.0, 0
+        for batch in _batches(train_t, cfg.batch_size, gen):
+            loss, _, _ = batch_loss(cfg, model, batch)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            running += float(loss)
+            n_batches += 1
+        val_loss, val_rmse = evaluate(cfg, model, val_t)
+        if sched is not None:
+            sched.step(val_loss)
+        history.append({"epoch": epoch + 1, "loss": running / n_batches, "val_loss": val_loss, "val_rmse_m": val_rmse})
+        bar.set_postfix(loss=f"{running / n_batches:.3g}", val_loss=f"{val_loss:.3g}", val_rmse=f"{val_rmse:.4f}")
+        if val_loss < best[0]:
+            best = (val_loss, copy.deepcopy(model.state_dict()), epoch + 1)
+        if cfg.early_stopping_patience and epoch + 1 - best[2] >= cfg.early_stopping_patience:
+            break
+    seconds = time.perf_counter() - t0
+    final_state = best[1] if cfg.early_stopping_patience and best[1] is not None else model.state_dict()
+    model.load_state_dict(final_state)
+    train_loss, train_rmse = evaluate(cfg, model, train_t)
+    val_loss, val_rmse = evaluate(cfg, model, val_t)
+    ckpt = {
+        "format": CHECKPOINT_FORMAT,
+        "model_type": cfg.model,
+        "net_config": cfg.net,
+        "train_config": cfg.to_dict(),
+        "state_dict": model.state_dict(),
+        "optimizer": opt.state_dict(),
+        "scheduler": sched.state_dict() if sched is not None else None,
+        "epoch": len(history),
+        "history": history,
+        "best_val_loss": best[0],
+        "best_state_dict": best[1],
+        "best_epoch": best[2],
+        "rng_state": torch.get_rng_state(),
+        "data_fingerprint": fp,
+        "recordings": {"train": [r.name for r in train_recs], "validation": [r.name for r in val_recs]},
+        "metrics": {"train_loss": train_loss, "train_rmse_m": train_rmse, "val_loss": val_loss, "val_rmse_m": val_rmse,
+                    "train_seconds": seconds, "windows_train": int(next(iter(train_t.values())).shape[0])},
+        "torch_version": torch.__version__,
+    }
+    with atomic_file(out, "wb") as fh:
+        torch.save(ckpt, fh)
+    return ckpt
+
+
+def load_model(path: str | Path, expected_type: str | None = None) -> tuple[torch.nn.Module, dict]:
+    """Load a checkpoint; refuse one of another model type with a one-line error."""
+    path = Path(path)
+    if not path.is_file():
+        raise WmigraphError(f"{path}: no such checkpoint")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as exc:  # torch raises many types for a corrupt file
+        raise WmigraphError(f"{path}: not a readable checkpoint ({type(exc).__name__})") from None
+    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
+        raise WmigraphError(f"{path}: not a wmigraph checkpoint")
+    if expected_type is not None and ckpt["model_type"] != expected_type:
+        raise WmigraphError(f"{path}: model_type is {ckpt['model_type']!r}, expected {expected_type!r}")
+    model = build_model(ckpt["model_type"], ckpt["net_config"])
+    model.load_state_dict(ckpt["state_dict"])
+    model.eval()
+    return model, ckpt

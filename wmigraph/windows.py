@@ -1,0 +1,127 @@
+"""Preprocessing: IMU windows aligned to ground-truth epochs, with per-wheel displacement targets.
+
+A window is ``window`` IMU samples (default 120 = 1 s at 120 Hz) starting at a ground-truth epoch;
+its targets are the wheel's displacements over the ``window // samples_per_epoch`` epoch intervals it
+covers (five 0.2 s steps). Targets are given in the navigation frame (ENU, what WMINet regresses)
+and in the wheel's own frame at the start of each interval (forward along the rolling direction,
+lateral along the axle, positive left), which is what the heading-invariant network regresses.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from wmigraph.errors import DataError
+from wmigraph.recording import Recording
+
+
+@dataclass
+class WindowSet:
+    """Windows of one or more IMUs.
+
+    acc_mps2, gyr_radps: (N, window, 3) sensor-frame samples. disp_n_m: (N, steps, 2) nav-frame
+    displacement targets. disp_w_m: (N, steps, 2) wheel-frame (forward, lateral) targets.
+    start_xy_n_m: (N, 2) position at the window's first epoch. yaw0_rad: (N, steps) yaw at the start
+    of each step. epoch: (N,) index of the first epoch. recording, imu: (N,) names.
+    """
+
+    acc_mps2: np.ndarray
+    gyr_radps: np.ndarray
+    disp_n_m: np.ndarray
+    disp_w_m: np.ndarray
+    start_xy_n_m: np.ndarray
+    yaw0_rad: np.ndarray
+    epoch: np.ndarray
+    recording: np.ndarray
+    imu: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.acc_mps2.shape[0])
+
+    @staticmethod
+    def concat(sets: list["WindowSet"]) -> "WindowSet":
+        return WindowSet(*(np.concatenate([getattr(s, f) for s in sets]) for f in WindowSet.__dataclass_fields__))
+
+    def subset(self, mask) -> "WindowSet":
+        return WindowSet(*(getattr(self, f)[mask] for f in WindowSet.__dataclass_fields__))
+
+
+def track_xy_n_m(rec: Recording, imu_name: str) -> np.ndarray:
+    """Ground-truth track (M, 2) of an IMU's mount point: the hub columns when known, else the
+    reference point moved by the body-frame lever arm rotated by the ground-truth yaw."""
+    gt = rec.ground_truth
+    if gt is None:
+        raise DataError(rec.name, "gt.csv", "missing: windows need ground truth")
+    mount = rec.imu(imu_name).mounting
+    if mount.location in gt.hub_xy_n_m:
+        return gt.hub_xy_n_m[mount.location]
+    lx, ly = mount.lever_arm_m[0], mount.lever_arm_m[1]
+    c, s = np.cos(gt.yaw_rad), np.sin(gt.yaw_rad)
+    return gt.pos_n_m[:, :2] + np.column_stack([c * lx - s * ly, s * lx + c * ly])
+
+
+def standstill_gyro_bias_radps(t_s: np.ndarray, gyr_radps: np.ndarray, seconds: float) -> np.ndarray:
+    """Mean gyro over the first ``seconds`` of a recording that starts at rest."""
+    rest = t_s < t_s[0] + seconds
+    return gyr_radps[rest].mean(axis=0)
+
+
+def make_windows(
+    rec: Recording,
+    imu_name: str,
+    window: int = 120,
+    stride: int = 24,
+    bias_calibration_s: float | None = None,
+) -> WindowSet:
+    """Windows of one IMU, each starting at a ground-truth epoch.
+
+    ``window`` and ``stride`` are in IMU samples and must be whole numbers of ground-truth intervals
+    (24 samples at 120 Hz IMU / 5 Hz ground truth).
+    """
+    imu = rec.imu(imu_name)
+    gt = rec.ground_truth
+    if gt is None:
+        raise DataError(rec.name, "gt.csv", "missing: windows need ground truth")
+    samples_per_epoch = int(round(imu.rate_hz * float(np.median(np.diff(gt.t_s)))))
+    if samples_per_epoch < 1 or stride % samples_per_epoch or window % samples_per_epoch:
+        raise DataError(
+            rec.name, imu_name,
+            f"window ({window}) and stride ({stride}) must be multiples of the {samples_per_epoch} IMU samples per ground-truth interval",
+        )
+    track = track_xy_n_m(rec, imu_name)
+    gyr = imu.gyr_radps
+    if bias_calibration_s:
+        gyr = gyr - standstill_gyro_bias_radps(imu.t_s, gyr, bias_calibration_s)
+    steps = window // samples_per_epoch
+    epoch_stride = stride // samples_per_epoch
+    # Sample index of each ground-truth epoch (nearest sample at or after it).
+    first_sample = np.searchsorted(imu.t_s, gt.t_s - 0.5 / imu.rate_hz)
+    valid = [
+        j
+        for j in range(0, len(gt) - steps, epoch_stride)
+        if first_sample[j] + window <= len(imu) and abs(imu.t_s[min(first_sample[j], len(imu) - 1)] - gt.t_s[j]) < 1.0 / imu.rate_hz
+    ]
+    if not valid:
+        raise DataError(rec.name, imu_name, "no complete window overlaps the ground truth")
+    j = np.array(valid)
+    idx = first_sample[j][:, None] + np.arange(window)
+    ep = j[:, None] + np.arange(steps + 1)
+    pos = track[ep]  # (N, steps+1, 2)
+    disp_n = np.diff(pos, axis=1)
+    yaw0 = gt.yaw_rad[ep[:, :-1]]
+    c, s = np.cos(yaw0), np.sin(yaw0)
+    disp_w = np.stack([c * disp_n[..., 0] + s * disp_n[..., 1], -s * disp_n[..., 0] + c * disp_n[..., 1]], -1)
+    n = len(j)
+    return WindowSet(
+        acc_mps2=imu.acc_mps2[idx].astype(np.float32),
+        gyr_radps=gyr[idx].astype(np.float32),
+        disp_n_m=disp_n.astype(np.float32),
+        disp_w_m=disp_w.astype(np.float32),
+        start_xy_n_m=pos[:, 0].astype(np.float64),
+        yaw0_rad=yaw0,
+        epoch=j,
+        recording=np.full(n, rec.name),
+        imu=np.full(n, imu_name),
+    )
