@@ -54,9 +54,13 @@ def test_presets_have_the_documented_runs(preset, counts):
         assert np.all(v == 0.0)  # standstill at both ends
     if preset == "paper":
         for spec, _ in runs:
+            assert len(spec.path.pieces) == 1  # one way along the course axis
             if spec.split == "test":
-                legs = [p for p in spec.path.pieces if isinstance(p, LegPiece)]
-                assert all(abs(p.length_m - 12.0) < 1e-9 for p in legs[:-1])
+                # The test courses advance 12 m along their axis.
+                leg = spec.path.pieces[0]
+                s = np.linspace(0, spec.path.length_m, 50001)
+                along = np.cos(spec.path.evaluate(s)[0] - leg.heading_rad)
+                assert abs(np.trapezoid(along, s) - 12.0) < 0.01
                 assert spec.speed.t_end_s <= 240.0 + 1e-6
 
 

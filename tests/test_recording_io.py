@@ -120,22 +120,14 @@ def test_sample_rate_far_from_declared(sample_copy):
     _expect(sample_copy, "imu_front_left.csv", "t_s", "sample rate 120.00 Hz differs from the declared 100 Hz")
 
 
-def test_gyro_in_degrees(sample_copy):
+@pytest.mark.parametrize("imu", ["rear_left", "chassis"])  # a wheel and a chassis gyro have different limits
+def test_gyro_in_degrees(sample_copy, imu):
     def edit(df):
         for c in ("gyr_x_radps", "gyr_y_radps", "gyr_z_radps"):
             df[c] = np.rad2deg(df[c])
 
-    _edit_csv(sample_copy / "imu_rear_left.csv", edit)
-    _expect(sample_copy, "imu_rear_left.csv", "gyr_", "look like deg/s")
-
-
-def test_chassis_gyro_in_degrees(sample_copy):
-    def edit(df):
-        for c in ("gyr_x_radps", "gyr_y_radps", "gyr_z_radps"):
-            df[c] = np.rad2deg(df[c])
-
-    _edit_csv(sample_copy / "imu_chassis.csv", edit)
-    _expect(sample_copy, "imu_chassis.csv", "gyr_", "look like deg/s")
+    _edit_csv(sample_copy / f"imu_{imu}.csv", edit)
+    _expect(sample_copy, f"imu_{imu}.csv", "gyr_", "look like deg/s")
 
 
 def test_acc_in_g(sample_copy):

@@ -236,7 +236,7 @@ def train(cfg: TrainConfig, data_dir: str | Path, out: str | Path, resume: bool 
             opt.zero_grad()
             loss.backward()
             opt.step()
-            running += float(loss)
+            running += loss.item()
             n_batches += 1
         val_loss, val_rmse = evaluate(cfg, model, val_t)
         if sched is not None:

@@ -1,5 +1,5 @@
 # Unseen-heading test set: the paper preset's test runs, but driven along a course axis 60-120 deg
-# away from the paper preset's (which lies within +-20 deg of east, and back). Nav-frame networks
+# away from the paper preset's (within +-20 deg of east). Nav-frame networks
 # trained on the paper preset have never seen these headings.
 name: headings
 vehicle: rosbot_xl
@@ -14,12 +14,9 @@ groups:
     split: test
     count: 4
     duration_s: [120, 240]
-    course: out_and_back
+    course: one_way
+    course_length_m: 12
     axis_heading_deg: [60, 120]
-    leg_length_m: 12
-    turn_radius_m: [0.5, 0.9]
-    speed_mps: [0.25, 0.5]
-    speed_changes: 1
     shapes: {slalom: 1.0}
     slalom_amplitude_m: [0.25, 0.5]
     slalom_wavelength_m: [2.0, 4.0]

@@ -3,6 +3,9 @@
 A group in ``data/sim/<preset>.yaml`` describes how its recordings vary; every range ``[lo, hi]``
 is drawn uniformly. Courses:
 
+- ``one_way``: one leg along the course axis, like the paper's runs from one end of a field to the
+  other; with ``course_length_m`` the leg makes exactly that much progress along the axis and the
+  speed follows from the duration;
 - ``out_and_back``: legs along a course axis and back (U-turns alternating left/right), like driving
   a slalom up and down a field;
 - ``random``: legs joined by turns of random angle, for varied headings.
@@ -82,6 +85,9 @@ def _course(group, distance_m, rng) -> list:
     probs = np.array([float(shapes[k]) for k in names])
     probs = probs / probs.sum()
     heading = np.deg2rad(_uniform(rng, group, "axis_heading_deg", 0.0))
+    if course == "one_way":
+        shape = names[int(rng.choice(len(names), p=probs))]
+        return [_leg(group, shape, distance_m, heading, rng)]
     pieces, covered, turn_sign = [], 0.0, 1.0
     while covered < distance_m:
         shape = names[int(rng.choice(len(names), p=probs))]
@@ -114,10 +120,45 @@ def _course(group, distance_m, rng) -> list:
     return pieces
 
 
+def _leg_for_progress(leg: LegPiece, progress_m: float) -> LegPiece:
+    """The same slalom leg, lengthened so that it advances ``progress_m`` along its mean heading."""
+    length = progress_m
+    for _ in range(4):  # the envelope depends a little on the length: a few fixed-point steps
+        trial = LegPiece(length, leg.heading_rad, leg.swing_rad, leg.wavelength_m)
+        s = np.linspace(0.0, length, 20001)
+        along = np.cos(trial.heading(s)[0] - leg.heading_rad)
+        progress = float(np.sum(0.5 * (along[1:] + along[:-1]) * np.diff(s)))
+        length *= progress_m / progress
+    return LegPiece(length, leg.heading_rad, leg.swing_rad, leg.wavelength_m)
+
+
+def _fixed_course_run(group, standstill_s, rng):
+    """A one-way course of given progress; the cruise speed follows from the duration."""
+    if int(group.get("speed_changes", 0)):
+        raise ConfigError(f"simulator group {group.get('name', '?')!r}: course_length_m does not combine with speed_changes")
+    duration = _uniform(rng, group, "duration_s")
+    transition = _uniform(rng, group, "speed_transition_s", 2.0)
+    leg = _course(group, 1.0, rng)[0]
+    if not isinstance(leg, LegPiece):
+        raise ConfigError(f"simulator group {group.get('name', '?')!r}: course_length_m needs slalom or straight legs")
+    leg = _leg_for_progress(leg, _uniform(rng, group, "course_length_m"))
+    hold = duration - 2.0 * standstill_s - 2.0 * transition
+    if hold <= 0:
+        raise ConfigError(f"simulator group {group.get('name', '?')!r}: duration_s too short for the standstills")
+    # Distance of (ramp up, hold, ramp down) at speed v is v * (hold + transition).
+    speed = SpeedProfile([(standstill_s, 0.0), (hold, leg.length_m / (hold + transition)), (standstill_s, 0.0)], transition)
+    return speed, [leg]
+
+
 def draw_run(group: dict, name: str, standstill_s: float, rng: np.random.Generator) -> RunSpec:
     """Draw one run of ``group``."""
-    speed = _speed_profile(group, standstill_s, rng)
-    pieces = _course(group, speed.distance_m, rng)
+    if "course_length_m" in group:
+        if group.get("course") != "one_way":
+            raise ConfigError(f"simulator group {group.get('name', '?')!r}: course_length_m needs course: one_way")
+        speed, pieces = _fixed_course_run(group, standstill_s, rng)
+    else:
+        speed = _speed_profile(group, standstill_s, rng)
+        pieces = _course(group, speed.distance_m, rng)
     description = {
         "group": group.get("name"),
         "course": group.get("course", "out_and_back"),
