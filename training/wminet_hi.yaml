@@ -9,3 +9,6 @@ batch_size: 128
 lr: 0.002
 seed: 0
 val_fraction: 0.15
+# Beyond the paper: remove each IMU's gyro turn-on bias from the standstill at the start (the
+# recordings begin with 10 s at rest); the published WMINet takes raw samples.
+bias_calibration_s: 8.0

@@ -59,7 +59,7 @@ def presets():
 @app.command()
 def train(
     config: Path = typer.Option(..., "--config", help="Training YAML, e.g. training/wminet.yaml."),
-    data: Path = typer.Option(..., "--data", help="Folder of recordings (split 'train' ones are used)."),
+    data: str = typer.Option(..., "--data", help="Folder of recordings, or morpinet:PATH (split 'train' ones are used)."),
     out: Path = typer.Option(..., "--out", help="Checkpoint file to write (.pt)."),
     resume: bool = typer.Option(False, "--resume", help="Continue the run saved in OUT."),
     epochs: Optional[int] = typer.Option(None, "--epochs", help="Override the config's epoch count."),

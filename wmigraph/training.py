@@ -22,7 +22,7 @@ from wmigraph.atomic import atomic_file
 from wmigraph.errors import ConfigError, WmigraphError
 from wmigraph.models import DNet, WMINet, WMINetConfig, gaussian_nll, wc_loss, wheelbase_residual
 from wmigraph.presets import load_yaml
-from wmigraph.recording_io import list_recordings, read_recording
+from wmigraph.datasets import load_recordings
 from wmigraph.windows import WindowSet, make_windows
 
 MODEL_TYPES = ("wminet", "wminet_wc", "wminet_hi", "dnet")
@@ -78,9 +78,8 @@ def build_model(model_type: str, net: dict) -> torch.nn.Module:
 # ---------------------------------------------------------------- data
 
 
-def _split_recordings(paths, val_fraction, seed):
+def _split_recordings(recs, val_fraction, seed):
     """Training recordings (split 'train' or unlabelled) split by recording into train / validation."""
-    recs = [read_recording(p) for p in paths]
     usable = sorted((r for r in recs if r.split != "test"), key=lambda r: r.name)
     if len(usable) < 2:
         raise WmigraphError(f"need at least 2 training recordings to validate by recording, found {len(usable)}")
@@ -197,12 +196,12 @@ def evaluate(cfg, model, tensors, batch_size=4096):
 # ---------------------------------------------------------------- training
 
 
-def train(cfg: TrainConfig, data_dir: str | Path, out: str | Path, resume: bool = False, progress: bool = True) -> dict:
-    """Train ``cfg.model`` on the recordings under ``data_dir``; write the checkpoint to ``out``."""
+def train(cfg: TrainConfig, data: str | Path, out: str | Path, resume: bool = False, progress: bool = True) -> dict:
+    """Train ``cfg.model`` on the recordings named by ``data`` (a folder, or ``morpinet:PATH``); write the checkpoint to ``out``."""
     out = Path(out)
     device = torch.device(cfg.device if cfg.device != "cuda" or torch.cuda.is_available() else "cpu")
     torch.manual_seed(cfg.seed)
-    train_recs, val_recs = _split_recordings(list_recordings(data_dir), cfg.val_fraction, cfg.seed)
+    train_recs, val_recs = _split_recordings(load_recordings(data), cfg.val_fraction, cfg.seed)
     train_t, val_t = _tensors(cfg, train_recs), _tensors(cfg, val_recs)
     names = [r.name for r in train_recs + val_recs]
     fp = fingerprint(train_t, names)
