@@ -70,14 +70,16 @@ def test_spin_gyro_equals_rolling_speed_over_radius_within_slip():
         rolled = (side * spin - st.omega_b_radps[:, 1]) * r_eff
         yaw_rate = st.omega_b_radps[:, 2]
         half_track = 0.5 * rec.geometry.track_m
+        turn_slip = rec.meta["simulation"]["truth"]["turn_slip_per_radps"]
+        slip_ratio = sim["drive_slip_per_mps2"] * np.abs(st.accel_fwd_mps2) + turn_slip * np.abs(yaw_rate)
         slip_bound = ((sim["effective_track_factor"] - 1.0) * np.abs(yaw_rate) * half_track
-                      + sim["drive_slip_per_mps2"] * np.abs(st.accel_fwd_mps2) * (np.abs(v_fwd) + 0.05)
+                      + slip_ratio * (np.abs(v_fwd) + 0.05)
                       + 2e-3 * np.abs(v_fwd) + 1e-3)
         assert np.all(np.abs(rolled - v_fwd) <= slip_bound), name
         # And exactly the documented slip model: skid-steer turn slip plus drive slip.
         y_hub = half_track * side
         expected = (v_fwd - (sim["effective_track_factor"] - 1.0) * yaw_rate * y_hub) * (
-            1.0 + sim["drive_slip_per_mps2"] * st.accel_fwd_mps2)
+            1.0 + sim["drive_slip_per_mps2"] * st.accel_fwd_mps2 + turn_slip * (np.hypot(yaw_rate, 0.05) - 0.05))
         np.testing.assert_allclose(rolled, expected, atol=5e-4)
         # Spin sign: forward rolling is positive about the outward axle for left wheels, negative for right.
         moving = v_fwd > 0.1

@@ -28,6 +28,13 @@ GRAVITY_N_MPS2 = np.array([0.0, 0.0, -G_MPS2])
 
 NAV_FRAME = "ENU"
 
+#: Wheel frame in the body frame at spin angle 0, by side (+1 left, -1 right): x forward, z along
+#: the axle out of the vehicle, y = z x x (down for a left wheel, up for a right wheel).
+R_B_W = {
+    +1: np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]]),
+    -1: np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]),
+}
+
 
 def rot_x(angle_rad):
     """Rotation matrix (or stack) about x by ``angle_rad``."""

@@ -11,6 +11,8 @@ from typing import Any
 
 import numpy as np
 
+from wmigraph.frames import R_B_W, rotation_between
+
 WHEEL_NAMES = ("front_left", "front_right", "rear_left", "rear_right")
 CHASSIS_NAME = "chassis"
 LOCATIONS = WHEEL_NAMES + (CHASSIS_NAME,)
@@ -59,6 +61,29 @@ class Mounting:
     @property
     def is_wheel(self) -> bool:
         return self.location in WHEEL_NAMES
+
+    @property
+    def side(self) -> int:
+        """+1 for a left wheel, -1 for a right wheel (0 for the chassis)."""
+        if not self.is_wheel:
+            return 0
+        return 1 if self.location.endswith("left") else -1
+
+    def R_w_s(self) -> np.ndarray:
+        """Nominal sensor-to-wheel rotation: the spin axis onto the wheel frame's z."""
+        return rotation_between(np.asarray(self.spin_axis_sensor, float), [0.0, 0.0, 1.0])
+
+    def R_b_w(self) -> np.ndarray:
+        return R_B_W[self.side]
+
+    def radial_direction_s(self) -> np.ndarray:
+        """Sensor-frame direction of the radial offset: the first of x, y orthogonal to the spin axis."""
+        spin = np.asarray(self.spin_axis_sensor, float)
+        for axis in (np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])):
+            ortho = axis - spin * float(spin @ axis)
+            if np.linalg.norm(ortho) > 0.5:
+                return ortho / np.linalg.norm(ortho)
+        raise ValueError("degenerate spin axis")
 
     def to_dict(self) -> dict:
         return {

@@ -19,6 +19,8 @@ simulation:
   effective_track_factor: 1.5         # skid-steer turn slip (wheel-speed difference / rigid-body difference)
   icr_offset_m: 0.01                  # ICR ahead of the centre: lateral scrub of the reference point
   drive_slip_per_mps2: 0.01           # longitudinal slip ratio per m/s^2 of acceleration
+  turn_slip_per_radps: 0.08            # mean over-spin ratio per rad/s of yaw rate (terrain)
+  turn_slip_run_spread: 0.5           # per run: x (1 + U(-0.5, 0.5))
   roughness:
     heave_m: 0.0005
     roll_deg: 0.1

@@ -19,6 +19,8 @@ simulation:
   effective_track_factor: 1.2
   icr_offset_m: 0.0
   drive_slip_per_mps2: 0.02
+  turn_slip_per_radps: 0.03            # mean over-spin ratio per rad/s of yaw rate (terrain)
+  turn_slip_run_spread: 0.5           # per run: x (1 + U(-0.5, 0.5))
   roughness:
     heave_m: 0.001
     roll_deg: 0.3

@@ -14,14 +14,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from wmigraph.frames import GRAVITY_N_MPS2, rot_z
+from wmigraph.frames import GRAVITY_N_MPS2, R_B_W, rot_z
 from wmigraph.sim.motion import CumulativeIntegral, Motion
 
-#: Wheel frame in the body frame at spin angle 0: x forward, z along the axle out of the vehicle.
-R_B_W = {
-    +1: np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]]),  # left wheel: z_w = +y_b
-    -1: np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]),  # right wheel: z_w = -y_b
-}
+TURN_RATE_SMOOTHING_RADPS = 0.05
 
 
 def _matvec(R, v):
@@ -39,7 +35,8 @@ class WheelSpec:
     lever_arm_b_m: hub position in the body frame. side: +1 left, -1 right. effective_radius_m: true
     rolling radius. effective_track_factor: skid-steer wheel-speed difference in turns relative to a
     rigid body (1 = no turn slip). drive_slip_per_mps2: longitudinal slip ratio per m/s^2 of
-    acceleration. R_w_s: sensor-to-wheel rotation (mounting, with tilt error). offset_s_m: sensor
+    acceleration. turn_slip_per_radps: longitudinal slip ratio per rad/s of yaw rate (skid-steer
+    wheels spin faster than the ground moves while they scrub through a turn). R_w_s: sensor-to-wheel rotation (mounting, with tilt error). offset_s_m: sensor
     position relative to the hub in the sensor frame (the radial offset). spin_angle0_rad: spin
     angle at t = 0.
     """
@@ -49,6 +46,7 @@ class WheelSpec:
     effective_radius_m: float
     effective_track_factor: float
     drive_slip_per_mps2: float
+    turn_slip_per_radps: float
     R_w_s: np.ndarray
     offset_s_m: np.ndarray
     spin_angle0_rad: float = 0.0
@@ -71,7 +69,10 @@ class WheelKinematics:
         v_hub_fwd = v_ref_b[:, 0] - st.omega_b_radps[:, 2] * spec.lever_arm_b_m[1] + st.omega_b_radps[:, 1] * spec.lever_arm_b_m[2]
         # Skid-steer: in a turn each side's wheels spin faster/slower than a rigid body would need.
         turn_slip = -(spec.effective_track_factor - 1.0) * st.omega_b_radps[:, 2] * spec.lever_arm_b_m[1]
-        v_roll = (v_hub_fwd + turn_slip) * (1.0 + spec.drive_slip_per_mps2 * st.accel_fwd_mps2)
+        # |yaw rate|, smoothed at zero (slip builds up continuously, and the signals stay smooth).
+        turn_rate = np.sqrt(st.omega_b_radps[:, 2] ** 2 + TURN_RATE_SMOOTHING_RADPS**2) - TURN_RATE_SMOOTHING_RADPS
+        slip = spec.drive_slip_per_mps2 * st.accel_fwd_mps2 + spec.turn_slip_per_radps * turn_rate
+        v_roll = (v_hub_fwd + turn_slip) * (1.0 + slip)
         return v_roll / spec.effective_radius_m
 
     def spin_rate_radps(self, t):

@@ -17,11 +17,11 @@ from tqdm import tqdm
 
 from wmigraph.atomic import atomic_dir
 from wmigraph.errors import ConfigError
-from wmigraph.frames import rot_x, rot_y, rot_z, rotation_between
+from wmigraph.frames import rot_x, rot_y, rot_z
 from wmigraph.presets import load_preset
 from wmigraph.recording import CHASSIS_NAME, WHEEL_NAMES, GroundTruth, ImuStream, Mounting, Recording, VehicleGeometry
 from wmigraph.recording_io import write_recording_into
-from wmigraph.sim.kinematics import R_B_W, ChassisKinematics, ChassisSpec, WheelKinematics, WheelSpec
+from wmigraph.sim.kinematics import ChassisKinematics, ChassisSpec, WheelKinematics, WheelSpec
 from wmigraph.sim.motion import Motion, Roughness
 from wmigraph.sim.scenario import RunSpec, draw_run
 from wmigraph.sim.sensor_model import SensorErrorModel, corrupt, draw_errors, sample_times
@@ -33,15 +33,6 @@ def rpy_matrix(rpy_rad) -> np.ndarray:
     """``Rz(yaw) Ry(pitch) Rx(roll)`` from (roll, pitch, yaw) [rad]."""
     r, p, y = rpy_rad
     return rot_z(y) @ rot_y(p) @ rot_x(r)
-
-
-def _radial_direction(spin_axis_s: np.ndarray) -> np.ndarray:
-    """Sensor axis along which a wheel IMU's radial offset lies: first of x, y orthogonal to the spin axis."""
-    for axis in (np.array([1.0, 0, 0]), np.array([0, 1.0, 0])):
-        ortho = axis - spin_axis_s * float(spin_axis_s @ axis)
-        if np.linalg.norm(ortho) > 0.5:
-            return ortho / np.linalg.norm(ortho)
-    raise ConfigError("spin axis must not be degenerate")
 
 
 @dataclass
@@ -155,6 +146,9 @@ def simulate_run(cfg: SimConfig, spec: RunSpec, seed_seq: np.random.SeedSequence
     run_spread = float(sim.get("effective_radius_run_spread", 0.0))
     wheel_spread = float(sim.get("effective_radius_wheel_spread", 0.0))
     run_factor = 1.0 + vrng.uniform(-run_spread, run_spread)
+    # Terrain: the turn slip of this run, around the vehicle's typical value.
+    slip_spread = float(sim.get("turn_slip_run_spread", 0.0))
+    turn_slip = float(sim.get("turn_slip_per_radps", 0.0)) * (1.0 + vrng.uniform(-slip_spread, slip_spread))
 
     duration = spec.speed.t_end_s
     n_imu = int(np.floor(duration * cfg.imu_rate_hz)) + 1
@@ -163,29 +157,29 @@ def simulate_run(cfg: SimConfig, spec: RunSpec, seed_seq: np.random.SeedSequence
     spin_axis_s /= np.linalg.norm(spin_axis_s)
     radial = float(mount.get("wheel_imu_radial_offset_m", 0.0))
 
-    imus, wheels, chassis, truth = {}, {}, None, {"imus": {}}
+    imus, wheels, chassis, truth = {}, {}, None, {"imus": {}, "turn_slip_per_radps": turn_slip}
     for name, ss in zip(cfg.imus, imu_ss):
         rng = np.random.default_rng(ss)
         err = draw_errors(cfg.sensor, rng)
         if name in WHEEL_NAMES:
             side = SIDE[name]
             r_eff = geometry.wheel_radius_m * run_factor * (1.0 + vrng.uniform(-wheel_spread, wheel_spread))
-            R_w_s_nominal = rotation_between(spin_axis_s, [0.0, 0.0, 1.0])
+            mounting = Mounting(name, tuple(geometry.hub_lever_arm_m(name)), tuple(spin_axis_s), radial)
+            R_w_s_nominal = mounting.R_w_s()
             wspec = WheelSpec(
                 lever_arm_b_m=geometry.hub_lever_arm_m(name),
                 side=side,
                 effective_radius_m=r_eff,
                 effective_track_factor=float(sim.get("effective_track_factor", 1.0)),
                 drive_slip_per_mps2=float(sim.get("drive_slip_per_mps2", 0.0)),
+                turn_slip_per_radps=turn_slip,
                 R_w_s=err.R_tilt @ R_w_s_nominal,
-                offset_s_m=radial * _radial_direction(spin_axis_s),
+                offset_s_m=radial * mounting.radial_direction_s(),
                 spin_angle0_rad=float(vrng.uniform(0.0, 2.0 * np.pi)),
             )
             kin = wheels[name] = WheelKinematics(motion, wspec)
-            R_b_s_nominal = R_B_W[side] @ R_w_s_nominal
-            mounting = Mounting(
-                name, tuple(wspec.lever_arm_b_m), tuple(spin_axis_s), radial, tuple(_rpy_of(R_b_s_nominal))
-            )
+            mounting = Mounting(name, mounting.lever_arm_m, mounting.spin_axis_sensor, radial,
+                                tuple(_rpy_of(mounting.R_b_w() @ R_w_s_nominal)))
             truth["imus"][name] = {"effective_radius_m": r_eff, "spin_angle0_rad": wspec.spin_angle0_rad}
         else:
             lever = np.asarray(mount.get("chassis_imu_lever_arm_m", [0.0, 0.0, 0.0]), float)

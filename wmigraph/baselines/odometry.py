@@ -1,0 +1,67 @@
+"""Wheel odometry from wheel-mounted gyros: the simplest physical baseline.
+
+Distance per epoch: the spin angle the axle gyros turned (standstill bias removed) times the
+nominal wheel radius, averaged over the wheel IMUs present (the vehicle centre's speed for a rigid
+body). Heading: ``wheel_odometry`` integrates the chassis gyro's body-z rate (bias removed);
+``wheel_odometry_diff`` takes differential wheel speeds over the nominal track (biased for a
+skid-steer vehicle, whose wheels slip in turns).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from wmigraph.baselines import Protocol, pick_imu
+from wmigraph.errors import DataError
+from wmigraph.inertial import R_b_s, cumulative_trapezoid, spin_rate_radps, standstill_mask
+from wmigraph.recording import Recording
+from wmigraph.trajectory import Trajectory, dead_reckon
+
+
+def _bias(imu):
+    return imu.gyr_radps[standstill_mask(imu)].mean(axis=0)
+
+
+def wheel_distance_at(imu, t_s: np.ndarray, radius_m: float) -> np.ndarray:
+    """Distance rolled by one wheel from its first sample up to each of ``t_s`` [m]."""
+    angle = cumulative_trapezoid(imu.t_s, spin_rate_radps(imu, _bias(imu)))
+    return np.interp(t_s, imu.t_s, angle) * radius_m
+
+
+def chassis_yaw_at(rec: Recording, t_s: np.ndarray, yaw0_rad: float) -> np.ndarray:
+    """Heading at ``t_s`` from the chassis gyro's body-frame z rate, starting at ``yaw0_rad``."""
+    imu = pick_imu(rec, ("chassis",) + tuple(n for n in rec.imus if n.startswith("chassis")))
+    rate_b = (imu.gyr_radps - _bias(imu)) @ R_b_s(imu).T
+    yaw = cumulative_trapezoid(imu.t_s, rate_b[:, 2])
+    return yaw0_rad + np.interp(t_s, imu.t_s, yaw) - np.interp(t_s[0], imu.t_s, yaw)
+
+
+def _mid(x):
+    return 0.5 * (x[1:] + x[:-1])
+
+
+def _wheels(rec):
+    wheels = rec.wheel_imus
+    if not wheels:
+        raise DataError(rec.name, "imus", "wheel odometry needs wheel IMUs")
+    return wheels
+
+
+def wheel_odometry(rec: Recording, proto: Protocol, models=None) -> Trajectory:
+    r = rec.geometry.wheel_radius_m
+    dist = np.mean([wheel_distance_at(imu, proto.t_s, r) for imu in _wheels(rec).values()], axis=0)
+    yaw = chassis_yaw_at(rec, proto.t_s, proto.yaw0_rad)
+    return Trajectory(proto.t_s, dead_reckon(proto.xy0_n_m, np.diff(dist), _mid(yaw)), yaw)
+
+
+def wheel_odometry_diff(rec: Recording, proto: Protocol, models=None) -> Trajectory:
+    r, track = rec.geometry.wheel_radius_m, rec.geometry.track_m
+    wheels = _wheels(rec)
+    left = [wheel_distance_at(i, proto.t_s, r) for i in wheels.values() if i.mounting.side > 0]
+    right = [wheel_distance_at(i, proto.t_s, r) for i in wheels.values() if i.mounting.side < 0]
+    if not left or not right:
+        raise DataError(rec.name, "imus", "differential odometry needs left and right wheel IMUs")
+    dl, dr = np.mean(left, axis=0), np.mean(right, axis=0)
+    yaw = proto.yaw0_rad + (dr - dl) / track
+    dist = 0.5 * (dl + dr)
+    return Trajectory(proto.t_s, dead_reckon(proto.xy0_n_m, np.diff(dist), _mid(yaw)), yaw)

@@ -1,0 +1,101 @@
+"""Trajectory metrics (pure functions on arrays in the ENU navigation frame, metres).
+
+PRMSE and TDE exactly as the WMINet paper (eqs. 26-27): PRMSE is the RMS of the horizontal position
+error over the N evaluated epochs; TDE = PRMSE / D x 100 with D the trajectory length. ATE and RPE
+come from ``evo`` (translation part), on horizontal positions (z set to 0, so "aligned" is an SE(2)
+alignment: rotation about z and a planar translation, no scale).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from evo.core import metrics as evo_metrics
+from evo.core.trajectory import PoseTrajectory3D
+from evo.core.units import Unit
+
+
+#: Ground-truth noise (1-2 cm per 5 Hz epoch) inflates a summed path length at robot speeds of a few
+#: cm per epoch; distances travelled are summed over chords of at least this length instead.
+DISTANCE_CHORD_M = 0.25
+
+
+def path_length_m(xy: np.ndarray, min_chord_m: float = 0.0) -> float:
+    """Length of a horizontal track [m], summed over chords of at least ``min_chord_m``."""
+    xy = np.asarray(xy, dtype=float)[:, :2]
+    if min_chord_m <= 0:
+        return float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum())
+    total, anchor = 0.0, xy[0]
+    for p in xy[1:]:
+        step = float(np.linalg.norm(p - anchor))
+        if step >= min_chord_m:
+            total += step
+            anchor = p
+    return total + float(np.linalg.norm(xy[-1] - anchor))
+
+
+def prmse_m(gt_xy: np.ndarray, est_xy: np.ndarray) -> float:
+    """Paper eq. 26: sqrt(sum_i |x_i - x^_i|^2 / N), horizontal."""
+    d = np.asarray(gt_xy)[:, :2] - np.asarray(est_xy)[:, :2]
+    return float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
+
+
+def tde_pct(prmse: float, distance_m: float) -> float:
+    """Paper eq. 27: PRMSE / D * 100."""
+    return float(100.0 * prmse / distance_m) if distance_m > 0 else float("nan")
+
+
+def final_error_m(gt_xy: np.ndarray, est_xy: np.ndarray) -> float:
+    return float(np.linalg.norm(np.asarray(gt_xy)[-1, :2] - np.asarray(est_xy)[-1, :2]))
+
+
+def to_evo(t_s: np.ndarray, xy: np.ndarray, yaw_rad: np.ndarray | None = None) -> PoseTrajectory3D:
+    """Planar trajectory as an evo ``PoseTrajectory3D`` (z = 0; orientation = yaw about z)."""
+    xy = np.asarray(xy, dtype=float)
+    yaw = np.zeros(len(xy)) if yaw_rad is None else np.asarray(yaw_rad, dtype=float)
+    quat = np.column_stack([np.cos(yaw / 2), np.zeros_like(yaw), np.zeros_like(yaw), np.sin(yaw / 2)])
+    xyz = np.column_stack([xy[:, 0], xy[:, 1], np.zeros(len(xy))])
+    return PoseTrajectory3D(positions_xyz=xyz, orientations_quat_wxyz=quat, timestamps=np.asarray(t_s, dtype=float))
+
+
+def ate_m(t_s, gt_xy, est_xy, aligned: bool = False) -> float:
+    """Absolute trajectory error (RMSE of translation) from evo; ``aligned``: SE(2) Umeyama first."""
+    ref, est = to_evo(t_s, gt_xy), to_evo(t_s, est_xy)
+    if aligned:
+        est.align(ref, correct_scale=False)
+    ape = evo_metrics.APE(evo_metrics.PoseRelation.translation_part)
+    ape.process_data((ref, est))
+    return float(ape.get_statistic(evo_metrics.StatisticsType.rmse))
+
+
+def rpe_m(t_s, gt_xy, est_xy, delta_m: float) -> float:
+    """Relative position error over ``delta_m`` metres of travel (RMSE), from evo; NaN if too short."""
+    ref, est = to_evo(t_s, gt_xy), to_evo(t_s, est_xy)
+    if path_length_m(gt_xy, DISTANCE_CHORD_M) < 1.5 * delta_m:
+        return float("nan")
+    # Pairs from the ground truth's distance, within 2 % of delta (evo's default accepts 10 %).
+    rpe = evo_metrics.RPE(evo_metrics.PoseRelation.translation_part, delta=delta_m, delta_unit=Unit.meters, all_pairs=True,
+                          rel_delta_tol=0.02,
+                          pairs_from_reference=True)
+    try:
+        rpe.process_data((ref, est))
+    except evo_metrics.MetricsException:
+        return float("nan")
+    return float(rpe.get_statistic(evo_metrics.StatisticsType.rmse))
+
+
+def trajectory_metrics(t_s, gt_xy, est_xy) -> dict:
+    """Every metric of the results table for one estimated trajectory."""
+    distance = path_length_m(gt_xy, DISTANCE_CHORD_M)
+    prmse = prmse_m(gt_xy, est_xy)
+    final = final_error_m(gt_xy, est_xy)
+    return {
+        "distance_m": distance,
+        "prmse_m": prmse,
+        "tde_pct": tde_pct(prmse, distance),
+        "ate_m": ate_m(t_s, gt_xy, est_xy),
+        "ate_aligned_m": ate_m(t_s, gt_xy, est_xy, aligned=True),
+        "rpe_1m_m": rpe_m(t_s, gt_xy, est_xy, 1.0),
+        "rpe_10m_m": rpe_m(t_s, gt_xy, est_xy, 10.0),
+        "final_err_m": final,
+        "final_err_pct": 100.0 * final / distance if distance > 0 else float("nan"),
+    }

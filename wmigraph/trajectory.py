@@ -1,0 +1,50 @@
+"""Estimated trajectories (reference point, ENU, at ground-truth epochs) and their TUM files."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from evo.tools import file_interface
+
+from wmigraph.atomic import atomic_file
+from wmigraph.metrics import to_evo
+
+
+@dataclass
+class Trajectory:
+    """t_s: (M,) epochs [s]; xy_n_m: (M, 2) reference-point position [m]; yaw_rad: (M,) heading."""
+
+    t_s: np.ndarray
+    xy_n_m: np.ndarray
+    yaw_rad: np.ndarray
+
+
+def point_to_reference(xy_n_m: np.ndarray, yaw_rad: np.ndarray, lever_b_m) -> np.ndarray:
+    """Reference point from the track of a body point at ``lever_b_m`` and the heading."""
+    lx, ly = lever_b_m[0], lever_b_m[1]
+    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+    return xy_n_m - np.column_stack([c * lx - s * ly, s * lx + c * ly])
+
+
+def heading_of_travel(xy_n_m: np.ndarray, yaw0_rad: float, min_step_m: float = 0.01) -> np.ndarray:
+    """Heading of a track's motion (direction of each step), held where it barely moves."""
+    d = np.diff(xy_n_m, axis=0)
+    yaw = np.empty(len(xy_n_m))
+    yaw[0] = yaw0_rad
+    for k, step in enumerate(d, start=1):
+        yaw[k] = np.arctan2(step[1], step[0]) if np.hypot(*step) > min_step_m else yaw[k - 1]
+    return np.unwrap(yaw)
+
+
+def dead_reckon(start_xy: np.ndarray, distance_m: np.ndarray, yaw_rad: np.ndarray) -> np.ndarray:
+    """MoRPINet's update (paper eq. 9): x += d cos(psi), y += d sin(psi), per step."""
+    steps = np.column_stack([distance_m * np.cos(yaw_rad), distance_m * np.sin(yaw_rad)])
+    return np.vstack([start_xy, start_xy + np.cumsum(steps, axis=0)])
+
+
+def write_tum(path: str | Path, traj: Trajectory) -> None:
+    """TUM file (timestamp x y z qx qy qz qw) that ``evo_ape tum`` reads; written atomically."""
+    with atomic_file(path) as fh:
+        file_interface.write_tum_trajectory_file(fh, to_evo(traj.t_s, traj.xy_n_m, traj.yaw_rad))
