@@ -39,3 +39,30 @@ def sample_copy(tmp_path):
 @pytest.fixture(scope="session")
 def rng():
     return np.random.default_rng(0)
+
+
+@pytest.fixture(scope="session")
+def tiny_data(tmp_path_factory):
+    """Three 30 s training recordings."""
+    from wmigraph.recording_io import write_recording
+    from wmigraph.sim.simulator import simulate_run
+
+    root = tmp_path_factory.mktemp("tiny")
+    cfg = sim_config(count=3, split="train")
+    for spec, ss in cfg.runs():
+        write_recording(simulate_run(cfg, spec, ss).recording, root / spec.name)
+    return root
+
+
+@pytest.fixture(scope="session")
+def tiny_models(tiny_data, tmp_path_factory):
+    """One checkpoint of each model type, trained for one epoch on ``tiny_data``."""
+    from wmigraph.training import TrainConfig, train
+
+    folder = tmp_path_factory.mktemp("models")
+    for model in ("wminet", "wminet_wc", "wminet_hi"):
+        train(TrainConfig(model=model, epochs=1, batch_size=64, val_fraction=0.34), tiny_data, folder / f"{model}.pt",
+              progress=False)
+    train(TrainConfig(model="dnet", imus=["chassis"], window=24, epochs=1, batch_size=256, val_fraction=0.34, loss="l1"),
+          tiny_data, folder / "dnet.pt", progress=False)
+    return folder

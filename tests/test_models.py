@@ -4,23 +4,12 @@ import numpy as np
 import pytest
 import torch
 
-from conftest import SAMPLE, sim_config
+from conftest import SAMPLE
 from wmigraph.errors import WmigraphError
 from wmigraph.models import DNet, WMINet, WMINetConfig, gaussian_nll, wc_loss, wheelbase_residual
-from wmigraph.recording_io import read_recording, write_recording
-from wmigraph.sim.simulator import simulate_run
+from wmigraph.recording_io import read_recording
 from wmigraph.training import TrainConfig, load_model, train
 from wmigraph.windows import make_windows
-
-
-@pytest.fixture(scope="session")
-def tiny_data(tmp_path_factory):
-    """Three 30 s training recordings."""
-    root = tmp_path_factory.mktemp("tiny")
-    cfg = sim_config(count=3, split="train")
-    for spec, ss in cfg.runs():
-        write_recording(simulate_run(cfg, spec, ss).recording, root / spec.name)
-    return root
 
 
 def test_windows_shapes_and_targets():

@@ -83,11 +83,29 @@ def train(
 
 
 @app.command()
+def evaluate(
+    data: str = typer.Option(..., "--data", help="Folder of recordings, or morpinet:PATH; 'test' recordings are evaluated."),
+    out: Path = typer.Option(..., "--out", help="Results folder (written atomically)."),
+    models: Optional[Path] = typer.Option(None, "--models", help="Folder with <model>.pt checkpoints."),
+    methods: Optional[str] = typer.Option(None, "--methods", help="Comma-separated methods (default: all)."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it exists."),
+):
+    """Run every comparison method on the recordings; write metrics, TUM trajectories, report, figures."""
+    from wmigraph.pipeline import METHODS, EvaluationPipeline
+
+    chosen = [m.strip() for m in methods.split(",")] if methods else list(METHODS)
+    table = EvaluationPipeline(data, out, models, chosen, overwrite).run()
+    summary = table.groupby("method", sort=False)[["prmse_m", "tde_pct", "final_err_pct"]].mean()
+    typer.echo(summary.to_string(float_format=lambda v: f"{v:.3f}"))
+    typer.echo(f"report: {out / 'report.md'}")
+
+
+@app.command()
 def demo(
     out: Path = typer.Option(Path("results/demo"), "--out", help="Results folder."),
     overwrite: bool = typer.Option(True, "--overwrite/--no-overwrite", help="Replace OUT if it exists."),
 ):
-    """The main job on the built-in simulator: simulate the paper preset (cached) and report on it."""
+    """The main job on the built-in simulator: simulate the paper preset (cached), evaluate every method."""
     from wmigraph.demo import run_demo
 
     run_demo(out, overwrite=overwrite)

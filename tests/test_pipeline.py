@@ -1,0 +1,102 @@
+"""The evaluation pipeline end to end on the sample recording, and its refusals."""
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from evo.tools import file_interface
+
+from conftest import SAMPLE
+from wmigraph.pipeline import METHODS, METRIC_COLUMNS, EvaluationPipeline
+
+
+@pytest.fixture(scope="module")
+def results(tiny_models, tmp_path_factory):
+    out = tmp_path_factory.mktemp("res") / "results"
+    EvaluationPipeline(str(SAMPLE), out, tiny_models, list(METHODS), progress=False).run()
+    return out
+
+
+def test_results_folder_layout(results):
+    table = pd.read_csv(results / "metrics.csv")
+    assert list(table.columns) == METRIC_COLUMNS
+    assert set(table.method) == set(METHODS) and set(table.recording) == {"sample_test_00"}
+    assert np.isfinite(table.prmse_m).all() and (table.distance_m > 3).all()
+    for name in ("report.md", "config.yaml", "figures/sample_test_00.png", "figures/prmse_by_method.png"):
+        assert (results / name).is_file(), name
+    report = (results / "report.md").read_text()
+    assert "Table 3 layout" in report and "Table 4 layout" in report and "177.49" in report
+
+
+def test_tum_files_read_back_with_evo(results):
+    folder = results / "trajectories" / "sample_test_00"
+    gt = file_interface.read_tum_trajectory_file(folder / "gt.tum")
+    assert gt.num_poses == 151
+    for method in METHODS:
+        traj = file_interface.read_tum_trajectory_file(folder / f"{method}.tum")
+        np.testing.assert_allclose(traj.timestamps, gt.timestamps)
+
+
+def test_evo_ape_cli_reads_them(results):
+    folder = results / "trajectories" / "sample_test_00"
+    beside = Path(sys.executable).with_name("evo_ape")  # the venv's console script, even off PATH
+    evo_ape = str(beside) if beside.exists() else shutil.which("evo_ape")
+    proc = subprocess.run([evo_ape, "tum", str(folder / "gt.tum"), str(folder / "wminet.tum")], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert "rmse" in proc.stdout
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "wmigraph.cli", *args], capture_output=True, text=True)
+
+
+def _refused(proc, out, needle):
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], proc.stderr
+    assert not out.exists() and not any(p.name.startswith(f".{out.name}") for p in out.parent.iterdir())
+
+
+def test_bad_data_path(tmp_path, tiny_models):
+    out = tmp_path / "r"
+    _refused(_cli("evaluate", "--data", str(tmp_path / "nope"), "--models", str(tiny_models), "--out", str(out)), out,
+             "no such file or folder")
+
+
+def test_empty_folder(tmp_path, tiny_models):
+    (tmp_path / "empty").mkdir()
+    out = tmp_path / "r"
+    _refused(_cli("evaluate", "--data", str(tmp_path / "empty"), "--models", str(tiny_models), "--out", str(out)), out,
+             "no recordings found")
+
+
+def test_recording_without_ground_truth(sample_copy, tmp_path, tiny_models):
+    (sample_copy / "gt.csv").unlink()
+    out = tmp_path / "r"
+    _refused(_cli("evaluate", "--data", str(sample_copy), "--models", str(tiny_models), "--out", str(out)), out,
+             "evaluation needs ground truth")
+
+
+def test_checkpoint_of_the_wrong_model_type(tmp_path, tiny_models):
+    models = tmp_path / "models"
+    shutil.copytree(tiny_models, models)
+    shutil.copy(models / "dnet.pt", models / "wminet.pt")
+    out = tmp_path / "r"
+    _refused(_cli("evaluate", "--data", str(SAMPLE), "--models", str(models), "--out", str(out)), out,
+             "model_type is 'dnet', expected 'wminet'")
+
+
+def test_unknown_method(tmp_path):
+    out = tmp_path / "r"
+    _refused(_cli("evaluate", "--data", str(SAMPLE), "--out", str(out), "--methods", "wmin_2d,bogus"), out, "unknown method")
+
+
+def test_model_free_methods_need_no_models(tmp_path):
+    out = tmp_path / "r"
+    proc = _cli("evaluate", "--data", str(SAMPLE), "--out", str(out), "--methods", "wmin_2d,wheel_odometry")
+    assert proc.returncode == 0, proc.stderr
+    assert set(pd.read_csv(out / "metrics.csv").method) == {"wmin_2d", "wheel_odometry"}

@@ -1,0 +1,124 @@
+"""The evaluation pipeline: recordings -> every method -> metrics -> results folder.
+
+``EvaluationPipeline(...).run()`` writes, atomically (temporary folder renamed when complete)::
+
+    RESULTS/metrics.csv                          one row per recording and method
+    RESULTS/trajectories/<recording>/<method>.tum, gt.tum     (TUM; evo_ape tum reads them)
+    RESULTS/report.md                            paper-style tables, ours beside the paper's
+    RESULTS/figures/                             trajectories, error over time, PRMSE bars
+    RESULTS/config.yaml                          everything needed to rerun
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pandas as pd
+import yaml
+from tqdm import tqdm
+
+import wmigraph
+from wmigraph.atomic import atomic_dir
+from wmigraph.baselines import Protocol
+from wmigraph.baselines.morpinet import morpinet
+from wmigraph.baselines.networks import wminet, wminet_hi, wminet_wc
+from wmigraph.baselines.odometry import wheel_odometry, wheel_odometry_diff
+from wmigraph.baselines.wmin import wmin_2d, wmin_3d
+from wmigraph.datasets import load_recordings
+from wmigraph.errors import WmigraphError
+from wmigraph.metrics import trajectory_metrics
+from wmigraph.report import write_figures, write_report
+from wmigraph.trajectory import Trajectory, write_tum
+
+#: method name -> (function, checkpoint types it needs)
+METHODS = {
+    "wmin_2d": (wmin_2d, ()),
+    "wmin_3d": (wmin_3d, ()),
+    "wheel_odometry": (wheel_odometry, ()),
+    "wheel_odometry_diff": (wheel_odometry_diff, ()),
+    "morpinet": (morpinet, ("dnet",)),
+    "wminet": (wminet, ("wminet",)),
+    "wminet_wc": (wminet_wc, ("wminet_wc",)),
+    "wminet_hi": (wminet_hi, ("wminet_hi",)),
+}
+METRIC_COLUMNS = ["recording", "method", "distance_m", "prmse_m", "tde_pct", "ate_m", "ate_aligned_m", "rpe_1m_m",
+                  "rpe_10m_m", "final_err_m", "final_err_pct", "runtime_s"]
+
+
+def load_models(models_dir: str | Path | None, kinds: set[str]) -> dict:
+    """Checkpoints ``<kind>.pt`` from ``models_dir``, each checked to be of its model type."""
+    from wmigraph.training import load_model
+
+    if not kinds:
+        return {}
+    if models_dir is None:
+        raise WmigraphError(f"the chosen methods need checkpoints ({', '.join(sorted(kinds))}): pass --models")
+    folder = Path(models_dir)
+    if not folder.is_dir():
+        raise WmigraphError(f"{folder}: no such models folder")
+    return {kind: load_model(folder / f"{kind}.pt", expected_type=kind) for kind in sorted(kinds)}
+
+
+@dataclass
+class EvaluationPipeline:
+    data: str
+    out: Path
+    models_dir: Path | None = None
+    methods: list[str] = field(default_factory=lambda: list(METHODS))
+    overwrite: bool = False
+    progress: bool = True
+
+    def __post_init__(self):
+        unknown = [m for m in self.methods if m not in METHODS]
+        if unknown:
+            raise WmigraphError(f"unknown method(s) {unknown}; known: {', '.join(METHODS)}")
+
+    def _recordings(self):
+        recs = load_recordings(self.data)
+        tests = [r for r in recs if r.split == "test"]
+        chosen = tests if tests else recs  # unlabelled data: evaluate everything
+        for r in chosen:
+            Protocol.from_recording(r)  # refuse a recording without ground truth before any work
+        return chosen
+
+    def run(self) -> pd.DataFrame:
+        recs = self._recordings()
+        models = load_models(self.models_dir, {k for m in self.methods for k in METHODS[m][1]})
+        rows, trajectories = [], {}
+        jobs = [(r, m) for r in recs for m in self.methods]
+        for rec, method in tqdm(jobs, desc="evaluate", unit="run", disable=not self.progress):
+            proto = Protocol.from_recording(rec)
+            t0 = time.perf_counter()
+            traj = METHODS[method][0](rec, proto, models)
+            runtime = time.perf_counter() - t0
+            gt_xy = rec.ground_truth.pos_n_m[:, :2]
+            rows.append({"recording": rec.name, "method": method, **trajectory_metrics(proto.t_s, gt_xy, traj.xy_n_m),
+                         "runtime_s": runtime})
+            trajectories[(rec.name, method)] = traj
+        table = pd.DataFrame(rows, columns=METRIC_COLUMNS)
+        with atomic_dir(self.out, overwrite=self.overwrite) as tmp:
+            table.to_csv(tmp / "metrics.csv", index=False, float_format="%.6g")
+            for rec in recs:
+                folder = tmp / "trajectories" / rec.name
+                folder.mkdir(parents=True)
+                gt = rec.ground_truth
+                write_tum(folder / "gt.tum", Trajectory(gt.t_s, gt.pos_n_m[:, :2], gt.yaw_rad))
+                for method in self.methods:
+                    write_tum(folder / f"{method}.tum", trajectories[(rec.name, method)])
+            write_report(tmp / "report.md", table, self.methods)
+            write_figures(tmp / "figures", recs, trajectories, table, self.methods)
+            (tmp / "config.yaml").write_text(yaml.safe_dump({
+                "wmigraph_version": wmigraph.__version__,
+                "command": f"wmigraph evaluate --data {self.data} --models {self.models_dir} --out {self.out} "
+                           f"--methods {','.join(self.methods)}",
+                "data": str(self.data),
+                "models": None if self.models_dir is None else str(self.models_dir),
+                "checkpoints": {k: {"data_fingerprint": c["data_fingerprint"], "train_config": c["train_config"]}
+                                for k, (_, c) in models.items()},
+                "methods": self.methods,
+                "recordings": [r.name for r in recs],
+                "protocol": "initial position and yaw from the ground truth's first epoch; metrics on the reference point",
+            }, sort_keys=False))
+        return table
