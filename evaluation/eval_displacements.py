@@ -1,10 +1,11 @@
 """Per-0.2 s displacement RMSE of the trained networks on held-out and unseen-heading recordings.
 
-    python evaluation/eval_displacements.py [--models data/checkpoints/paper] [--presets paper,headings]
+    python evaluation/eval_displacements.py [--models data/checkpoints/paper] [--data paper,headings]
+    python evaluation/eval_displacements.py --models data/checkpoints/morpinet --data morpinet:../shared/data/morpinet --per-recording
 
-For every simulator preset given (simulated into the user cache on first use), takes its ``test``
-recordings and prints, per model: the RMSE of each 0.2 s horizontal displacement [m] (the norm of
-the 2D error), in the navigation frame. The heading-invariant net predicts wheel-frame
+``--data``: simulator preset names (simulated into the user cache on first use) or data specs
+(a folder, ``morpinet:PATH``). Takes their ``test`` recordings and prints, per model: the RMSE of
+each 0.2 s horizontal displacement [m] (the norm of the 2D error), in the navigation frame. The heading-invariant net predicts wheel-frame
 displacements; they are rotated here with the ground-truth yaw at the start of each step (the
 smoother rotates them with its own estimate). D-Net's row is the RMSE of the predicted distance.
 """
@@ -18,7 +19,7 @@ import numpy as np
 import torch
 
 from wmigraph.cache import cached_simulation
-from wmigraph.recording_io import list_recordings, read_recording
+from wmigraph.datasets import load_recordings
 from wmigraph.training import load_model
 from wmigraph.windows import make_windows
 
@@ -42,35 +43,51 @@ def _predict(model, ckpt, rec, imu):
     return pred, ws.disp_n_m
 
 
-def evaluate(models_dir: Path, presets: list[str]) -> list[dict]:
+def _recordings(spec: str):
+    if ":" in spec or Path(spec).exists():
+        return load_recordings(spec)
+    return load_recordings(cached_simulation(spec))
+
+
+def _row(model_type, name, errs, steps):
+    err, step = np.concatenate(errs), np.concatenate(steps)
+    return {"model": model_type, "data": name, "windows": err.size, "rmse_m": float(np.sqrt(np.mean(err**2))),
+            "mean_step_m": float(step.mean())}
+
+
+def evaluate(models_dir: Path, specs: list[str], per_recording: bool = False) -> list[dict]:
     rows = []
+    data = {spec: [r for r in _recordings(spec) if r.split == "test"] for spec in specs}
     for path in sorted(models_dir.glob("*.pt")):
         model, ckpt = load_model(path)
         imus = ckpt["train_config"]["imus"]
-        for preset in presets:
-            recs = [read_recording(p) for p in list_recordings(cached_simulation(preset))]
+        for spec, recs in data.items():
             errs, steps = [], []
-            for rec in (r for r in recs if r.split == "test"):
-                for imu in imus:
+            for rec in recs:
+                rec_errs, rec_steps = [], []
+                for imu in (n for n in imus if n in rec.imus):
                     pred, truth = _predict(model, ckpt, rec, imu)
                     e = pred - truth
-                    errs.append(np.abs(e).reshape(-1) if e.ndim == 1 else np.linalg.norm(e, axis=-1).reshape(-1))
-                    steps.append(np.abs(truth).reshape(-1) if truth.ndim == 1 else np.linalg.norm(truth, axis=-1).reshape(-1))
-            err, step = np.concatenate(errs), np.concatenate(steps)
-            rows.append({"model": ckpt["model_type"], "preset": preset, "windows": err.size,
-                         "rmse_m": float(np.sqrt(np.mean(err**2))), "mean_step_m": float(step.mean())})
+                    rec_errs.append(np.abs(e).reshape(-1) if e.ndim == 1 else np.linalg.norm(e, axis=-1).reshape(-1))
+                    rec_steps.append(np.abs(truth).reshape(-1) if truth.ndim == 1 else np.linalg.norm(truth, axis=-1).reshape(-1))
+                if per_recording and rec_errs:
+                    rows.append(_row(ckpt["model_type"], rec.name, rec_errs, rec_steps))
+                errs += rec_errs
+                steps += rec_steps
+            rows.append(_row(ckpt["model_type"], Path(spec).name if ":" not in spec else spec.split(":")[0], errs, steps))
     return rows
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--models", type=Path, default=REPO / "data" / "checkpoints" / "paper")
-    ap.add_argument("--presets", default="paper,headings")
+    ap.add_argument("--data", default="paper,headings")
+    ap.add_argument("--per-recording", action="store_true")
     args = ap.parse_args()
-    rows = evaluate(args.models, args.presets.split(","))
-    print(f"{'model':<10} {'test set':<10} {'steps':>7} {'RMSE per step [m]':>18} {'mean step [m]':>14} {'RMSE/step':>10}")
+    rows = evaluate(args.models, args.data.split(","), args.per_recording)
+    print(f"{'model':<10} {'test set':<16} {'steps':>7} {'RMSE per step [m]':>18} {'mean step [m]':>14} {'RMSE/step':>10}")
     for r in rows:
-        print(f"{r['model']:<10} {r['preset']:<10} {r['windows']:>7d} {r['rmse_m']:>18.4f} {r['mean_step_m']:>14.4f} "
+        print(f"{r['model']:<10} {r['data']:<16} {r['windows']:>7d} {r['rmse_m']:>18.4f} {r['mean_step_m']:>14.4f} "
               f"{r['rmse_m'] / r['mean_step_m']:>9.0%}")
 
 

@@ -18,7 +18,7 @@ mounting:
   wheel_imu_radial_offset_m: 0.01     # hub DOTs: 0.6-1.25 cm; radial DOTs: 14.2-16.5 cm
   wheel_imu_spin_axis_sensor: [0.0, 0.0, 1.0]
   chassis_imu_lever_arm_m: [0.0, 0.0, 0.0]   # not given in the dataset
-  chassis_imu_rpy_deg: [0.0, 0.0, 90.0]      # CAR DOT: x right, y forward, z up
+  chassis_imu_rpy_deg: [0.0, 0.0, -90.0]     # CAR DOT: x right, y forward, z up
   rtk_lever_arm_m: [0.0, 0.0, 0.0]           # unknown in the dataset
 simulation:
   effective_radius_run_spread: 0.01

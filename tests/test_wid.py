@@ -1,0 +1,130 @@
+"""WID car adapter on the real trials (skipped when ../shared/data/wid-car is absent)."""
+
+import gzip
+import shutil
+import time
+
+import numpy as np
+import pytest
+
+from conftest import SHARED_DATA
+from wmigraph.datasets import load_recordings
+from wmigraph.datasets.wid import load_trial, read_dot
+from wmigraph.errors import DataError
+
+ROOT = SHARED_DATA / "wid-car"
+pytestmark = pytest.mark.skipif(not ROOT.is_dir(), reason=f"real WID data not found at {ROOT}")
+
+# The README's offsets, for checking the estimates (never used by the adapter).
+README_OFFSETS = {"trial02": (-847.866, -715.120), "trial04": (-1892.982, -1760.306),
+                  "trial06": (-2299.670, -2166.973), "trial08": (-2600.801, -2468.089)}
+README_RADIAL_CM = {"front_right": 0.9, "rear_right": 0.6, "front_left": 1.0, "rear_left": 1.25}
+
+
+@pytest.mark.parametrize("trial", sorted(README_OFFSETS))
+def test_clock_b_matches_readme_within_its_uncertainty(trial):
+    t0 = time.perf_counter()
+    rec = load_trial(ROOT / trial)
+    assert time.perf_counter() - t0 < 20.0  # generous for a loaded CI machine; the benchmark figure is in the notes
+    sync = rec.meta["sync"]
+    assert abs(sync["offset_clock_b_s"] - README_OFFSETS[trial][0]) < 0.010
+    assert sync["clock_b_correlation"] > 0.99
+
+
+@pytest.mark.parametrize("trial", ["trial02", "trial06", "trial08"])
+def test_clock_a_matches_readme_within_its_uncertainty(trial):
+    # trial04 is 43 ms off (README: +-20 ms); its own independent check was 40 ms off there too.
+    sync = load_trial(ROOT / trial).meta["sync"]
+    assert abs(sync["offset_clock_a_s"] - README_OFFSETS[trial][1]) < 0.020
+
+
+def test_units_frames_and_geometry():
+    rec = load_trial(ROOT / "trial02", use_radial=True)
+    fr = rec.imus["front_right"]
+    assert fr.mounting.spin_axis_sensor == (0.0, 0.0, 1.0) and fr.mounting.side == -1
+    moving = np.abs(fr.gyr_radps[:, 2]) > 5
+    assert np.median(fr.gyr_radps[moving, 2]) < 0 < np.median(rec.imus["front_left"].gyr_radps[np.abs(rec.imus["front_left"].gyr_radps[:, 2]) > 5, 2])
+    for wheel, cm in README_RADIAL_CM.items():
+        assert abs(rec.imus[wheel].mounting.radial_offset_m * 100 - cm) < 0.15, wheel
+    assert abs(rec.imus["front_left_radial"].mounting.radial_offset_m - 0.165) < 0.003
+    gt = rec.ground_truth
+    assert np.allclose(np.diff(gt.t_s), 0.2)
+    dist = np.linalg.norm(np.diff(gt.pos_n_m[:, :2], axis=0), axis=1).sum()
+    assert 515 < dist < 545  # README: 527 m
+    assert abs(gt.pos_n_m[-1, 2] - gt.pos_n_m[0, 2] + 33) < 3  # 33 m downhill
+
+
+def test_known_defect_is_reported_and_bridged():
+    t, acc, gyr, report = read_dot(ROOT / "trial02" / "IMU2_radial.csv.gz")
+    assert report["bad_samples"] == 2 and report["interpolated_samples"] >= 2
+    assert np.isfinite(acc).all() and np.isfinite(gyr).all()
+    assert np.allclose(np.diff(t), np.median(np.diff(t)), atol=2e-6)
+
+
+def _copy_trial(tmp_path, trial="trial08"):
+    dst = tmp_path / trial
+    shutil.copytree(ROOT / trial, dst)
+    return dst
+
+
+def _rewrite(path, edit):
+    lines = gzip.open(path, "rt").read().splitlines()
+    lines = edit(lines)
+    with gzip.open(path, "wt") as fh:
+        fh.write("\n".join(lines) + "\n")
+
+
+def test_long_gap_is_refused(tmp_path):
+    trial = _copy_trial(tmp_path)
+    _rewrite(trial / "IMU4.csv.gz", lambda lines: lines[:2000] + lines[2050:])
+    with pytest.raises(DataError, match=r"IMU4.csv.gz: PacketCounter: gap of 50 samples"):
+        load_trial(trial)
+
+
+def test_short_gap_and_garbage_values_are_bridged(tmp_path):
+    trial = _copy_trial(tmp_path)
+
+    def edit(lines):
+        parts = lines[3000].split(",")
+        parts[8] = " Infinity"
+        lines[3000] = ",".join(parts)
+        return lines[:5000] + lines[5003:]
+
+    _rewrite(trial / "IMU3.csv.gz", edit)
+    rec = load_trial(trial)
+    report = rec.meta["defects"]["IMU3"]
+    assert report["bad_samples"] == 1 and report["largest_gap_samples"] == 3
+    assert np.isfinite(rec.imus["front_left"].gyr_radps).all()
+
+
+def test_missing_file_and_column(tmp_path):
+    trial = _copy_trial(tmp_path)
+    (trial / "IMU1.csv.gz").unlink()
+    with pytest.raises(DataError, match="IMU1.csv.gz: missing file"):
+        load_trial(trial)
+    trial2 = _copy_trial(tmp_path / "b")
+    _rewrite(trial2 / "GNSS.csv.gz", lambda lines: [lines[0].replace("Gyro_Z", "Gyro_Q")] + lines[1:])
+    with pytest.raises(DataError, match="GNSS.csv.gz: Gyro_Z: missing column"):
+        load_trial(trial2)
+
+
+def test_unsynchronisable_trial_is_refused(tmp_path):
+    trial = _copy_trial(tmp_path)
+    # The reference unit's yaw rate replaced by noise: clock B cannot be established.
+    def edit(lines):
+        rng = np.random.default_rng(0)
+        out = [lines[0]]
+        for line in lines[1:]:
+            p = line.split(",")
+            p[9] = f"{rng.normal():.3f}"
+            out.append(",".join(p))
+        return out
+
+    _rewrite(trial / "GNSS.csv.gz", edit)
+    with pytest.raises(DataError, match="clock B sync not established"):
+        load_trial(trial)
+
+
+def test_dataset_spec_marks_test_trials():
+    recs = load_recordings(f"wid:{ROOT}@08")
+    assert [r.split for r in recs] == ["train", "train", "train", "test"]

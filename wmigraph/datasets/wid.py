@@ -1,0 +1,312 @@
+"""Adapter for the WID car recordings (``../shared/data/wid-car``; see its README).
+
+Per trial folder: Xsens DOT exports ``CAR.csv.gz`` (chassis), ``IMU1..4.csv.gz`` (hub DOTs) and
+``IMU1..4_radial.csv.gz`` (off-centre DOTs), and ``GNSS.csv.gz`` from the reference unit.
+
+Conversions made here and nowhere else: DOT deg/s -> rad/s; GNSS geodetic -> local ENU with
+``pymap3d`` (origin at the first fix); GNSS rows are 100 Hz (time = row / 100), positions update at
+about 5 Hz and are taken at the row where each new value first appears, then interpolated onto a
+regular 5 Hz grid.
+
+Time synchronisation is estimated from each recording's own data (the README's offsets are only
+used by the tests, to check the method):
+
+- clock B (CAR, IMU3*, IMU4*): cross-correlation of the CAR yaw rate (its z axis is up) with the
+  reference unit's ``Gyro_Z``, refined to sub-sample precision; quality = peak correlation and the
+  agreement of the two halves of the trial;
+- clock A (IMU1*, IMU2*): clock B plus the group difference, from cross-correlating wheel rolling
+  rates across the groups (front/front, rear/rear, and the crossed pairs); quality = their spread.
+
+A trial whose sync is not established (correlation or agreement below the thresholds) is refused.
+Dropped or corrupt DOT samples (PacketCounter gaps, repeated timestamps, non-finite values) are
+detected and reported in ``meta["defects"]``; gaps up to ``MAX_GAP_SAMPLES`` are interpolated,
+longer ones refused.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pymap3d
+
+from wmigraph.errors import DataError
+from wmigraph.presets import load_preset
+from wmigraph.recording import GroundTruth, ImuStream, Mounting, Recording, VehicleGeometry
+
+DOT_RATE_HZ = 120.0
+DOT_DT_US = 1e6 / DOT_RATE_HZ
+GNSS_ROW_HZ = 100.0
+GT_RATE_HZ = 5.0
+MAX_GAP_SAMPLES = 6  # 50 ms: interpolate; longer: refuse
+MIN_SYNC_CORRELATION = 0.9
+MAX_HALF_DISAGREEMENT_S = 0.03
+MAX_PAIR_SPREAD_S = 0.1
+MIN_PAIR_CORRELATION = 0.8  # of band-passed rolling rates, which correlate less than raw ones
+SEARCH_S = 20.0
+
+#: DOT file -> (IMU name, wheel, clock). Hub DOTs are the wheel IMUs; radial DOTs keep their own names.
+FILES = {
+    "CAR": ("chassis", "chassis", "B"),
+    "IMU1": ("front_right", "front_right", "A"),
+    "IMU2": ("rear_right", "rear_right", "A"),
+    "IMU3": ("front_left", "front_left", "B"),
+    "IMU4": ("rear_left", "rear_left", "B"),
+    "IMU1_radial": ("front_right_radial", "front_right", "A"),
+    "IMU2_radial": ("rear_right_radial", "rear_right", "A"),
+    "IMU3_radial": ("front_left_radial", "front_left", "B"),
+    "IMU4_radial": ("rear_left_radial", "rear_left", "B"),
+}
+DOT_COLUMNS = ["PacketCounter", "SampleTimeFine", "Acc_X", "Acc_Y", "Acc_Z", "Gyr_X", "Gyr_Y", "Gyr_Z"]
+GNSS_COLUMNS = ["Lat_GNSS", "Long_GNSS", "Height_GNSS", "Gyro_Z"]
+
+
+def read_dot(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
+    """One DOT export -> (time [s] on the DOT clock, acc [m/s^2], gyr [rad/s], defects report).
+
+    Handles the ``sep=`` line, trailing commas, extra columns, NaN/Infinity, the zero first row.
+    """
+    if not path.is_file():
+        raise DataError(path, None, "missing file")
+    try:
+        df = pd.read_csv(path, skiprows=1, skipinitialspace=True)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError, EOFError, OSError) as exc:
+        raise DataError(path, None, f"not a readable DOT export ({type(exc).__name__})") from None
+    df = df.loc[:, [c for c in df.columns if not str(c).startswith("Unnamed")]]
+    for col in DOT_COLUMNS:
+        if col not in df.columns:
+            raise DataError(path, col, "missing column")
+        df[col] = pd.to_numeric(df[col], errors="coerce")
+    if len(df) < 10 * DOT_RATE_HZ:
+        raise DataError(path, None, f"only {len(df)} samples")
+    # Row 0 of every DOT export has zero Acc/Gyr (README defect 1).
+    if np.all(df.loc[0, DOT_COLUMNS[2:]].to_numpy(float) == 0.0):
+        df = df.iloc[1:]
+    counter = df["PacketCounter"].to_numpy(float)
+    stf = df["SampleTimeFine"].to_numpy(float)
+    if np.isnan(counter).any() or np.isnan(stf).any():
+        raise DataError(path, "PacketCounter/SampleTimeFine", "non-numeric values")
+    stf = np.unwrap(stf, period=2.0**32)  # the unsigned 32-bit microsecond counter wraps after 71.6 min
+    acc = df[DOT_COLUMNS[2:5]].to_numpy(float)
+    gyr = np.deg2rad(df[DOT_COLUMNS[5:8]].to_numpy(float))
+    # Defects: non-finite values, repeated timestamps (and the sample before a repeat, whose value is
+    # corrupt in the one known case), time gaps.
+    bad = ~(np.isfinite(acc).all(axis=1) & np.isfinite(gyr).all(axis=1))
+    repeat = np.concatenate([[False], np.diff(stf) <= 0])
+    bad |= repeat | np.concatenate([repeat[1:], [False]])
+    # The DOT clock ticks 8333 (sometimes 8334) us per sample: use the file's own step, not 1e6/120.
+    steps = np.diff(stf)
+    dt_us = float(np.median(steps[steps > 0]))
+    if abs(dt_us - DOT_DT_US) > 0.05 * DOT_DT_US:
+        raise DataError(path, "SampleTimeFine", f"sample interval {dt_us:.0f} us, expected about {DOT_DT_US:.0f} us (120 Hz)")
+    slot = np.round((stf - stf[0]) / dt_us).astype(int)
+    keep = ~bad
+    slot_k, acc_k, gyr_k = slot[keep], acc[keep], gyr[keep]
+    if np.any(np.diff(slot_k) <= 0):
+        raise DataError(path, "SampleTimeFine", "timestamps go backwards")
+    gaps = np.diff(slot_k) - 1
+    worst = int(gaps.max()) if gaps.size else 0
+    if worst > MAX_GAP_SAMPLES:
+        at = int(np.argmax(gaps))
+        raise DataError(path, "PacketCounter", f"gap of {worst} samples after packet {int(counter[keep][at])}; refusing to bridge more than {MAX_GAP_SAMPLES}")
+    full = np.arange(slot_k[0], slot_k[-1] + 1)
+    acc_f = np.column_stack([np.interp(full, slot_k, acc_k[:, i]) for i in range(3)])
+    gyr_f = np.column_stack([np.interp(full, slot_k, gyr_k[:, i]) for i in range(3)])
+    t = (stf[0] + full * dt_us) / 1e6
+    counter_jumps = int(np.sum(np.diff(counter) != 1))
+    report = {"bad_samples": int(bad.sum()), "interpolated_samples": int(len(full) - keep.sum()),
+              "largest_gap_samples": worst, "packet_counter_jumps": counter_jumps}
+    return t, acc_f, gyr_f, report
+
+
+def read_gnss(path: Path):
+    """GNSS.csv -> (row times [s], ENU of each new fix [m] with its time, Gyro_Z [rad/s] per row, origin)."""
+    if not path.is_file():
+        raise DataError(path, None, "missing file")
+    df = pd.read_csv(path)
+    for col in GNSS_COLUMNS:
+        if col not in df.columns:
+            raise DataError(path, col, "missing column")
+    lat, lon, h = (df[c].to_numpy(float) for c in GNSS_COLUMNS[:3])
+    if not (np.isfinite(lat).all() and np.isfinite(lon).all() and np.isfinite(h).all()):
+        raise DataError(path, "Lat_GNSS/Long_GNSS/Height_GNSS", "non-finite values")
+    t_rows = np.arange(len(df)) / GNSS_ROW_HZ  # Timestamp / 10 = row / 100; the column has float noise
+    new = np.concatenate([[True], (np.diff(lat) != 0) | (np.diff(lon) != 0) | (np.diff(h) != 0)])
+    e, n, u = pymap3d.geodetic2enu(lat[new], lon[new], h[new], lat[0], lon[0], h[0])
+    gyro_z = np.deg2rad(df["Gyro_Z"].to_numpy(float))
+    return t_rows, t_rows[new], np.column_stack([e, n, u]), gyro_z, (float(lat[0]), float(lon[0]), float(h[0]))
+
+
+def _xcorr_lag(a: np.ndarray, b: np.ndarray, dt: float, max_lag_s: float) -> tuple[float, float]:
+    """Lag L [s] maximising corr(a(t), b(t + L)) for signals on one grid; sub-sample by parabola."""
+    a = (a - a.mean()) / (a.std() + 1e-12)
+    b = (b - b.mean()) / (b.std() + 1e-12)
+    n = len(a) + len(b)
+    size = 1 << (n - 1).bit_length()
+    c = np.fft.irfft(np.fft.rfft(b, size) * np.conj(np.fft.rfft(a, size)), size)
+    max_lag = int(max_lag_s / dt)
+    lags = np.concatenate([np.arange(0, max_lag + 1), np.arange(-max_lag, 0)])
+    vals = np.concatenate([c[: max_lag + 1], c[-max_lag:]]) / min(len(a), len(b))
+    k = int(np.argmax(vals))
+    lag = float(lags[k])
+    # Parabolic refinement around the peak (vals[-1] is lag -1: the array wraps like the lags).
+    if abs(lags[k]) < max_lag:
+        left, right = vals[k - 1], vals[(k + 1) % len(vals)]
+        denom = left - 2 * vals[k] + right
+        if denom < 0:
+            lag += 0.5 * (left - right) / denom
+    return lag * dt, float(vals[k])
+
+
+def _smooth(x, n):
+    """Centred moving average over ``n`` samples (symmetric: does not shift the signal in time)."""
+    return np.convolve(x, np.ones(n) / n, mode="same")
+
+
+def _overlap_corr(t_a, a, t_b, b) -> float:
+    """Pearson correlation of two signals where both exist, ``a`` resampled at ``b``'s times."""
+    inside = (t_b >= t_a[0]) & (t_b <= t_a[-1])
+    return float(np.corrcoef(np.interp(t_b[inside], t_a, a), b[inside])[0, 1])
+
+
+def _on_grid(t, x, grid):
+    return np.interp(grid, t, x, left=0.0, right=0.0)
+
+
+def estimate_clock_b(t_car, yaw_rate_car, t_gnss, gyro_z):
+    """OFFSET_B [s] with t_gnss = t_dot + OFFSET_B; correlation; disagreement of the two halves."""
+    dt = 1.0 / GNSS_ROW_HZ
+    # Both low-passed to 4 Hz (0.25 s centred average): the yaw-rate content, not the sensor noise.
+    yaw_rate_car = _smooth(yaw_rate_car, int(0.25 * DOT_RATE_HZ))
+    gyro_z = _smooth(gyro_z, int(0.25 * GNSS_ROW_HZ))
+    coarse = t_gnss[0] - t_car[0]  # start both at their first sample, then search +-SEARCH_S
+    grid = t_gnss
+    car = _on_grid(t_car + coarse, yaw_rate_car, grid)
+    lag, _ = _xcorr_lag(car, gyro_z, dt, SEARCH_S)
+    offset = coarse + lag
+    corr = _overlap_corr(t_car + offset, yaw_rate_car, t_gnss, gyro_z)
+    # Fine: re-correlate at the found offset within +-0.2 s on each half and in whole.
+    halves = []
+    mid = len(grid) // 2
+    for sl in (slice(0, mid), slice(mid, None)):
+        seg = _on_grid(t_car + offset, yaw_rate_car, grid[sl])
+        l, _ = _xcorr_lag(seg, gyro_z[sl], dt, 0.2)
+        halves.append(offset + l)
+    return offset, corr, float(abs(halves[0] - halves[1]))
+
+
+def estimate_group_difference(streams_a: dict, streams_b: dict, offset_b: float):
+    """OFFSET_A - OFFSET_B [s] from cross-correlating rolling rates across the clock groups."""
+    dt = 1.0 / DOT_RATE_HZ
+    pairs = [("front_right", "front_left"), ("rear_right", "rear_left"), ("front_right", "rear_left"), ("rear_right", "front_left")]
+    estimates = []
+    for a_name, b_name in pairs:
+        if a_name not in streams_a or b_name not in streams_b:
+            continue
+        (ta, ra), (tb, rb) = streams_a[a_name], streams_b[b_name]
+        # Band-passed rolling rate (0.1 s average minus 2 s average): the speed changes, without the
+        # slow speed profile whose broad correlation peak any asymmetry shifts.
+        ra, rb = (_smooth(r, int(0.1 * DOT_RATE_HZ)) - _smooth(r, int(2.0 * DOT_RATE_HZ)) for r in (ra, rb))
+        tb_g = tb + offset_b
+        coarse = tb_g[0] - ta[0]
+        grid = np.arange(tb_g[0], tb_g[-1], dt)
+        sig_a = _on_grid(ta + coarse, ra, grid)
+        sig_b = _on_grid(tb_g, rb, grid)
+        lag, _ = _xcorr_lag(sig_a, sig_b, dt, SEARCH_S)
+        estimates.append((coarse + lag, _overlap_corr(ta + coarse + lag, ra, tb_g, rb)))
+    if not estimates:
+        raise DataError("wid", "imus", "no wheel pair across the two clocks to synchronise clock A")
+    offsets = np.array([e[0] for e in estimates])
+    return float(np.median(offsets)), float(np.ptp(offsets)), float(min(e[1] for e in estimates)), offsets.tolist()
+
+
+def _yaw_from_track(t_s, xy, min_speed_mps=0.5, span=5):
+    n = len(t_s)
+    i0, i1 = np.clip(np.arange(n) - span, 0, n - 1), np.clip(np.arange(n) + span, 0, n - 1)
+    d = xy[i1] - xy[i0]
+    speed = np.linalg.norm(d, axis=1) / np.maximum(t_s[i1] - t_s[i0], 1e-9)
+    good = speed > min_speed_mps
+    yaw = np.arctan2(d[:, 1], d[:, 0])
+    if not good.any():
+        return np.zeros(n)
+    idx = np.where(good, np.arange(n), 0)
+    np.maximum.accumulate(idx, out=idx)
+    idx[: np.argmax(good)] = np.argmax(good)
+    return np.unwrap(yaw[idx])
+
+
+def load_trial(folder: str | Path, use_radial: bool = False, test: bool = False) -> Recording:
+    """One WID trial folder -> a synchronised :class:`Recording` in the ENU frame (GNSS time)."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise DataError(folder, None, "no such trial folder")
+    vehicle = load_preset("vehicles", "skoda_roomster")
+    g = vehicle["geometry"]
+    geometry = VehicleGeometry(float(g["wheel_radius_m"]), float(g["wheelbase_m"]), float(g["track_m"]))
+    t_rows, t_fix, enu, gyro_z, origin = read_gnss(folder / "GNSS.csv.gz")
+    raw, defects = {}, {}
+    for stem, (name, wheel, clock) in FILES.items():
+        if stem.endswith("_radial") and not use_radial:
+            continue
+        t, acc, gyr, report = read_dot(folder / f"{stem}.csv.gz")
+        raw[stem] = (name, wheel, clock, t, acc, gyr)
+        if report["bad_samples"] or report["interpolated_samples"] or report["packet_counter_jumps"]:
+            defects[stem] = report
+    car = raw["CAR"]
+    offset_b, corr_b, halves_b = estimate_clock_b(car[3], car[5][:, 2], t_rows, gyro_z)
+    if corr_b < MIN_SYNC_CORRELATION or halves_b > MAX_HALF_DISAGREEMENT_S:
+        raise DataError(folder / "CAR.csv.gz", "Gyr_Z", f"clock B sync not established (correlation {corr_b:.3f}, halves disagree by {halves_b * 1e3:.0f} ms)")
+    roll = {c: {} for c in "AB"}
+    for stem in ("IMU1", "IMU2", "IMU3", "IMU4"):
+        name, wheel, clock, t, acc, gyr = raw[stem]
+        roll[clock][wheel] = (t, np.abs(gyr[:, 2]))  # z is the spin axis; magnitude: sides differ in sign
+    offset_a, spread_a, corr_a, pair_offsets = estimate_group_difference(roll["A"], roll["B"], offset_b)
+    if spread_a > MAX_PAIR_SPREAD_S or corr_a < MIN_PAIR_CORRELATION:
+        raise DataError(folder, "IMU1/IMU2", f"clock A sync not established (pair estimates spread {spread_a * 1e3:.0f} ms, correlation {corr_a:.3f})")
+    offsets = {"A": offset_a, "B": offset_b}
+    imus = {}
+    for stem, (name, wheel, clock, t, acc, gyr) in raw.items():
+        if wheel == "chassis":
+            mount = Mounting("chassis", (0.0, 0.0, 0.0), None, 0.0, tuple(np.deg2rad(vehicle["mounting"]["chassis_imu_rpy_deg"])))
+        else:
+            lever = tuple(geometry.hub_lever_arm_m(wheel))
+            mount = Mounting(wheel, lever, (0.0, 0.0, 1.0), _radial_offset_m(acc, gyr), (0.0, 0.0, 0.0))
+        imus[name] = ImuStream(name, t + offsets[clock], acc, gyr, mount, DOT_RATE_HZ)
+    # Regular 5 Hz ground truth from the fixes (each at the row where it first appeared).
+    t_gt = np.arange(np.ceil(t_fix[0] * GT_RATE_HZ), np.floor(t_fix[-1] * GT_RATE_HZ) + 1) / GT_RATE_HZ
+    pos = np.column_stack([np.interp(t_gt, t_fix, enu[:, i]) for i in range(3)])
+    gt = GroundTruth(t_gt, pos, _yaw_from_track(t_gt, pos[:, :2]))
+    return Recording(
+        name=f"wid_{folder.name}", imus=imus, geometry=geometry, ground_truth=gt, split="test" if test else "train",
+        meta={"source": "WID (ansfl/WID Datasets)", "trial": folder.name, "geodetic_origin": origin,
+              "sync": {"offset_clock_b_s": offset_b, "offset_clock_a_s": offset_a, "clock_b_correlation": corr_b,
+                       "clock_b_halves_disagreement_s": halves_b, "clock_a_pair_offsets_s": pair_offsets,
+                       "clock_a_pair_spread_s": spread_a, "clock_a_min_correlation": corr_a},
+              "defects": defects, "gnss_fixes": int(len(t_fix))},
+    )
+
+
+def _radial_offset_m(acc, gyr):
+    """Distance of a wheel DOT from the spin axis (z): the in-plane specific force is gravity (which
+    averages out over turns) plus the constant centripetal -w^2 r u; least squares for the vector r u."""
+    w2 = gyr[:, 2] ** 2
+    fast = w2 > 25.0  # above 5 rad/s, where the centripetal term dominates
+    if fast.sum() < 100:
+        return 0.0
+    ru = -(acc[fast, :2] * w2[fast, None]).sum(axis=0) / np.sum(w2[fast] ** 2)
+    return float(np.linalg.norm(ru))
+
+
+def list_trials(root: str | Path) -> list[Path]:
+    root = Path(root)
+    if (root / "GNSS.csv.gz").is_file():
+        return [root]
+    trials = sorted(p for p in root.iterdir() if p.is_dir() and (p / "GNSS.csv.gz").is_file()) if root.is_dir() else []
+    if not trials:
+        raise DataError(root, None, "no WID trial folders (with GNSS.csv.gz) found")
+    return trials
+
+
+def load_trials(root: str | Path, test_trials=()) -> list[Recording]:
+    return [load_trial(p, test=p.name in test_trials or p.name.replace("trial", "") in test_trials) for p in list_trials(root)]
