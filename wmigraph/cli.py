@@ -38,7 +38,7 @@ def simulate(
 
 @app.command()
 def check(
-    data: Path = typer.Argument(..., help="A recording folder, or a folder of recording folders."),
+    data: str = typer.Argument(..., help="A recording folder, a folder of them, or morpinet:PATH / wid:PATH."),
 ):
     """Read and validate recordings; print one summary line per recording."""
     from wmigraph.summary import summarize_recordings

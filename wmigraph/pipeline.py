@@ -43,8 +43,9 @@ METHODS = {
     "wminet_wc": (wminet_wc, ("wminet_wc",)),
     "wminet_hi": (wminet_hi, ("wminet_hi",)),
 }
-METRIC_COLUMNS = ["recording", "method", "distance_m", "prmse_m", "tde_pct", "ate_m", "ate_aligned_m", "rpe_1m_m",
-                  "rpe_10m_m", "final_err_m", "final_err_pct", "runtime_s"]
+#: The issue's columns in its order, then the RPE columns.
+METRIC_COLUMNS = ["recording", "method", "distance_m", "prmse_m", "tde_pct", "ate_m", "ate_aligned_m", "final_err_m",
+                  "final_err_pct", "runtime_s", "rpe_1m_m", "rpe_10m_m"]
 
 
 def load_models(models_dir: str | Path | None, kinds: set[str]) -> dict:

@@ -8,7 +8,6 @@ import numpy as np
 import pandas as pd
 
 from wmigraph.recording import Recording
-from wmigraph.recording_io import list_recordings, read_recording
 
 
 def summarize(rec: Recording) -> dict:
@@ -27,5 +26,7 @@ def summarize(rec: Recording) -> dict:
 
 
 def summarize_recordings(data: str | Path) -> pd.DataFrame:
-    """Read (and so validate) every recording under ``data`` and tabulate them."""
-    return pd.DataFrame([summarize(read_recording(p)) for p in list_recordings(data)])
+    """Read (and so validate) every recording named by ``data`` (a folder or ``<dataset>:PATH``)."""
+    from wmigraph.datasets import load_recordings
+
+    return pd.DataFrame([summarize(r) for r in load_recordings(data)])
