@@ -125,3 +125,14 @@ def test_wrong_model_type_is_refused(tiny_data, tmp_path):
           tmp_path / "d.pt", progress=False)
     with pytest.raises(WmigraphError, match="model_type is 'dnet', expected 'wminet'"):
         load_model(tmp_path / "d.pt", expected_type="wminet")
+
+
+@pytest.mark.parametrize("model", ["wminet", "wminet_wc", "wminet_hi", "dnet"])
+def test_shipped_checkpoints_match_their_configs(model):
+    """The demo's checkpoints were trained with the committed configs (training/README.md)."""
+    from conftest import REPO
+
+    net, ckpt = load_model(REPO / "data" / "checkpoints" / "paper" / f"{model}.pt", expected_type=model)
+    assert ckpt["train_config"] == TrainConfig.from_yaml(REPO / "training" / f"{model}.yaml").to_dict()
+    assert ckpt["epoch"] == ckpt["train_config"]["epochs"]
+    assert all(name.startswith("paper_train_") for name in ckpt["recordings"]["train"] + ckpt["recordings"]["validation"])

@@ -11,6 +11,12 @@ from pathlib import Path
 from wmigraph.errors import WmigraphError
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 @contextlib.contextmanager
 def atomic_dir(target: str | Path, overwrite: bool = False):
     """Yield a temporary folder beside ``target``; on success it replaces ``target``.
@@ -25,6 +31,7 @@ def atomic_dir(target: str | Path, overwrite: bool = False):
         raise WmigraphError(f"{target}: folder exists and is not empty (pass --overwrite to replace it)")
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
+    os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes it private; results are ordinary folders
     try:
         yield tmp
     except BaseException:
@@ -48,6 +55,7 @@ def atomic_file(target: str | Path, mode: str = "w"):
     try:
         with os.fdopen(fd, mode) as fh:
             yield fh
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes it private; outputs are ordinary files
         os.replace(tmp, target)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):

@@ -92,14 +92,15 @@ def write_figures(folder: Path, recs, trajectories: dict, table: pd.DataFrame, m
         fig, (ax, ax_err) = plt.subplots(1, 2, figsize=(13, 5))
         ax.plot(gt.pos_n_m[:, 0], gt.pos_n_m[:, 1], "k-", lw=2, label="ground truth")
         left_off = []
-        for m in methods:
+        colors = plt.get_cmap("tab10")
+        for i, m in enumerate(methods):
             xy = trajectories[(rec.name, m)].xy_n_m
             err = np.linalg.norm(xy - gt.pos_n_m[:, :2], axis=1)
-            ax_err.semilogy(gt.t_s, np.maximum(err, 1e-4), lw=1, label=m)
+            ax_err.semilogy(gt.t_s, np.maximum(err, 1e-4), lw=1, label=m, color=colors(i % 10))
             if np.abs(xy - centre).max() > OVERLAY_LIMIT_FACTOR * span:
                 left_off.append(m)
                 continue
-            ax.plot(xy[:, 0], xy[:, 1], lw=1, label=m)
+            ax.plot(xy[:, 0], xy[:, 1], lw=1, label=m, color=colors(i % 10))
         title = f"{rec.name}: trajectories"
         if left_off:
             title += f"\n(off the chart: {', '.join(left_off)})"
