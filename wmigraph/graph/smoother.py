@@ -59,6 +59,7 @@ class GraphConfig:
     wheelbase_sigma_m: float = 0.005
     rolling_sigma_rel: float = 0.05
     rolling_sigma_mps: float = 0.01
+    turn_slip_sigma: float = 0.7  # skid-steer: |effective track factor - 1| the rolling model may be off by
     lateral_sigma_mps: float = 0.03
     vertical_sigma_mps: float = 0.02
     bias_rw_acc: float = 2e-3
@@ -252,7 +253,10 @@ class BatchSmoother:
                     c, s = np.cos(yaw[k]), np.sin(yaw[k])
                     axes = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]]).T  # columns: fwd, left, up
                     speed = abs(ch.spin_at_epoch[k]) * r
-                    sig = np.array([cfg.rolling_sigma_mps + cfg.rolling_sigma_rel * speed, cfg.lateral_sigma_mps, cfg.vertical_sigma_mps])
+                    # In turns a skid-steer wheel's spin says little about its hub's speed: widen.
+                    turn = cfg.turn_slip_sigma * abs(self.yaw_rate[k]) * abs(m.lever_arm_m[1])
+                    sig = np.array([cfg.rolling_sigma_mps + cfg.rolling_sigma_rel * speed + turn, cfg.lateral_sigma_mps,
+                                    cfg.vertical_sigma_mps])
                     # The lever-arm term uses the estimated attitude: add its uncertainty isotropically.
                     cov = axes @ np.diag(sig**2) @ axes.T + np.eye(3) * 1e-6
                     g.add(gtsam.PriorFactorVector(kv(k), v, gtsam.noiseModel.Gaussian.Covariance(cov)))
