@@ -52,6 +52,8 @@ class GraphConfig:
     nn: bool = True
     wc: bool = True
     physics: bool = True
+    heading: bool = True  # chassis-gyro heading prior on each wheel pose (yaw only)
+    heading_sigma_rad: float = 0.01
     nn_model: str = "wminet_hi"
     wheels: tuple[str, str] = ("front_left", "rear_left")
     huber_k: float = 1.345
@@ -101,6 +103,10 @@ class BatchSmoother:
         self.K = len(self.t)
         self.chains = [self._chain(role, name, models) for role, name in zip(("front", "rear"), self.cfg.wheels)]
         self.yaw_rate = self._yaw_rate()
+        try:
+            self.chassis_yaw = chassis_yaw_at(self.rec, self.t, proto.yaw0_rad)
+        except Exception:  # no chassis IMU
+            self.chassis_yaw = None
 
     # ------------------------------------------------------------ inputs
 
@@ -246,6 +252,17 @@ class BatchSmoother:
                     noise = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(cfg.huber_k),
                                                            gtsam.noiseModel.Gaussian.Covariance(cov))
                     g.add(gtsam.BetweenFactorPoint3(kp(k), kp(k + 1), np.array([mean[0], mean[1], 0.0]), noise))
+            if cfg.heading and self.chassis_yaw is not None:
+                for k in range(self.K):
+                    # Rotate the estimate about nav z onto the chassis-gyro heading; constrain only
+                    # that axis (expressed in the pose's local tangent space).
+                    target = rot_z(self.chassis_yaw[k] - yaw[k]) @ R[k]
+                    rot_cov = R[k].T @ np.diag([1.0, 1.0, cfg.heading_sigma_rad**2]) @ R[k]
+                    cov = np.zeros((6, 6))
+                    cov[:3, :3] = rot_cov
+                    cov[3:, 3:] = np.eye(3) * 1e4
+                    pose = gtsam.Pose3(gtsam.Rot3(target), est.atPose3(kx(k)).translation())
+                    g.add(gtsam.PriorFactorPose3(kx(k), pose, gtsam.noiseModel.Gaussian.Covariance(cov)))
             if cfg.physics:
                 r = self.rec.geometry.wheel_radius_m
                 for k in range(self.K):
