@@ -38,6 +38,23 @@ def heading_of_travel(xy_n_m: np.ndarray, yaw0_rad: float, min_step_m: float = 0
     return np.unwrap(yaw)
 
 
+def heading_from_track(t_s: np.ndarray, xy_n_m: np.ndarray, min_speed_mps: float, span: int = 5):
+    """Heading of a ground-truth track [rad]: direction of the centred chord over +-``span`` epochs,
+    held through stops (and back-filled before the first motion). Returns (yaw, moving mask)."""
+    n = len(t_s)
+    i0, i1 = np.clip(np.arange(n) - span, 0, n - 1), np.clip(np.arange(n) + span, 0, n - 1)
+    d = xy_n_m[i1] - xy_n_m[i0]
+    speed = np.linalg.norm(d, axis=1) / np.maximum(t_s[i1] - t_s[i0], 1e-9)
+    moving = speed > min_speed_mps
+    if not moving.any():
+        return np.zeros(n), moving
+    yaw = np.arctan2(d[:, 1], d[:, 0])
+    idx = np.where(moving, np.arange(n), 0)
+    np.maximum.accumulate(idx, out=idx)
+    idx[: np.argmax(moving)] = np.argmax(moving)
+    return np.unwrap(yaw[idx]), moving
+
+
 def dead_reckon(start_xy: np.ndarray, distance_m: np.ndarray, yaw_rad: np.ndarray) -> np.ndarray:
     """MoRPINet's update (paper eq. 9): x += d cos(psi), y += d sin(psi), per step."""
     steps = np.column_stack([distance_m * np.cos(yaw_rad), distance_m * np.sin(yaw_rad)])

@@ -23,6 +23,7 @@ import numpy as np
 from wmigraph.errors import DataError
 from wmigraph.presets import load_preset
 from wmigraph.recording import GroundTruth, ImuStream, Mounting, Recording, VehicleGeometry
+from wmigraph.trajectory import heading_from_track
 
 IMU_RATE_HZ = 120.0
 RTK_RATE_HZ = 10.0
@@ -42,22 +43,6 @@ def _load_npy(path: Path) -> np.ndarray:
     if not np.issubdtype(arr.dtype, np.floating):
         raise DataError(path, None, f"expected float data, got {arr.dtype}")
     return arr.astype(np.float64)
-
-
-def _yaw_from_track(t_s, pos_xy, min_speed_mps=0.1, span=5):
-    """Heading of the RTK track [rad]: direction of the centred chord, held through stops."""
-    n = len(t_s)
-    i0, i1 = np.clip(np.arange(n) - span, 0, n - 1), np.clip(np.arange(n) + span, 0, n - 1)
-    d = pos_xy[i1] - pos_xy[i0]
-    speed = np.linalg.norm(d, axis=1) / np.maximum(t_s[i1] - t_s[i0], 1e-9)
-    yaw = np.arctan2(d[:, 1], d[:, 0])
-    good = speed > min_speed_mps
-    if not good.any():
-        return np.zeros(n), good
-    idx = np.where(good, np.arange(n), 0)
-    np.maximum.accumulate(idx, out=idx)
-    idx[: np.argmax(good)] = np.argmax(good)
-    return np.unwrap(yaw[idx]), good
 
 
 def estimate_offset_s(gyr_z_down_radps, t_gt, yaw_gt, moving):
@@ -111,7 +96,7 @@ def load_mission(root: str | Path, mission: str, test_missions=DEFAULT_TEST_MISS
         raise DataError(root / "imu", f"IMU_{mission}_*.npy.gz", "no IMU files for this mission")
     t_gt = np.arange(ned.shape[0]) / RTK_RATE_HZ
     pos = np.column_stack([ned[:, 1], ned[:, 0], -ned[:, 2]])
-    yaw, moving = _yaw_from_track(t_gt, pos[:, :2])
+    yaw, moving = heading_from_track(t_gt, pos[:, :2], min_speed_mps=0.1)
     first = next(iter(imus.values()))
     offset, corr = estimate_offset_s(first.gyr_radps[:, 2], t_gt, yaw, moving)
     method = "chassis yaw rate vs RTK track yaw rate"

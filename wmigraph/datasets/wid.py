@@ -34,6 +34,7 @@ import pymap3d
 from wmigraph.errors import DataError
 from wmigraph.presets import load_preset
 from wmigraph.recording import GroundTruth, ImuStream, Mounting, Recording, VehicleGeometry
+from wmigraph.trajectory import heading_from_track
 
 DOT_RATE_HZ = 120.0
 DOT_DT_US = 1e6 / DOT_RATE_HZ
@@ -221,21 +222,6 @@ def estimate_group_difference(streams_a: dict, streams_b: dict, offset_b: float)
     return float(np.median(offsets)), float(np.ptp(offsets)), float(min(e[1] for e in estimates)), offsets.tolist()
 
 
-def _yaw_from_track(t_s, xy, min_speed_mps=0.5, span=5):
-    n = len(t_s)
-    i0, i1 = np.clip(np.arange(n) - span, 0, n - 1), np.clip(np.arange(n) + span, 0, n - 1)
-    d = xy[i1] - xy[i0]
-    speed = np.linalg.norm(d, axis=1) / np.maximum(t_s[i1] - t_s[i0], 1e-9)
-    good = speed > min_speed_mps
-    yaw = np.arctan2(d[:, 1], d[:, 0])
-    if not good.any():
-        return np.zeros(n)
-    idx = np.where(good, np.arange(n), 0)
-    np.maximum.accumulate(idx, out=idx)
-    idx[: np.argmax(good)] = np.argmax(good)
-    return np.unwrap(yaw[idx])
-
-
 def load_trial(folder: str | Path, use_radial: bool = False, test: bool = False) -> Recording:
     """One WID trial folder -> a synchronised :class:`Recording` in the ENU frame (GNSS time)."""
     folder = Path(folder)
@@ -276,7 +262,7 @@ def load_trial(folder: str | Path, use_radial: bool = False, test: bool = False)
     # Regular 5 Hz ground truth from the fixes (each at the row where it first appeared).
     t_gt = np.arange(np.ceil(t_fix[0] * GT_RATE_HZ), np.floor(t_fix[-1] * GT_RATE_HZ) + 1) / GT_RATE_HZ
     pos = np.column_stack([np.interp(t_gt, t_fix, enu[:, i]) for i in range(3)])
-    gt = GroundTruth(t_gt, pos, _yaw_from_track(t_gt, pos[:, :2]))
+    gt = GroundTruth(t_gt, pos, heading_from_track(t_gt, pos[:, :2], min_speed_mps=0.5)[0])
     return Recording(
         name=f"wid_{folder.name}", imus=imus, geometry=geometry, ground_truth=gt, split="test" if test else "train",
         meta={"source": "WID (ansfl/WID Datasets)", "trial": folder.name, "geodetic_origin": origin,

@@ -38,7 +38,7 @@ from wmigraph.baselines.odometry import chassis_yaw_at
 from wmigraph.errors import WmigraphError
 from wmigraph.frames import rot_z
 from wmigraph.graph.preintegration import Preintegrator, imu_params
-from wmigraph.inertial import spin_rate_radps, standstill_mask, wheel_spin_angle0_rad
+from wmigraph.inertial import cumulative_trapezoid, spin_rate_radps, standstill_mask, wheel_spin_angle0_rad
 from wmigraph.recording import Recording
 from wmigraph.trajectory import point_to_reference
 
@@ -102,11 +102,12 @@ class BatchSmoother:
         self.t = proto.t_s
         self.K = len(self.t)
         self.chains = [self._chain(role, name, models) for role, name in zip(("front", "rear"), self.cfg.wheels)]
-        self.yaw_rate = self._yaw_rate()
         try:
             self.chassis_yaw = chassis_yaw_at(self.rec, self.t, proto.yaw0_rad)
-        except Exception:  # no chassis IMU
+        except Exception:  # no chassis IMU: no heading prior, no scrub model
             self.chassis_yaw = None
+        # Body yaw rate at each epoch [rad/s], for the lateral scrub of the hubs.
+        self.yaw_rate = np.zeros(self.K) if self.chassis_yaw is None else np.gradient(self.chassis_yaw, self.t)
 
     # ------------------------------------------------------------ inputs
 
@@ -133,30 +134,19 @@ class BatchSmoother:
             chain.wheel_frame = kind == "wminet_hi"
         return chain
 
-    def _yaw_rate(self):
-        """Body yaw rate at each epoch [rad/s]: chassis gyro when present (for the lateral scrub)."""
-        try:
-            yaw = chassis_yaw_at(self.rec, self.t, 0.0)
-            return np.gradient(yaw, self.t)
-        except Exception:  # no chassis IMU: no scrub model
-            return np.zeros(self.K)
-
     # ------------------------------------------------------------ initial values
 
     def _initial(self) -> gtsam.Values:
         """Drift-free start: heading from the chassis gyro (else the protocol's), spin angle from the
         integrated axle gyro, positions from the network's (or rolling) displacements."""
         vals = gtsam.Values()
-        try:
-            yaw = chassis_yaw_at(self.rec, self.t, self.proto.yaw0_rad)
-        except Exception:
-            yaw = np.full(self.K, self.proto.yaw0_rad)
+        yaw = self.chassis_yaw if self.chassis_yaw is not None else np.full(self.K, self.proto.yaw0_rad)
         for ch in self.chains:
             m = ch.imu.mounting
             rest = standstill_mask(ch.imu)
             alpha0 = wheel_spin_angle0_rad(ch.imu, ch.imu.acc_mps2[rest].mean(axis=0))
             spin = m.side * spin_rate_radps(ch.imu, ch.bias0)
-            alpha = alpha0 + np.interp(self.t, ch.imu.t_s, np.concatenate([[0.0], np.cumsum(0.5 * (spin[1:] + spin[:-1]) * np.diff(ch.imu.t_s))]))
+            alpha = alpha0 + np.interp(self.t, ch.imu.t_s, cumulative_trapezoid(ch.imu.t_s, spin))
             hub0 = point_to_reference(self.proto.xy0_n_m[None], np.array([self.proto.yaw0_rad]), -np.asarray(m.lever_arm_m))[0]
             steps = self._displacements_nav(ch, yaw)
             hub = np.vstack([hub0, hub0 + np.cumsum(steps, axis=0)])
