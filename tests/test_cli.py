@@ -9,7 +9,7 @@ from typer.testing import CliRunner
 
 from wmigraph.cli import app
 
-COMMANDS = ["simulate", "check", "presets", "train", "evaluate", "demo"]
+COMMANDS = ["simulate", "check", "presets", "train", "evaluate", "smooth", "demo"]
 
 
 @pytest.mark.parametrize("command", COMMANDS)

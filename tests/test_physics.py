@@ -125,7 +125,7 @@ def test_same_seed_is_byte_identical_and_other_seed_differs(tmp_path):
     c = simulate_preset("sample", tmp_path / "c", seed=2, progress=False)[0]
     names = sorted(p.name for p in a.iterdir())
     match, mismatch, errors = filecmp.cmpfiles(a, b, names, shallow=False)
-    assert mismatch == [] and errors == [] and len(match) == len(names) == 7
+    assert mismatch == [] and errors == [] and len(match) == len(names) == 8
     _, mismatch_c, _ = filecmp.cmpfiles(a, c, names, shallow=False)
     assert {"imu_front_left.csv", "gt.csv", "imu_chassis.csv"} <= set(mismatch_c)
 
@@ -133,5 +133,6 @@ def test_same_seed_is_byte_identical_and_other_seed_differs(tmp_path):
 def test_shipped_sample_is_what_the_simulator_makes(tmp_path):
     made = simulate_preset("sample", tmp_path / "s", progress=False)[0]
     names = sorted(p.name for p in SAMPLE.iterdir())
+    assert names == sorted(p.name for p in made.iterdir())
     match, mismatch, errors = filecmp.cmpfiles(SAMPLE, made, names, shallow=False)
     assert mismatch == [] and errors == [], "regenerate data/sample (see README)"

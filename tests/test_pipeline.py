@@ -76,6 +76,7 @@ def test_empty_folder(tmp_path, tiny_models):
 
 def test_recording_without_ground_truth(sample_copy, tmp_path, tiny_models):
     (sample_copy / "gt.csv").unlink()
+    (sample_copy / "truth.csv").unlink()
     out = tmp_path / "r"
     _refused(_cli("evaluate", "--data", str(sample_copy), "--models", str(tiny_models), "--out", str(out)), out,
              "evaluation needs ground truth")

@@ -78,6 +78,20 @@ def test_missing_gt_column(sample_copy):
     _expect(sample_copy, "gt.csv", "yaw_rad", "missing column")
 
 
+def test_truth_on_other_epochs(sample_copy):
+    _edit_csv(sample_copy / "truth.csv", lambda df: df.drop(df.index[-1], inplace=True))
+    _expect(sample_copy, "truth.csv", "t_s", "epochs differ")
+
+
+def test_truth_is_what_metrics_score_against(sample_copy):
+    rec = read_recording(sample_copy)
+    gt = rec.ground_truth
+    assert gt.exact_xy_n_m.shape == (len(gt), 2) and np.array_equal(gt.score_xy_n_m, gt.exact_xy_n_m)
+    # The RTK-like gt.csv is the truth plus correlated noise of about 1.5 cm per axis.
+    noise = gt.pos_n_m[:, :2] - gt.exact_xy_n_m
+    assert 0.003 < np.sqrt(np.mean(noise**2)) < 0.04
+
+
 def test_missing_geometry_field(sample_copy):
     meta = json.loads((sample_copy / "meta.json").read_text())
     del meta["geometry"]["wheelbase_m"]

@@ -101,6 +101,26 @@ def evaluate(
 
 
 @app.command()
+def smooth(
+    data: str = typer.Option(..., "--data", help="A recording folder, a folder of them, or morpinet:PATH / wid:PATH."),
+    models: Path = typer.Option(..., "--models", help="Folder with the wminet_hi.pt checkpoint."),
+    out: Path = typer.Option(..., "--out", help="Output folder (written atomically)."),
+    incremental: bool = typer.Option(False, "--incremental", help="iSAM2, one update per epoch (else batch LM)."),
+    lag: Optional[float] = typer.Option(None, "--lag", help="With --incremental: fixed lag [s] (bounded cost)."),
+    x0: float = typer.Option(0.0, "--x0", help="Start east [m] when the recording has no ground truth."),
+    y0: float = typer.Option(0.0, "--y0", help="Start north [m] when the recording has no ground truth."),
+    yaw0: float = typer.Option(0.0, "--yaw0", help="Start heading [rad, from east] when there is no ground truth."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it exists."),
+):
+    """Smooth recordings with the two-chain factor graph; write TUM and CSV (with covariance) per recording."""
+    from wmigraph.smooth import smooth as run_smooth
+
+    table = run_smooth(data, models, out, incremental, lag, (x0, y0), yaw0, overwrite)
+    typer.echo(table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
+    typer.echo(f"wrote {out}")
+
+
+@app.command()
 def demo(
     out: Path = typer.Option(Path("results/demo"), "--out", help="Results folder."),
     overwrite: bool = typer.Option(True, "--overwrite/--no-overwrite", help="Replace OUT if it exists."),

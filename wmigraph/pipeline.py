@@ -27,8 +27,9 @@ from wmigraph.baselines.networks import wminet, wminet_hi, wminet_wc
 from wmigraph.baselines.odometry import wheel_odometry, wheel_odometry_diff
 from wmigraph.baselines.wmin import wmin_2d, wmin_3d
 from wmigraph.datasets import load_recordings
+from wmigraph.graph import methods as graph
 from wmigraph.errors import WmigraphError
-from wmigraph.metrics import trajectory_metrics
+from wmigraph.metrics import prmse_m, trajectory_metrics
 from wmigraph.report import write_figures, write_report
 from wmigraph.trajectory import Trajectory, write_tum
 
@@ -42,10 +43,19 @@ METHODS = {
     "wminet": (wminet, ("wminet",)),
     "wminet_wc": (wminet_wc, ("wminet_wc",)),
     "wminet_hi": (wminet_hi, ("wminet_hi",)),
+    "graph_batch": (graph.graph_batch, ("wminet_hi",)),
+    "graph_isam2": (graph.graph_isam2, ("wminet_hi",)),
+    "graph_isam2_final": (graph.graph_isam2_final, ("wminet_hi",)),
+    "graph_no_wc": (graph.graph_no_wc, ("wminet_hi",)),
+    "graph_no_imu": (graph.graph_no_imu, ("wminet_hi",)),
+    "graph_no_nn": (graph.graph_no_nn, ()),
+    "graph_no_physics": (graph.graph_no_physics, ("wminet_hi",)),
+    "graph_no_heading": (graph.graph_no_heading, ("wminet_hi",)),
 }
-#: The issue's columns in its order, then the RPE columns.
+#: The issue's columns in its order, then the RPE columns and the PRMSE against the (RTK-noisy)
+#: gt.csv. Every other column scores against the simulator's exact truth where a recording has one.
 METRIC_COLUMNS = ["recording", "method", "distance_m", "prmse_m", "tde_pct", "ate_m", "ate_aligned_m", "final_err_m",
-                  "final_err_pct", "runtime_s", "rpe_1m_m", "rpe_10m_m"]
+                  "final_err_pct", "runtime_s", "rpe_1m_m", "rpe_10m_m", "prmse_rtk_m"]
 
 
 def load_models(models_dir: str | Path | None, kinds: set[str]) -> dict:
@@ -93,10 +103,11 @@ class EvaluationPipeline:
             proto = Protocol.from_recording(rec)
             t0 = time.perf_counter()
             traj = METHODS[method][0](rec, proto, models)
-            runtime = time.perf_counter() - t0
-            gt_xy = rec.ground_truth.pos_n_m[:, :2]
-            rows.append({"recording": rec.name, "method": method, **trajectory_metrics(proto.t_s, gt_xy, traj.xy_n_m),
-                         "runtime_s": runtime})
+            runtime = time.perf_counter() - t0 if traj.runtime_s is None else traj.runtime_s
+            gt = rec.ground_truth
+            rows.append({"recording": rec.name, "method": method,
+                         **trajectory_metrics(proto.t_s, gt.score_xy_n_m, traj.xy_n_m), "runtime_s": runtime,
+                         "prmse_rtk_m": prmse_m(gt.pos_n_m[:, :2], traj.xy_n_m)})
             trajectories[(rec.name, method)] = traj
         table = pd.DataFrame(rows, columns=METRIC_COLUMNS)
         with atomic_dir(self.out, overwrite=self.overwrite) as tmp:
@@ -105,7 +116,8 @@ class EvaluationPipeline:
                 folder = tmp / "trajectories" / rec.name
                 folder.mkdir(parents=True)
                 gt = rec.ground_truth
-                write_tum(folder / "gt.tum", Trajectory(gt.t_s, gt.pos_n_m[:, :2], gt.yaw_rad))
+                exact = gt.exact_xy_n_m is not None
+                write_tum(folder / "gt.tum", Trajectory(gt.t_s, gt.score_xy_n_m, gt.exact_yaw_rad if exact else gt.yaw_rad))
                 for method in self.methods:
                     write_tum(folder / f"{method}.tum", trajectories[(rec.name, method)])
             write_report(tmp / "report.md", table, self.methods)
@@ -120,6 +132,7 @@ class EvaluationPipeline:
                                 for k, (_, c) in models.items()},
                 "methods": self.methods,
                 "recordings": [r.name for r in recs],
-                "protocol": "initial position and yaw from the ground truth's first epoch; metrics on the reference point",
+                "protocol": "initial position and yaw from the ground truth's first epoch; metrics on the reference point "
+                            "(against the simulator's noise-free truth where a recording has one; prmse_rtk_m: gt.csv)",
             }, sort_keys=False))
         return table

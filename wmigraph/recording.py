@@ -122,12 +122,21 @@ class GroundTruth:
     t_s: (M,) epoch times [s]. pos_n_m: (M, 3) reference-point position in the navigation frame [m].
     yaw_rad: (M,) body heading, counter-clockwise from east [rad].
     hub_xy_n_m: per wheel name, (M, 2) hub position in the navigation frame [m], when known.
+    exact_xy_n_m / exact_yaw_rad: (M, 2) / (M,) the noise-free reference-point track at the same
+    epochs, which only a simulator knows (``truth.csv``); evaluation scores against it when present.
     """
 
     t_s: np.ndarray
     pos_n_m: np.ndarray
     yaw_rad: np.ndarray
     hub_xy_n_m: dict[str, np.ndarray] = field(default_factory=dict)
+    exact_xy_n_m: np.ndarray | None = None
+    exact_yaw_rad: np.ndarray | None = None
+
+    @property
+    def score_xy_n_m(self) -> np.ndarray:
+        """What metrics compare against: the exact track when known, else the measured one."""
+        return self.exact_xy_n_m if self.exact_xy_n_m is not None else self.pos_n_m[:, :2]
 
     def __len__(self) -> int:
         return int(self.t_s.shape[0])

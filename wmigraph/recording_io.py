@@ -5,6 +5,7 @@ One folder per recording::
     meta.json           geometry, IMU mountings, split, free metadata
     imu_<name>.csv      t_s,acc_x_mps2,acc_y_mps2,acc_z_mps2,gyr_x_radps,gyr_y_radps,gyr_z_radps
     gt.csv              t_s,x_m,y_m,z_m,yaw_rad[,<wheel>_x_m,<wheel>_y_m ...]   (optional)
+    truth.csv           t_s,x_m,y_m,yaw_rad  noise-free reference track at gt.csv's epochs (simulator only)
 
 Positions are in the ENU navigation frame of :mod:`wmigraph.frames`.
 """
@@ -32,6 +33,7 @@ from wmigraph.recording import (
 FORMAT_VERSION = 1
 IMU_COLUMNS = ("t_s", "acc_x_mps2", "acc_y_mps2", "acc_z_mps2", "gyr_x_radps", "gyr_y_radps", "gyr_z_radps")
 GT_COLUMNS = ("t_s", "x_m", "y_m", "z_m", "yaw_rad")
+TRUTH_COLUMNS = ("t_s", "x_m", "y_m", "yaw_rad")
 GEOMETRY_FIELDS = ("wheel_radius_m", "wheelbase_m", "track_m")
 
 #: Relative deviation of the median sample interval from the declared rate that is refused.
@@ -205,6 +207,15 @@ def _read_gt(path: Path) -> GroundTruth:
     )
 
 
+def _read_truth(path: Path, gt: GroundTruth) -> None:
+    df = _read_numeric_csv(path, TRUTH_COLUMNS)
+    t = df["t_s"].to_numpy(float)
+    if len(t) != len(gt.t_s) or np.max(np.abs(t - gt.t_s)) > 1e-6:
+        raise DataError(path, "t_s", "epochs differ from gt.csv's")
+    gt.exact_xy_n_m = df[["x_m", "y_m"]].to_numpy(float)
+    gt.exact_yaw_rad = df["yaw_rad"].to_numpy(float)
+
+
 def read_recording(folder: str | Path) -> Recording:
     """Read and validate one recording folder; raise :class:`DataError` naming file, field and problem."""
     folder = Path(folder)
@@ -230,6 +241,11 @@ def read_recording(folder: str | Path) -> Recording:
         raise DataError(meta_path, "split", f"must be 'train' or 'test', got {split!r}")
     gt_path = folder / "gt.csv"
     gt = _read_gt(gt_path) if gt_path.exists() else None
+    truth_path = folder / "truth.csv"
+    if truth_path.exists():
+        if gt is None:
+            raise DataError(truth_path, None, "present without gt.csv")
+        _read_truth(truth_path, gt)
     known = {"geometry", "imus", "split", "name"}
     return Recording(
         name=str(meta.get("name", folder.name)),
@@ -273,6 +289,9 @@ def write_recording_into(rec: Recording, folder: Path) -> None:
                 cols += [f"{wheel}_x_m", f"{wheel}_y_m"]
                 blocks.append(gt.hub_xy_n_m[wheel])
         _write_csv(folder / "gt.csv", tuple(cols), np.hstack(blocks), ["%.6f"] + ["%.5f"] * (len(cols) - 1))
+        if gt.exact_xy_n_m is not None:
+            _write_csv(folder / "truth.csv", TRUTH_COLUMNS,
+                       np.column_stack([gt.t_s, gt.exact_xy_n_m, gt.exact_yaw_rad]), ["%.6f", "%.6f", "%.6f", "%.7f"])
 
 
 def write_recording(rec: Recording, folder: str | Path, overwrite: bool = False) -> Path:

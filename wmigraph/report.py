@@ -43,7 +43,10 @@ def write_report(path: Path, table: pd.DataFrame, methods: list[str]) -> None:
     lines = ["# wmigraph evaluation report", "",
              "Metrics on the vehicle reference point, from the ground truth's first position and yaw. PRMSE and TDE as the",
              "WMINet paper (eqs. 26-27; D = distance travelled); ATE from evo (unaligned, SE(2)-aligned); RPE over 1 m / 10 m.",
-             "The paper's figures are for its own ROSbot-XL recordings, not these: a reference for scale, not a comparison.", ""]
+             "The paper's figures are for its own ROSbot-XL recordings, not these: a reference for scale, not a comparison.",
+             "Simulated recordings are scored against the simulator's noise-free truth (`truth.csv`): their RTK-like",
+             "gt.csv carries 1.5 cm per axis of correlated noise, on which a perfect trajectory scores about 3.4 cm PRMSE.",
+             "`PRMSE vs gt.csv` gives that figure too.", ""]
     lines += ["## Table 3 layout: model-based and learning baselines", "",
               "| Method | Trajectory | PRMSE [m] | TDE [%] | paper PRMSE [m] | paper TDE [%] |", "|---|---|---|---|---|---|"]
     for method, label in TABLE3_METHODS.items():
@@ -71,31 +74,53 @@ def write_report(path: Path, table: pd.DataFrame, methods: list[str]) -> None:
             ref = f"{pa} / {pb} / {100 * (float(pa) - float(pb)) / float(pa):.1f}" if pa else ""
             lines.append(f"| {rec} | {_fmt(a)} | {_fmt(b)} | {_fmt(100 * (a - b) / a, 1)} | {ref} |")
     lines += ["", "## Every method, averaged over the recordings", "",
-              "| method | PRMSE [m] | TDE [%] | ATE [m] | ATE SE(2)-aligned [m] | RPE 1 m [m] | RPE 10 m [m] | final error [m] | final error [%] | runtime [s] |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
+              "| method | PRMSE [m] | TDE [%] | ATE [m] | ATE SE(2)-aligned [m] | RPE 1 m [m] | RPE 10 m [m] | final error [m] | final error [%] | runtime [s] | PRMSE vs gt.csv [m] |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
     mean = table.groupby("method", sort=False).mean(numeric_only=True)
     for method in methods:
         r = mean.loc[method]
         lines.append(f"| {method} | {_fmt(r.prmse_m, 3)} | {_fmt(r.tde_pct)} | {_fmt(r.ate_m, 3)} | {_fmt(r.ate_aligned_m, 3)} | "
                      f"{_fmt(r.rpe_1m_m, 3)} | {_fmt(r.rpe_10m_m, 3)} | {_fmt(r.final_err_m, 3)} | {_fmt(r.final_err_pct)} | "
-                     f"{_fmt(r.runtime_s)} |")
+                     f"{_fmt(r.runtime_s)} | {_fmt(r.prmse_rtk_m, 3)} |")
+    lines += _ablation_lines(table, methods, mean)
     lines += ["", "Per-recording values: `metrics.csv`. Trajectories (TUM): `trajectories/`. Figures: `figures/`.", ""]
     path.write_text("\n".join(lines))
+
+
+#: Graph ablations: method -> the factor family it leaves out.
+ABLATIONS = {"graph_no_wc": "wheelbase distance", "graph_no_imu": "IMU preintegration (and the poses it needs)",
+             "graph_no_nn": "network displacements", "graph_no_physics": "rolling / non-holonomic / radius and slip",
+             "graph_no_heading": "chassis-gyro axle direction"}
+
+
+def _ablation_lines(table, methods, mean) -> list[str]:
+    if "graph_batch" not in methods:
+        return []
+    base = mean.loc["graph_batch"]
+    lines = ["", "## What each factor family contributes (graph ablations)", "",
+             "| method | left out | PRMSE [m] | change vs graph_batch | final error [%] |", "|---|---|---|---|---|",
+             f"| graph_batch | nothing | {_fmt(base.prmse_m, 3)} | | {_fmt(base.final_err_pct)} |"]
+    for m, what in ABLATIONS.items():
+        if m in methods:
+            r = mean.loc[m]
+            lines.append(f"| {m} | {what} | {_fmt(r.prmse_m, 3)} | {_fmt(100 * (r.prmse_m - base.prmse_m) / base.prmse_m, 0)} % | "
+                         f"{_fmt(r.final_err_pct)} |")
+    return lines
 
 
 def write_figures(folder: Path, recs, trajectories: dict, table: pd.DataFrame, methods: list[str]) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     for rec in recs:
         gt = rec.ground_truth
-        span = np.ptp(gt.pos_n_m[:, :2], axis=0).max()
-        centre = gt.pos_n_m[:, :2].mean(axis=0)
+        span = np.ptp(gt.score_xy_n_m, axis=0).max()
+        centre = gt.score_xy_n_m.mean(axis=0)
         fig, (ax, ax_err) = plt.subplots(1, 2, figsize=(13, 5))
-        ax.plot(gt.pos_n_m[:, 0], gt.pos_n_m[:, 1], "k-", lw=2, label="ground truth")
+        ax.plot(gt.score_xy_n_m[:, 0], gt.score_xy_n_m[:, 1], "k-", lw=2, label="ground truth")
         left_off = []
         colors = plt.get_cmap("tab10")
         for i, m in enumerate(methods):
             xy = trajectories[(rec.name, m)].xy_n_m
-            err = np.linalg.norm(xy - gt.pos_n_m[:, :2], axis=1)
+            err = np.linalg.norm(xy - gt.score_xy_n_m, axis=1)
             ax_err.semilogy(gt.t_s, np.maximum(err, 1e-4), lw=1, label=m, color=colors(i % 10))
             if np.abs(xy - centre).max() > OVERLAY_LIMIT_FACTOR * span:
                 left_off.append(m)

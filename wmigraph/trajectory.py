@@ -14,11 +14,15 @@ from wmigraph.metrics import to_evo
 
 @dataclass
 class Trajectory:
-    """t_s: (M,) epochs [s]; xy_n_m: (M, 2) reference-point position [m]; yaw_rad: (M,) heading."""
+    """t_s: (M,) epochs [s]; xy_n_m: (M, 2) reference-point position [m]; yaw_rad: (M,) heading.
+    cov_xy_m2: (M, 2, 2) position covariance where the method has one. runtime_s: the method's own
+    time where it differs from the call's (a shared run)."""
 
     t_s: np.ndarray
     xy_n_m: np.ndarray
     yaw_rad: np.ndarray
+    cov_xy_m2: np.ndarray | None = None
+    runtime_s: float | None = None
 
 
 def point_to_reference(xy_n_m: np.ndarray, yaw_rad: np.ndarray, lever_b_m) -> np.ndarray:

@@ -24,9 +24,10 @@ def _model(models: dict, kind: str):
     return models[kind]
 
 
-def step_predictions(rec: Recording, imu_name: str, model, ckpt, n_epochs: int):
+def step_predictions(rec: Recording, imu_name: str, model, ckpt, n_epochs: int, with_arrival: bool = False):
     """Per-epoch-interval predictions (n_epochs - 1, 2) from non-overlapping windows (0 elsewhere),
-    and for the heading-invariant net the per-interval log-variances (else None)."""
+    and for the heading-invariant net the per-interval variances [m^2] (else None). With
+    ``with_arrival`` also the epoch at which each interval's window ends (-1 where none covers it)."""
     if imu_name not in rec.imus:
         raise DataError(rec.name, "imus", f"{ckpt['model_type']} needs the {imu_name} IMU it was trained on")
     cfg = ckpt["train_config"]
@@ -41,6 +42,10 @@ def step_predictions(rec: Recording, imu_name: str, model, ckpt, n_epochs: int):
     disp[idx] = mean
     if var is not None:
         var[idx] = np.exp(log_var)
+    if with_arrival:
+        arrival = np.full(n_epochs - 1, -1)
+        arrival[idx] = (ws.epoch + steps)[:, None]
+        return disp, var, arrival
     return disp, var
 
 

@@ -60,3 +60,11 @@ class Preintegrator:
         for a, w in zip(acc, gyr):
             pim.integrateMeasurement(gtsam.Rot3.Expmap(0.5 * dt * w).rotate(a), w, dt)
         return pim
+
+    def acc_at(self, t: float) -> np.ndarray:
+        """Interpolated specific force at ``t`` [m/s^2, sensor frame]."""
+        return self._acc(t)
+
+    def gyr_at(self, t: float) -> np.ndarray:
+        """Interpolated rate at ``t`` [rad/s, sensor frame]."""
+        return self._gyr(t)

@@ -207,7 +207,8 @@ def simulate_run(cfg: SimConfig, spec: RunSpec, seed_seq: np.random.SeedSequence
     ) if sig_h > 0 or sig_v > 0 else np.zeros((n_gt, 3))
     yaw = np.unwrap(st.yaw_rad) + grng.normal(0.0, np.deg2rad(float(sim.get("gt_yaw_noise_deg", 0.0))), n_gt)
     hubs = {w: kin.hub_position_n_m(t_gt)[:, :2] + noise[:, :2] for w, kin in wheels.items()}
-    gt = GroundTruth(t_s=t_gt, pos_n_m=st.pos_n_m + noise, yaw_rad=yaw, hub_xy_n_m=hubs)
+    gt = GroundTruth(t_s=t_gt, pos_n_m=st.pos_n_m + noise, yaw_rad=yaw, hub_xy_n_m=hubs,
+                     exact_xy_n_m=st.pos_n_m[:, :2].copy(), exact_yaw_rad=np.unwrap(st.yaw_rad))
 
     meta = {
         "source": "wmigraph simulator",

@@ -1,0 +1,241 @@
+"""The two-chain factor graph: factor algebra, exact toy recovery, ablation flags, solvers, CLI."""
+
+import collections
+
+import gtsam
+import numpy as np
+import pandas as pd
+import pytest
+from gtsam.symbol_shorthand import P, Q, V
+
+from conftest import SAMPLE
+from wmigraph.baselines import Protocol
+from wmigraph.graph.builder import FAMILIES, VEHICLE, EpochInputs, GraphConfig, GraphInputs, _add_linear
+from wmigraph.graph.smoother import BatchSmoother, IncrementalSmoother, run_incremental
+from wmigraph.pipeline import load_models
+from wmigraph.recording_io import read_recording
+
+
+@pytest.fixture(scope="module")
+def sample():
+    rec = read_recording(SAMPLE)
+    return rec, Protocol.from_recording(rec)
+
+
+@pytest.fixture(scope="module")
+def models(tiny_models):
+    return load_models(tiny_models, {"wminet_hi"})
+
+
+def _numerical_jacobian(f, x, eps=1e-6):
+    cols = []
+    for i in range(len(x)):
+        d = np.zeros(len(x))
+        d[i] = eps
+        cols.append((f(x + d) - f(x - d)) / (2 * eps))
+    return np.column_stack(cols)
+
+
+def test_linear_factor_error_and_jacobians_match_numerical():
+    """The rolling factors are pre-whitened JacobianFactors: error = 0.5 r^T cov^-1 r with
+    r = sum A_i x_i - b, and the linearised Jacobians equal numerical derivatives of the whitened error."""
+    rng = np.random.default_rng(3)
+    A1, A2, A3 = rng.normal(size=(2, 3)), rng.normal(size=(2, 3)), rng.normal(size=(2, 2))
+    b = rng.normal(size=2)
+    M = rng.normal(size=(2, 2))
+    cov = M @ M.T + 0.1 * np.eye(2)
+    g = gtsam.NonlinearFactorGraph()
+    _add_linear(g, [(P(1), A1), (P(0), A2), (VEHICLE, A3)], b, cov)
+    f = g.at(0)
+    x = rng.normal(size=8)
+
+    def values(z):
+        v = gtsam.Values()
+        v.insert(P(1), z[:3])
+        v.insert(P(0), z[3:6])
+        v.insert(VEHICLE, z[6:])
+        return v
+
+    r = A1 @ x[:3] + A2 @ x[3:6] + A3 @ x[6:] - b
+    assert f.error(values(x)) == pytest.approx(0.5 * r @ np.linalg.solve(cov, r), rel=1e-10)
+    lin = f.linearize(values(x))
+    A, _ = lin.jacobian()
+    L = np.linalg.cholesky(np.linalg.inv(cov)).T
+    numeric = _numerical_jacobian(lambda z: L @ (A1 @ z[:3] + A2 @ z[3:6] + A3 @ z[6:] - b), x)
+    assert np.abs(np.abs(A) - np.abs(numeric)).max() < 1e-6  # same up to the sign convention of b
+
+
+def test_heading_factor_is_zero_on_the_chassis_heading(sample, models):
+    """AttitudeFactorPose3 convention: a wheel pose built on the chassis heading has no error; one
+    turned 2 degrees about nav z has an error of 2 degrees' worth."""
+    rec, proto = sample
+    inputs = GraphInputs(rec, proto, models, GraphConfig(nn=False))
+    inp = inputs.epoch(10)
+    g, vals, _ = inputs.factors(inp, {ch.role: (np.zeros(3), inp.yaw_rad) for ch in inputs.chains})
+    att = [g.at(i) for i in range(g.size()) if isinstance(g.at(i), gtsam.AttitudeFactorPose3)]
+    assert len(att) == 2
+    for f in att:
+        assert f.error(vals) < 1e-12
+        turned = gtsam.Values(vals)
+        key = f.keys()[0]
+        pose = vals.atPose3(key)
+        turned.update(key, gtsam.Pose3(gtsam.Rot3.Rz(np.deg2rad(2)).compose(pose.rotation()), pose.translation()))
+        expected = 0.5 * (np.deg2rad(2) / inputs.cfg.heading_sigma_rad) ** 2
+        assert f.error(turned) == pytest.approx(expected, rel=1e-3)
+
+
+def _toy_inputs(cfg):
+    """Two hubs of a rigid body driving an arc, with exact rolling distances and exact nav-frame
+    network displacements (no IMU). The truth follows the rolling model's own discretisation."""
+    K, dt, wheelbase = 40, 0.2, 0.3
+    t = np.arange(K) * dt
+    yaw = 0.3 + 0.4 * np.sin(0.5 * t)
+    dist = 0.05 + 0.01 * np.cos(t)
+    dist[0] = 0.0
+    centre = np.zeros((K, 3))
+    for k in range(1, K):
+        mid = 0.5 * (yaw[k] + yaw[k - 1])
+        centre[k] = centre[k - 1] + dist[k] * np.array([np.cos(mid), np.sin(mid), 0.0])
+    levers = {"front": np.array([wheelbase / 2, 0.1, 0.0]), "rear": np.array([-wheelbase / 2, 0.1, 0.0])}
+
+    def hub(role, k):
+        c, s = np.cos(yaw[k]), np.sin(yaw[k])
+        lx, ly, _ = levers[role]
+        return centre[k] + np.array([c * lx - s * ly, s * lx + c * ly, 0.0])
+
+    truth = {r: np.array([hub(r, k) for k in range(K)]) for r in levers}
+
+    class ToyChain:
+        def __init__(self, role):
+            self.role, self.lever = role, levers[role]
+            self.keys = {"front": (None, V, None, P, None), "rear": (None, V, None, Q, None)}[role]
+
+    class ToyInputs(GraphInputs):
+        def __init__(self):
+            self.cfg, self.t, self.K = cfg, t, K
+            self.chains = [ToyChain("front"), ToyChain("rear")]
+            self.geometry = type("G", (), {"wheelbase_m": wheelbase})()
+
+        def hub0(self, ch):
+            return truth[ch.role][0].copy()
+
+    def nn(role, k):
+        from wmigraph.graph.builder import NNStep
+
+        if k == 0:
+            return []
+        d = truth[role][k] - truth[role][k - 1]
+        return [NNStep(k - 1, d[:2], np.eye(2) * 1e-4)]
+
+    def epoch(k):
+        chains = [type("CE", (), {"pim": None, "alpha_rad": 0.0, "gyr_s_radps": np.zeros(3), "nn": nn(r, k)})()
+                  for r in ("front", "rear")]
+        return EpochInputs(k, t[k], yaw[k], 0.0, dist[k] / dt, dist[k], 0.0, chains)
+
+    return ToyInputs(), epoch, truth
+
+
+@pytest.mark.parametrize("family", [None, "wc", "nn", "physics"])
+def test_toy_two_chain_graph_recovers_the_truth(family):
+    cfg = GraphConfig(imu=False, heading=False)
+    if family:
+        cfg = cfg.without(family)
+    inputs, epoch, truth = _toy_inputs(cfg)
+    graph, values, prev = gtsam.NonlinearFactorGraph(), gtsam.Values(), None
+    rng = np.random.default_rng(0)
+    for k in range(inputs.K):
+        g, v, prev = inputs.factors(epoch(k), prev)
+        graph.push_back(g)
+        for key in v.keys():  # start away from the truth
+            x = v.atVector(key) if key == VEHICLE else v.atPoint3(key)
+            v.update(key, x + (rng.normal(0, 0.01, len(x)) if key != VEHICLE else np.array([0.02, 0.05])))
+        values.insert(v)
+    est = gtsam.LevenbergMarquardtOptimizer(graph, values, gtsam.LevenbergMarquardtParams()).optimize()
+    for role, key in (("front", P), ("rear", Q)):
+        got = np.array([est.atPoint3(key(k)) for k in range(inputs.K)])
+        assert np.abs(got[:, :2] - truth[role][:, :2]).max() < 1e-6, role
+    if cfg.physics:
+        assert np.allclose(est.atVector(VEHICLE), [1.0, 0.0], atol=1e-6)
+
+
+def _factor_census(rec, proto, models, cfg):
+    graph, values = BatchSmoother(rec, proto, models, cfg).build()
+    kinds = collections.Counter(type(graph.at(i)).__name__ for i in range(graph.size()))
+    chars = collections.Counter(chr(gtsam.Symbol(k).chr()) for k in values.keys())
+    return kinds, chars
+
+
+def test_ablation_flags_remove_their_factors(sample, models):
+    rec, proto = sample
+    full, full_keys = _factor_census(rec, proto, models, GraphConfig())
+    K = len(proto.t_s)
+    assert full["ImuFactor"] == 2 * (K - 1) and full["RangeFactor3"] == K and full["AttitudeFactorPose3"] == 2 * K
+    assert full["BetweenFactorPoint3"] > K and full["LinearContainerFactor"] == 2 * (K - 1) + 2 * K
+    gone = {"wc": {"RangeFactor3"}, "nn": {"BetweenFactorPoint3"}, "heading": {"AttitudeFactorPose3"},
+            "imu": {"ImuFactor", "BetweenFactorConstantBias", "ReferenceFrameFactorPoint3Pose3", "AttitudeFactorPose3"},
+            "physics": {"LinearContainerFactor"}}
+    for family in FAMILIES:
+        if family == "priors":
+            continue
+        kinds, keys = _factor_census(rec, proto, models, GraphConfig().without(family))
+        for name in gone[family]:
+            assert kinds[name] == 0, (family, name)
+        untouched = set(full) - gone[family] - {"PriorFactorVector", "PriorFactorPose3", "PriorFactorPoint3",
+                                                  "PriorFactorConstantBias", "LinearContainerFactor"}
+        for name in untouched:
+            assert kinds[name] == full[name], (family, name)
+        if family == "imu":
+            assert set(keys) == {"p", "q", "w"}  # hubs and the vehicle scale/slip only
+        if family == "physics":
+            assert "w" not in keys
+
+
+def test_isam2_final_equals_batch_and_running_is_causal(sample, models):
+    rec, proto = sample
+    batch = BatchSmoother(rec, proto, models).solve()
+    sm = run_incremental(rec, proto, models)
+    final, running = sm.final(), sm.running_result()
+    assert np.sqrt(np.mean(np.sum((final.xy_n_m - batch.xy_n_m) ** 2, axis=1))) < 1e-3
+    assert len(running.t_s) == len(proto.t_s) and np.isfinite(running.xy_n_m).all()
+    assert np.all(np.isfinite(batch.cov_xy_m2)) and np.all(np.linalg.eigvalsh(batch.cov_xy_m2) > 0)
+    with pytest.raises(Exception, match="expected epoch"):
+        IncrementalSmoother(sm.inputs).push(sm.inputs.epoch(3))
+
+
+def test_fixed_lag_runs_and_stays_close(sample, models):
+    rec, proto = sample
+    sm = run_incremental(rec, proto, models, GraphConfig(fixed_lag_s=3.0))
+    assert len(sm.running) == len(proto.t_s)
+    full = run_incremental(rec, proto, models).running_result()
+    lagged = sm.running_result()
+    assert np.sqrt(np.mean(np.sum((lagged.xy_n_m - full.xy_n_m) ** 2, axis=1))) < 0.05
+
+
+def test_smooth_command_writes_tum_and_csv(tmp_path, tiny_models):
+    from evo.tools import file_interface
+    from typer.testing import CliRunner
+
+    from wmigraph.cli import app
+
+    out = tmp_path / "smoothed"
+    result = CliRunner().invoke(app, ["smooth", "--data", str(SAMPLE), "--models", str(tiny_models), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    table = pd.read_csv(out / "sample_test_00" / "trajectory.csv")
+    assert len(table) == 151 and np.isfinite(table[["x_m", "y_m", "cov_xx_m2", "cov_yy_m2"]].to_numpy()).all()
+    assert file_interface.read_tum_trajectory_file(out / "sample_test_00" / "trajectory.tum").num_poses == 151
+    assert (out / "config.yaml").is_file() and (out / "summary.csv").is_file()
+    inc = tmp_path / "inc"
+    result = CliRunner().invoke(app, ["smooth", "--data", str(SAMPLE), "--models", str(tiny_models), "--out", str(inc),
+                                      "--incremental"])
+    assert result.exit_code == 0, result.output
+    a = pd.read_csv(inc / "sample_test_00" / "trajectory.csv")
+    assert np.abs(a[["x_m", "y_m"]].to_numpy() - table[["x_m", "y_m"]].to_numpy()).max() < 1e-3
+
+
+def test_graph_without_a_chassis_imu_is_refused(sample, models):
+    import dataclasses
+
+    rec, proto = sample
+    no_chassis = dataclasses.replace(rec, imus={n: s for n, s in rec.imus.items() if n != "chassis"})
+    with pytest.raises(Exception, match="chassis"):
+        GraphInputs(no_chassis, proto, models)

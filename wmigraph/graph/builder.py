@@ -1,0 +1,377 @@
+"""The two-chain factor graph: its inputs per epoch and the factors each epoch adds.
+
+One front and one rear wheel IMU on the same side, states at every ground-truth epoch k (5 Hz):
+
+- per chain: the wheel IMU's ``Pose3`` (keys x/y), velocity (v/u), IMU bias (b/c), the hub position
+  ``Point3`` (p/q) and the hub in the sensor frame (h/g: a tight prior at the known radial offset, tied
+  to pose and hub by ``ReferenceFrameFactorPoint3Pose3``);
+- per vehicle (one ``Vector2`` key w for the whole run): the effective-radius scale ``rho``
+  (r_eff / nominal) and the skid-steer over-spin ``slip`` [1 per rad/s of yaw rate].
+
+Factor families (each a :class:`GraphConfig` flag, so an ablation is one flag):
+
+- ``priors``: the first pose levelled from the standstill (heading from the protocol), zero velocity,
+  bias from the standstill mean; bias random walk between epochs;
+- ``imu``: ``ImuFactor`` from each wheel's own IMU (:mod:`wmigraph.graph.preintegration`). Without it
+  the chains are hub points only (no pose, velocity, bias);
+- ``nn``: the network's displacement per 0.2 s as ``BetweenFactorPoint3`` on the hubs with a Huber
+  kernel. The heading-invariant net's wheel-frame displacement is rotated into the nav frame by the
+  chassis-gyro heading at the interval's start (as it was trained), its predicted variance alike;
+- ``wc``: ``RangeFactor3`` between the two hubs at every epoch (the wheelbase);
+- ``physics``: the hub rolls: its displacement per interval is the vehicle centre's rolled distance
+  (all wheel IMUs' spin x nominal radius, rigid-body corrected), scaled by ``rho`` and reduced by
+  ``slip`` x |yaw rate|, along the chassis heading, plus the lever arm's turn; the wheel IMU's velocity
+  has no component along the axle, and its forward/vertical components follow from rolling;
+- ``heading``: the axle of each wheel points left of the chassis-gyro heading (``AttitudeFactorPose3``:
+  yaw and camber, not the spin angle).
+
+The rolling factors are linear in (hub, hub, rho, slip) and (velocity, rho, slip): they are
+``JacobianFactor``s wrapped in ``LinearContainerFactor`` (exact for vector-space keys, and C++: the notes
+measure Python ``CustomFactor`` graphs 20x slower). Every direction they use comes from the chassis
+gyro, never from the estimate, so batch and incremental solve the same graph.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import gtsam
+import numpy as np
+from gtsam.symbol_shorthand import B, C, G, H, P, Q, U, V, X, Y
+
+from wmigraph.baselines import Protocol, pick_imu
+from wmigraph.baselines.networks import step_predictions
+from wmigraph.baselines.odometry import chassis_yaw_at
+from wmigraph.errors import DataError, WmigraphError
+from wmigraph.frames import rot_z
+from wmigraph.graph.preintegration import Preintegrator, imu_params
+from wmigraph.inertial import spin_rate_radps, standstill_mask, wheel_spin_angle0_rad
+from wmigraph.recording import Recording
+from wmigraph.trajectory import point_to_reference
+
+#: (pose, velocity, bias, hub, hub-in-sensor) key builders per chain role.
+KEYS = {"front": (X, V, B, P, H), "rear": (Y, U, C, Q, G)}
+#: The vehicle's [effective-radius scale r_eff / r_nominal, over-spin per rad/s of yaw rate].
+VEHICLE = gtsam.symbol("w", 0)
+FAMILIES = ("priors", "imu", "nn", "wc", "physics", "heading")
+
+
+@dataclass
+class GraphConfig:
+    """Factor families (flags) and noise figures; units in the names."""
+
+    priors: bool = True
+    imu: bool = True
+    nn: bool = True
+    wc: bool = True
+    physics: bool = True
+    heading: bool = True
+    nn_model: str = "wminet_hi"
+    wheels: tuple[str, str] = ("front_left", "rear_left")
+    huber_k: float = 1.345
+    nn_sigma_m: float = 0.015  # nav-frame WMINet (no predicted variance)
+    nn_sigma_floor_m: float = 0.005
+    nn_var_inflate: float = 30.0  # the predicted variance times this: its errors are correlated and biased
+    wheelbase_sigma_m: float = 0.005
+    heading_sigma_rad: float = 0.02
+    rolling_sigma_m: float = 0.001  # per interval, plus rolling_sigma_rel x distance
+    rolling_sigma_rel: float = 0.01
+    rolling_cross_rel: float = 0.02  # cross-track, x distance (chassis heading error)
+    rho_sigma: float = 0.003  # radius scale prior (see the closing note: looser lets IMU errors in)
+    slip_sigma: float = 0.01
+    lateral_sigma_mps: float = 0.02
+    velocity_sigma_mps: float = 0.05
+    bias_rw_acc: float = 2e-3
+    bias_rw_gyr: float = 1e-3  # absorbs the spin-proportional cross-axis error as speed changes
+    gyro_noise_inflate: float = 10.0  # x datasheet density: scale/misalignment errors on a spinning IMU
+    acc_noise_inflate: float = 15.0  # measured at the simulator's truth: 5-7 mm/s per 0.2 s
+    upsample: int = 2
+    lm_max_iterations: int = 100
+    fixed_lag_s: float | None = None  # iSAM2 only: marginalise states older than this
+    extra: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["wheels"] = list(self.wheels)
+        return d
+
+    def without(self, family: str) -> "GraphConfig":
+        if family not in FAMILIES:
+            raise WmigraphError(f"unknown factor family {family!r}; known: {', '.join(FAMILIES)}")
+        d = asdict(self)
+        d[family] = False
+        return GraphConfig(**d)
+
+
+@dataclass
+class NNStep:
+    """A network displacement of the hub over interval ``j -> j + 1``, already in the nav frame [m]."""
+
+    j: int
+    mean_n_m: np.ndarray  # (2,)
+    cov_n_m2: np.ndarray  # (2, 2)
+
+
+@dataclass
+class ChainEpoch:
+    pim: object | None  # preintegrated k-1 -> k (None at k = 0)
+    alpha_rad: float  # spin angle guess from gravity's direction in the wheel plane
+    gyr_s_radps: np.ndarray  # bias-corrected sensor rate at the epoch
+    nn: list  # NNSteps that became available at this epoch
+
+
+@dataclass
+class EpochInputs:
+    """Everything epoch k adds to the graph; what a robot's loop hands the smoother every 0.2 s."""
+
+    k: int
+    t_s: float
+    yaw_rad: float  # chassis-gyro heading
+    yaw_rate_radps: float
+    speed_mps: float  # centre rolling speed from the wheel spins, nominal radius, no slip
+    dist_m: float  # centre rolled distance over k-1 -> k (0 at k = 0)
+    slip_dist_m: float  # integral of speed x |yaw rate| over k-1 -> k
+    chains: list  # ChainEpoch per chain (front, rear)
+
+
+class Chain:
+    """Per-wheel constants of one chain."""
+
+    def __init__(self, role: str, imu, cfg: GraphConfig):
+        m = imu.mounting
+        self.role, self.imu, self.keys = role, imu, KEYS[role]
+        rest = standstill_mask(imu)
+        self.bias0 = imu.gyr_radps[rest].mean(axis=0)
+        self.acc_rest = imu.acc_mps2[rest].mean(axis=0)
+        self.hub_s = -m.radial_offset_m * m.radial_direction_s()
+        self.lever = np.asarray(m.lever_arm_m, float)
+        self.left_s = m.side * np.asarray(m.spin_axis_sensor, float)  # body-left axis seen by the sensor
+        self.pre = Preintegrator(imu, imu_params(cfg.gyro_noise_inflate, cfg.acc_noise_inflate), cfg.upsample)
+
+    def bias_guess(self):
+        return gtsam.imuBias.ConstantBias(np.zeros(3), self.bias0)
+
+    def attitude(self, yaw: float, alpha: float) -> np.ndarray:
+        m = self.imu.mounting
+        return rot_z(yaw) @ m.R_b_w() @ rot_z(alpha) @ m.R_w_s()
+
+    def alpha_at(self, t: float, spin: float) -> float:
+        """Spin angle from the accelerometer: gravity's direction in the wheel plane, after removing
+        the hub offset's centripetal term (drift-free; off by forward acceleration / g)."""
+        f = self.pre.acc_at(t)
+        f = f + spin**2 * self.imu.mounting.radial_offset_m * self.imu.mounting.radial_direction_s()
+        return wheel_spin_angle0_rad(self.imu, f)
+
+
+def _yaw_frame(yaw: float) -> np.ndarray:
+    """Columns: forward, left, up of a heading."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+class GraphInputs:
+    """Inputs of the two-chain graph for one recording: ``epoch(k)`` gives epoch k's
+    :class:`EpochInputs`, ``factors(inp, guess_from)`` the factors and new initial values."""
+
+    def __init__(self, rec: Recording, proto: Protocol, models: dict, cfg: GraphConfig | None = None):
+        self.rec, self.proto, self.cfg = rec, proto, cfg or GraphConfig()
+        cfg = self.cfg
+        self.t = proto.t_s
+        self.K = len(self.t)
+        missing = [w for w in cfg.wheels if w not in rec.imus]
+        if missing:
+            raise DataError(rec.name, "imus", f"graph needs wheel IMUs {list(cfg.wheels)}; missing {missing}")
+        self.chains = [Chain(role, rec.imu(name), cfg) for role, name in zip(("front", "rear"), cfg.wheels)]
+        pick_imu(rec, ("chassis",) + tuple(n for n in rec.imus if n.startswith("chassis")))  # clear error if none
+        self.yaw = chassis_yaw_at(rec, self.t, proto.yaw0_rad)
+        self.yaw_rate = np.gradient(self.yaw, self.t)
+        self.geometry = rec.geometry
+        self._centre_rolling()
+        self._nn = self._network_steps(models) if cfg.nn else [dict() for _ in self.chains]
+
+    # ------------------------------------------------------------ precomputed signals
+
+    def _centre_rolling(self):
+        """Centre speed from every wheel IMU: rolling rate x nominal radius, rigid-body corrected for
+        the wheel's lateral lever arm (opposite sides' skid-steer turn slip then cancels)."""
+        r = self.geometry.wheel_radius_m
+        chassis = pick_imu(self.rec, ("chassis",) + tuple(n for n in self.rec.imus if n.startswith("chassis")))
+        t_imu = chassis.t_s
+        yaw_rate_imu = np.interp(t_imu, self.t, self.yaw_rate)
+        speeds = []
+        for imu in self.rec.wheel_imus.values():
+            bias = imu.gyr_radps[standstill_mask(imu)].mean(axis=0)
+            rate = np.interp(t_imu, imu.t_s, spin_rate_radps(imu, bias))
+            speeds.append(rate * r + yaw_rate_imu * imu.mounting.lever_arm_m[1])
+        speed = np.mean(speeds, axis=0)
+        dist = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(t_imu))])
+        slip = speed * np.abs(yaw_rate_imu)
+        slip_dist = np.concatenate([[0.0], np.cumsum(0.5 * (slip[1:] + slip[:-1]) * np.diff(t_imu))])
+        self.speed = np.interp(self.t, t_imu, speed)
+        self.dist = np.interp(self.t, t_imu, dist)
+        self.slip_dist = np.interp(self.t, t_imu, slip_dist)
+        self.spin = [np.interp(self.t, ch.imu.t_s, spin_rate_radps(ch.imu, ch.bias0)) for ch in self.chains]
+
+    def _network_steps(self, models) -> list[dict]:
+        """Per chain: {epoch at which it becomes available: [NNStep, ...]}. A window's displacements
+        arrive when the window ends (what an online run can know)."""
+        kind = self.cfg.nn_model
+        if kind not in models:
+            raise WmigraphError(f"graph needs a {kind} checkpoint in the models folder")
+        model, ckpt = models[kind]
+        out = []
+        for ch in self.chains:
+            disp, var, arrival = step_predictions(self.rec, ch.imu.name, model, ckpt, self.K, with_arrival=True)
+            by_epoch: dict[int, list] = {}
+            for j in np.flatnonzero(arrival >= 0):
+                if var is not None:
+                    c, s = np.cos(self.yaw[j]), np.sin(self.yaw[j])
+                    Rz = np.array([[c, -s], [s, c]])
+                    mean = Rz @ disp[j]
+                    cov = Rz @ np.diag(np.maximum(var[j] * self.cfg.nn_var_inflate, self.cfg.nn_sigma_floor_m**2)) @ Rz.T
+                else:
+                    mean = disp[j]
+                    cov = np.eye(2) * max(self.cfg.nn_sigma_m, self.cfg.nn_sigma_floor_m) ** 2
+                by_epoch.setdefault(int(arrival[j]), []).append(NNStep(int(j), mean, cov))
+            out.append(by_epoch)
+        return out
+
+    # ------------------------------------------------------------ per epoch
+
+    def epoch(self, k: int) -> EpochInputs:
+        t = self.t[k]
+        chains = []
+        for i, ch in enumerate(self.chains):
+            pim = ch.pre.between(self.t[k - 1], t, ch.bias_guess()) if (k > 0 and self.cfg.imu) else None
+            alpha = (wheel_spin_angle0_rad(ch.imu, ch.acc_rest) if k == 0 else ch.alpha_at(t, self.spin[i][k]))
+            gyr = ch.pre.gyr_at(t) - ch.bias0
+            chains.append(ChainEpoch(pim, alpha, gyr, self._nn[i].get(k, [])))
+        dist = self.dist[k] - self.dist[k - 1] if k > 0 else 0.0
+        slip = self.slip_dist[k] - self.slip_dist[k - 1] if k > 0 else 0.0
+        return EpochInputs(k, float(t), float(self.yaw[k]), float(self.yaw_rate[k]), float(self.speed[k]),
+                           float(dist), float(slip), chains)
+
+    def hub0(self, ch: Chain) -> np.ndarray:
+        xy = point_to_reference(self.proto.xy0_n_m[None], np.array([self.proto.yaw0_rad]), -ch.lever)[0]
+        return np.array([xy[0], xy[1], 0.0])
+
+    def factors(self, inp: EpochInputs, prev: dict | None):
+        """Factors epoch ``inp.k`` adds and initial values for its new keys. ``prev`` holds the
+        previous epoch's estimate per chain: {role: (hub Point3, yaw)}; None at k = 0."""
+        cfg, k = self.cfg, inp.k
+        g, vals = gtsam.NonlinearFactorGraph(), gtsam.Values()
+        F = _yaw_frame(inp.yaw_rad)
+        guess = {}
+        if k == 0 and cfg.physics:
+            vals.insert(VEHICLE, np.array([1.0, 0.0]))
+            g.add(gtsam.PriorFactorVector(VEHICLE, np.array([1.0, 0.0]),
+                                          gtsam.noiseModel.Diagonal.Sigmas(np.array([cfg.rho_sigma, cfg.slip_sigma]))))
+        for ch, ce in zip(self.chains, inp.chains):
+            kx, kv, kb, kp, kh = ch.keys
+            if k == 0:
+                hub = self.hub0(ch)
+            else:
+                p_prev, yaw_prev = prev[ch.role]
+                rigid = (_yaw_frame(inp.yaw_rad) - _yaw_frame(yaw_prev)) @ ch.lever
+                hub = p_prev + _yaw_frame(0.5 * (yaw_prev + inp.yaw_rad))[:, 0] * inp.dist_m + rigid
+                hub[2] = p_prev[2]
+            guess[ch.role] = (hub, inp.yaw_rad)
+            vals.insert(kp(k), hub)
+            if cfg.imu:
+                R = ch.attitude(inp.yaw_rad, ce.alpha_rad)
+                v_roll = F[:, 0] * (inp.speed_mps - inp.yaw_rate_radps * ch.lever[1]) + F[:, 1] * inp.yaw_rate_radps * ch.lever[0]
+                lever_v = R @ np.cross(ce.gyr_s_radps, -ch.hub_s)  # sensor = hub - R hub_s
+                vals.insert(kx(k), gtsam.Pose3(gtsam.Rot3(R), hub - R @ ch.hub_s))
+                vals.insert(kv(k), v_roll + lever_v)
+                vals.insert(kb(k), ch.bias_guess())
+                vals.insert(kh(k), ch.hub_s)
+                tight = gtsam.noiseModel.Isotropic.Sigma(3, 1e-4)
+                g.add(gtsam.PriorFactorPoint3(kh(k), ch.hub_s, tight))
+                g.add(gtsam.ReferenceFrameFactorPoint3Pose3(kh(k), kx(k), kp(k), tight))
+            if k == 0:
+                self._first_priors(g, ch, vals, hub)
+            elif cfg.imu:
+                dt = self.t[k] - self.t[k - 1]
+                rw = gtsam.noiseModel.Diagonal.Sigmas(np.sqrt(dt) * np.array([cfg.bias_rw_acc] * 3 + [cfg.bias_rw_gyr] * 3))
+                g.add(gtsam.BetweenFactorConstantBias(kb(k - 1), kb(k), gtsam.imuBias.ConstantBias(), rw))
+                g.add(gtsam.ImuFactor(kx(k - 1), kv(k - 1), kx(k), kv(k), kb(k - 1), ce.pim))
+            if cfg.heading and cfg.imu:
+                self._heading_factor(g, ch, k, inp.yaw_rad)
+            if cfg.physics:
+                if k > 0:
+                    self._rolling_displacement(g, ch, inp, prev[ch.role][1])
+                if cfg.imu:
+                    self._rolling_velocity(g, ch, inp, F, lever_v, abs(ce.gyr_s_radps @ ch.imu.mounting.spin_axis_sensor))
+            if cfg.nn:
+                for step in ce.nn:
+                    cov = np.zeros((3, 3))
+                    cov[:2, :2] = step.cov_n_m2
+                    cov[2, 2] = 1.0  # vertical: not measured
+                    noise = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(cfg.huber_k),
+                                                           gtsam.noiseModel.Gaussian.Covariance(cov))
+                    g.add(gtsam.BetweenFactorPoint3(kp(step.j), kp(step.j + 1),
+                                                    np.array([step.mean_n_m[0], step.mean_n_m[1], 0.0]), noise))
+        if cfg.wc:
+            f, r = self.chains
+            g.add(gtsam.RangeFactor3(f.keys[3](k), r.keys[3](k), self.geometry.wheelbase_m,
+                                     gtsam.noiseModel.Isotropic.Sigma(1, cfg.wheelbase_sigma_m)))
+        return g, vals, guess
+
+    def _first_priors(self, g, ch: Chain, vals, hub):
+        kx, kv, kb, kp, _ = ch.keys
+        if self.cfg.imu:
+            sig = [0.02, 0.02, 0.02, 0.01, 0.01, 0.01] if self.cfg.priors else [1.0] * 6
+            g.add(gtsam.PriorFactorPose3(kx(0), vals.atPose3(kx(0)), gtsam.noiseModel.Diagonal.Sigmas(np.array(sig))))
+            if self.cfg.priors:
+                g.add(gtsam.PriorFactorVector(kv(0), vals.atVector(kv(0)), gtsam.noiseModel.Isotropic.Sigma(3, 0.01)))
+                g.add(gtsam.PriorFactorConstantBias(kb(0), ch.bias_guess(), gtsam.noiseModel.Diagonal.Sigmas(
+                    np.array([0.1, 0.1, 0.1, 0.005, 0.005, 0.005]))))
+            else:  # the first velocity and bias still need an anchor (the notes: never leave them free)
+                g.add(gtsam.PriorFactorVector(kv(0), vals.atVector(kv(0)), gtsam.noiseModel.Isotropic.Sigma(3, 1.0)))
+                g.add(gtsam.PriorFactorConstantBias(kb(0), ch.bias_guess(), gtsam.noiseModel.Isotropic.Sigma(6, 1.0)))
+        else:
+            sig = 0.01 if self.cfg.priors else 1.0
+            g.add(gtsam.PriorFactorPoint3(kp(0), hub, gtsam.noiseModel.Isotropic.Sigma(3, sig)))
+
+    def _heading_factor(self, g, ch: Chain, k: int, yaw: float):
+        left_n = _yaw_frame(yaw)[:, 1]
+        g.add(gtsam.AttitudeFactorPose3(ch.keys[0](k), gtsam.Unit3(left_n),
+                                        gtsam.noiseModel.Isotropic.Sigma(2, self.cfg.heading_sigma_rad), gtsam.Unit3(ch.left_s)))
+
+    def _rolling_displacement(self, g, ch: Chain, inp: EpochInputs, yaw_prev: float):
+        """hub_k - hub_{k-1} = fwd_mid (rho D - slip E) + (R(yaw_k) - R(yaw_{k-1})) lever   (x, y)."""
+        cfg, k = self.cfg, inp.k
+        fwd = _yaw_frame(0.5 * (yaw_prev + inp.yaw_rad))[:2, 0]
+        rigid = ((_yaw_frame(inp.yaw_rad) - _yaw_frame(yaw_prev)) @ ch.lever)[:2]
+        E2 = np.eye(3)[:2]
+        sig_along = cfg.rolling_sigma_m + cfg.rolling_sigma_rel * abs(inp.dist_m)
+        sig_cross = cfg.rolling_sigma_m + cfg.rolling_cross_rel * abs(inp.dist_m)
+        Fm = np.column_stack([fwd, [-fwd[1], fwd[0]]])
+        A_w = -np.column_stack([fwd * inp.dist_m, -fwd * inp.slip_dist_m])
+        kp = ch.keys[3]
+        _add_linear(g, [(kp(k), E2), (kp(k - 1), -E2), (VEHICLE, A_w)], rigid, Fm @ np.diag([sig_along**2, sig_cross**2]) @ Fm.T)
+
+    def _rolling_velocity(self, g, ch: Chain, inp: EpochInputs, F, lever_v, spin_radps: float):
+        """The wheel IMU's velocity: rolling forward, nothing along the axle, vertical from rolling
+        only through the hub offset's lever-arm term (whose spin-angle guess may be off: widened)."""
+        cfg = self.cfg
+        b = np.array([-inp.yaw_rate_radps * ch.lever[1], inp.yaw_rate_radps * ch.lever[0], 0.0]) + F.T @ lever_v
+        A_w = -np.array([[inp.speed_mps, -inp.speed_mps * abs(inp.yaw_rate_radps)], [0.0, 0.0], [0.0, 0.0]])
+        lever_sig = 0.2 * spin_radps * ch.imu.mounting.radial_offset_m  # 0.2 rad of spin-angle doubt
+        sig = np.array([cfg.velocity_sigma_mps + cfg.rolling_sigma_rel * abs(inp.speed_mps) + lever_sig,
+                        cfg.lateral_sigma_mps, cfg.velocity_sigma_mps + lever_sig])
+        _add_linear(g, [(ch.keys[1](inp.k), F.T), (VEHICLE, A_w)], b, np.diag(sig**2))
+
+
+def _add_linear(g, terms, b, cov):
+    """Add sum_i A_i x_i = b with covariance ``cov`` as an exact linear factor on vector keys
+    (pre-whitened: Python's JacobianFactor takes a diagonal noise model only)."""
+    L = np.linalg.cholesky(np.linalg.inv(cov)).T  # L^T L = cov^-1
+    args = []
+    for key, A in terms:
+        args += [key, L @ A]
+    jf = gtsam.JacobianFactor(*args, L @ b, gtsam.noiseModel.Unit.Create(len(b)))
+    lin = gtsam.Values()
+    for key, A in terms:
+        lin.insert(key, np.zeros(A.shape[1]))
+    g.add(gtsam.LinearContainerFactor(jf, lin))

@@ -1,0 +1,66 @@
+"""The graph as evaluation methods: ``graph_batch``, ``graph_isam2`` (each epoch's estimate as it
+arrived), ``graph_isam2_final`` (iSAM2's smoothed estimate at the end) and the ablations, each
+leaving one factor family out."""
+
+from __future__ import annotations
+
+import time
+
+from wmigraph.baselines import Protocol
+from wmigraph.graph.builder import GraphConfig
+from wmigraph.graph.smoother import BatchSmoother, SmootherResult, run_incremental
+from wmigraph.recording import Recording
+from wmigraph.trajectory import Trajectory
+
+#: iSAM2 runs once per recording for both of its methods.
+_isam2_memo: dict = {}
+
+
+def _trajectory(res: SmootherResult, runtime_s: float) -> Trajectory:
+    return Trajectory(res.t_s, res.xy_n_m, res.yaw_rad, cov_xy_m2=res.cov_xy_m2, runtime_s=runtime_s)
+
+
+def batch(rec: Recording, proto: Protocol, models: dict, cfg: GraphConfig | None = None) -> Trajectory:
+    t0 = time.perf_counter()
+    res = BatchSmoother(rec, proto, models, cfg, covariance=False).solve()
+    return _trajectory(res, time.perf_counter() - t0)
+
+
+def _isam2(rec, proto, models):
+    key = (id(rec), rec.name)
+    if key not in _isam2_memo:
+        _isam2_memo.clear()
+        t0 = time.perf_counter()
+        sm = run_incremental(rec, proto, models, GraphConfig())
+        _isam2_memo[key] = (sm.running_result(), sm.final(), time.perf_counter() - t0)
+    return _isam2_memo[key]
+
+
+def graph_batch(rec, proto, models):
+    return batch(rec, proto, models)
+
+
+def graph_isam2(rec, proto, models):
+    running, _, runtime = _isam2(rec, proto, models)
+    return _trajectory(running, runtime)
+
+
+def graph_isam2_final(rec, proto, models):
+    _, final, runtime = _isam2(rec, proto, models)
+    return _trajectory(final, runtime)
+
+
+def _ablation(family: str):
+    def method(rec, proto, models):
+        return batch(rec, proto, models, GraphConfig().without(family))
+
+    method.__name__ = f"graph_no_{family}"
+    method.__doc__ = f"graph_batch without the {family} factors."
+    return method
+
+
+graph_no_wc = _ablation("wc")
+graph_no_imu = _ablation("imu")
+graph_no_nn = _ablation("nn")
+graph_no_physics = _ablation("physics")
+graph_no_heading = _ablation("heading")

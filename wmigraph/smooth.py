@@ -1,0 +1,92 @@
+"""``wmigraph smooth``: the smoother on any recording, as a user runs it.
+
+For every recording in ``--data``, writes (the whole folder atomically)::
+
+    OUT/<recording>/trajectory.tum     reference point (evo reads it)
+    OUT/<recording>/trajectory.csv     t_s, x_m, y_m, yaw_rad, reference-point covariance (cov_xx_m2,
+                                       cov_xy_m2, cov_yy_m2), both hubs' x/y [m]
+    OUT/config.yaml                    graph configuration, models, solver, start state
+    OUT/summary.csv                    per recording: epochs, solve time, estimated radius scale / slip
+
+Start: the ground truth's first position and yaw when the recording has one, else ``--x0/--y0/--yaw0``.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import yaml
+from tqdm import tqdm
+
+import wmigraph
+from wmigraph.atomic import atomic_dir
+from wmigraph.baselines import Protocol
+from wmigraph.datasets import load_recordings
+from wmigraph.errors import DataError
+from wmigraph.graph.builder import GraphConfig
+from wmigraph.graph.smoother import BatchSmoother, SmootherResult, run_incremental
+from wmigraph.trajectory import Trajectory, write_tum
+
+EPOCH_RATE_HZ = 5.0
+
+
+def protocol_for(rec, xy0=(0.0, 0.0), yaw0_rad=0.0) -> Protocol:
+    """The evaluation protocol where there is ground truth; else 5 Hz epochs over the IMUs' common span."""
+    if rec.ground_truth is not None:
+        return Protocol.from_recording(rec)
+    t0 = max(s.t_s[0] for s in rec.imus.values())
+    t1 = min(s.t_s[-1] for s in rec.imus.values())
+    if t1 - t0 < 2.0:
+        raise DataError(rec.name, "imus", "less than 2 s of common IMU data to smooth")
+    t = t0 + np.arange(int(np.floor((t1 - t0) * EPOCH_RATE_HZ)) + 1) / EPOCH_RATE_HZ
+    return Protocol(t, np.asarray(xy0, float), float(yaw0_rad))
+
+
+def write_smoothed(folder: Path, res: SmootherResult) -> None:
+    folder.mkdir(parents=True)
+    write_tum(folder / "trajectory.tum", Trajectory(res.t_s, res.xy_n_m, res.yaw_rad))
+    cov = res.cov_xy_m2
+    cols = {"t_s": res.t_s, "x_m": res.xy_n_m[:, 0], "y_m": res.xy_n_m[:, 1], "yaw_rad": res.yaw_rad,
+            "cov_xx_m2": cov[:, 0, 0], "cov_xy_m2": cov[:, 0, 1], "cov_yy_m2": cov[:, 1, 1]}
+    for role, hub in res.hubs_n_m.items():
+        cols[f"{role}_hub_x_m"], cols[f"{role}_hub_y_m"] = hub[:, 0], hub[:, 1]
+    pd.DataFrame(cols).to_csv(folder / "trajectory.csv", index=False, float_format="%.6f")
+
+
+def smooth(data: str, models_dir: Path, out: Path, incremental: bool = False, fixed_lag_s: float | None = None,
+           xy0=(0.0, 0.0), yaw0_rad: float = 0.0, overwrite: bool = False, progress: bool = True) -> pd.DataFrame:
+    from wmigraph.pipeline import load_models
+
+    cfg = GraphConfig(fixed_lag_s=fixed_lag_s)
+    recs = load_recordings(data)
+    models = load_models(models_dir, {cfg.nn_model} if cfg.nn else set())
+    rows = []
+    with atomic_dir(out, overwrite=overwrite) as tmp:
+        for rec in tqdm(recs, desc="smooth", unit="rec", disable=not progress or len(recs) < 2):
+            proto = protocol_for(rec, xy0, yaw0_rad)
+            t0 = time.perf_counter()
+            if incremental:
+                bar = (lambda it: tqdm(it, desc=f"iSAM2 {rec.name}", unit="epoch", leave=False)) if progress else None
+                sm = run_incremental(rec, proto, models, cfg, covariance=True, progress=bar)
+                res = sm.final()
+                res.cov_xy_m2 = np.array([e.cov_xy_m2 for e in sm.running])[: len(res.t_s)] if fixed_lag_s is None else res.cov_xy_m2
+                extra = {"isam2_p50_ms": res.stats["isam2_p50_ms"], "isam2_p99_ms": res.stats["isam2_p99_ms"]}
+            else:
+                res = BatchSmoother(rec, proto, models, cfg, covariance=True).solve()
+                extra = {"lm_iterations": res.stats["iterations"]}
+            write_smoothed(tmp / rec.name, res)
+            veh = res.vehicle if res.vehicle is not None else [np.nan, np.nan]
+            rows.append({"recording": rec.name, "epochs": len(res.t_s), "seconds": time.perf_counter() - t0,
+                         "radius_scale": veh[0], "slip_per_radps": veh[1], **extra})
+        table = pd.DataFrame(rows)
+        table.to_csv(tmp / "summary.csv", index=False, float_format="%.6g")
+        (tmp / "config.yaml").write_text(yaml.safe_dump({
+            "wmigraph_version": wmigraph.__version__, "data": str(data), "models": str(models_dir),
+            "solver": ("iSAM2" + (f", fixed lag {fixed_lag_s} s" if fixed_lag_s else "")) if incremental else "batch LM",
+            "start": "ground truth's first epoch where present, else " + f"xy0={list(xy0)}, yaw0_rad={yaw0_rad}",
+            "graph": cfg.to_dict(),
+        }, sort_keys=False))
+    return table
