@@ -45,7 +45,7 @@ def test_linear_factor_error_and_jacobians_match_numerical():
     M = rng.normal(size=(2, 2))
     cov = M @ M.T + 0.1 * np.eye(2)
     g = gtsam.NonlinearFactorGraph()
-    _add_linear(g, [(P(1), A1), (P(0), A2), (VEHICLE, A3)], b, cov)
+    _add_linear(g, [(P(1), A1), (P(0), A2), (VEHICLE(0), A3)], b, cov)
     f = g.at(0)
     x = rng.normal(size=8)
 
@@ -53,7 +53,7 @@ def test_linear_factor_error_and_jacobians_match_numerical():
         v = gtsam.Values()
         v.insert(P(1), z[:3])
         v.insert(P(0), z[3:6])
-        v.insert(VEHICLE, z[6:])
+        v.insert(VEHICLE(0), z[6:])
         return v
 
     r = A1 @ x[:3] + A2 @ x[3:6] + A3 @ x[6:] - b
@@ -71,7 +71,8 @@ def test_heading_factor_is_zero_on_the_chassis_heading(sample, models):
     rec, proto = sample
     inputs = GraphInputs(rec, proto, models, GraphConfig(nn=False))
     inp = inputs.epoch(10)
-    g, vals, _ = inputs.factors(inp, {ch.role: (np.zeros(3), inp.yaw_rad) for ch in inputs.chains})
+    prev = {ch.role: (np.zeros(3), inp.yaw_rad) for ch in inputs.chains}
+    g, vals, _ = inputs.factors(inp, dict(prev, vehicle=np.array([1.0, 0.0])))
     att = [g.at(i) for i in range(g.size()) if isinstance(g.at(i), gtsam.AttitudeFactorPose3)]
     assert len(att) == 2
     for f in att:
@@ -128,7 +129,7 @@ def _toy_inputs(cfg):
         return [NNStep(k - 1, d[:2], np.eye(2) * 1e-4)]
 
     def epoch(k):
-        chains = [type("CE", (), {"pim": None, "alpha_rad": 0.0, "gyr_s_radps": np.zeros(3), "nn": nn(r, k)})()
+        chains = [type("CE", (), {"pims": [], "alpha_rad": 0.0, "gyr_s_radps": np.zeros(3), "nn": nn(r, k)})()
                   for r in ("front", "rear")]
         return EpochInputs(k, t[k], yaw[k], 0.0, dist[k] / dt, dist[k], 0.0, chains)
 
@@ -147,21 +148,24 @@ def test_toy_two_chain_graph_recovers_the_truth(family):
         g, v, prev = inputs.factors(epoch(k), prev)
         graph.push_back(g)
         for key in v.keys():  # start away from the truth
-            x = v.atVector(key) if key == VEHICLE else v.atPoint3(key)
-            v.update(key, x + (rng.normal(0, 0.01, len(x)) if key != VEHICLE else np.array([0.02, 0.05])))
+            is_w = chr(gtsam.Symbol(key).chr()) == "w"
+            x = v.atVector(key) if is_w else v.atPoint3(key)
+            v.update(key, x + (np.array([0.02, 0.05]) if is_w else rng.normal(0, 0.01, len(x))))
         values.insert(v)
     est = gtsam.LevenbergMarquardtOptimizer(graph, values, gtsam.LevenbergMarquardtParams()).optimize()
     for role, key in (("front", P), ("rear", Q)):
         got = np.array([est.atPoint3(key(k)) for k in range(inputs.K)])
         assert np.abs(got[:, :2] - truth[role][:, :2]).max() < 1e-6, role
     if cfg.physics:
-        assert np.allclose(est.atVector(VEHICLE), [1.0, 0.0], atol=1e-6)
+        assert np.allclose(est.atVector(VEHICLE(inputs.K - 1)), [1.0, 0.0], atol=1e-6)
 
 
 def _factor_census(rec, proto, models, cfg):
-    graph, values = BatchSmoother(rec, proto, models, cfg).build()
+    sm = BatchSmoother(rec, proto, models, cfg)
+    graph, values = sm.build()
     kinds = collections.Counter(type(graph.at(i)).__name__ for i in range(graph.size()))
     chars = collections.Counter(chr(gtsam.Symbol(k).chr()) for k in values.keys())
+    kinds["substeps"] = sm.inputs.n_sub
     return kinds, chars
 
 
@@ -169,11 +173,11 @@ def test_ablation_flags_remove_their_factors(sample, models):
     rec, proto = sample
     full, full_keys = _factor_census(rec, proto, models, GraphConfig())
     K = len(proto.t_s)
-    assert full["ImuFactor"] == 2 * (K - 1) and full["RangeFactor3"] == K and full["AttitudeFactorPose3"] == 2 * K
+    assert full["ImuFactor"] == 2 * (K - 1) * full["substeps"] and full["RangeFactor3"] == K and full["AttitudeFactorPose3"] == 2 * K
     assert full["BetweenFactorPoint3"] > K and full["LinearContainerFactor"] == 2 * (K - 1) + 2 * K
     gone = {"wc": {"RangeFactor3"}, "nn": {"BetweenFactorPoint3"}, "heading": {"AttitudeFactorPose3"},
             "imu": {"ImuFactor", "BetweenFactorConstantBias", "ReferenceFrameFactorPoint3Pose3", "AttitudeFactorPose3"},
-            "physics": {"LinearContainerFactor"}}
+            "physics": {"LinearContainerFactor", "BetweenFactorVector"}}
     for family in FAMILIES:
         if family == "priors":
             continue
@@ -181,7 +185,7 @@ def test_ablation_flags_remove_their_factors(sample, models):
         for name in gone[family]:
             assert kinds[name] == 0, (family, name)
         untouched = set(full) - gone[family] - {"PriorFactorVector", "PriorFactorPose3", "PriorFactorPoint3",
-                                                  "PriorFactorConstantBias", "LinearContainerFactor"}
+                                                  "PriorFactorConstantBias", "LinearContainerFactor", "substeps"}
         for name in untouched:
             assert kinds[name] == full[name], (family, name)
         if family == "imu":

@@ -5,7 +5,7 @@ One front and one rear wheel IMU on the same side, states at every ground-truth 
 - per chain: the wheel IMU's ``Pose3`` (keys x/y), velocity (v/u), IMU bias (b/c), the hub position
   ``Point3`` (p/q) and the hub in the sensor frame (h/g: a tight prior at the known radial offset, tied
   to pose and hub by ``ReferenceFrameFactorPoint3Pose3``);
-- per vehicle (one ``Vector2`` key w for the whole run): the effective-radius scale ``rho``
+- per vehicle and epoch (a ``Vector2`` key w, random walk): the effective-radius scale ``rho``
   (r_eff / nominal) and the skid-steer over-spin ``slip`` [1 per rad/s of yaw rate].
 
 Factor families (each a :class:`GraphConfig` flag, so an ablation is one flag):
@@ -51,9 +51,16 @@ from wmigraph.trajectory import point_to_reference
 
 #: (pose, velocity, bias, hub, hub-in-sensor) key builders per chain role.
 KEYS = {"front": (X, V, B, P, H), "rear": (Y, U, C, Q, G)}
-#: The vehicle's [effective-radius scale r_eff / r_nominal, over-spin per rad/s of yaw rate].
-VEHICLE = gtsam.symbol("w", 0)
+#: The vehicle's [effective-radius scale r_eff / r_nominal, over-spin per rad/s of yaw rate] at
+#: epoch k: a slow random walk, not one global key (a key every factor touches makes iSAM2's
+#: back-substitution visit the whole tree on every update).
+VEHICLE = gtsam.symbol_shorthand.W
 FAMILIES = ("priors", "imu", "nn", "wc", "physics", "heading")
+#: Intermediate IMU states inside an epoch interval (fast wheels): pose / velocity keys per chain,
+#: index k * MAX_SUBSTEPS + i.
+SUB_KEYS = {"front": (gtsam.symbol_shorthand.J, gtsam.symbol_shorthand.L),
+            "rear": (gtsam.symbol_shorthand.E, gtsam.symbol_shorthand.F)}
+MAX_SUBSTEPS = 16
 
 
 @dataclass
@@ -79,6 +86,8 @@ class GraphConfig:
     rolling_cross_rel: float = 0.02  # cross-track, x distance (chassis heading error)
     rho_sigma: float = 0.003  # radius scale prior (see the closing note: looser lets IMU errors in)
     slip_sigma: float = 0.01
+    rho_rw: float = 1e-4  # per sqrt(s)
+    slip_rw: float = 1e-3  # per sqrt(s)
     lateral_sigma_mps: float = 0.02
     velocity_sigma_mps: float = 0.05
     bias_rw_acc: float = 2e-3
@@ -86,8 +95,13 @@ class GraphConfig:
     gyro_noise_inflate: float = 10.0  # x datasheet density: scale/misalignment errors on a spinning IMU
     acc_noise_inflate: float = 15.0  # measured at the simulator's truth: 5-7 mm/s per 0.2 s
     upsample: int = 2
+    max_rotation_per_state_rad: float = 2.5
     lm_max_iterations: int = 100
     fixed_lag_s: float | None = None  # iSAM2 only: marginalise states older than this
+    # iSAM2: relinearise only every 10 updates and where a variable moved by more than 0.1 (rad or
+    # m): the rolling factors are linear anyway; measured p50 6.5 -> 2.5 ms, p99 15 -> 5 ms.
+    isam2_relinearize_threshold: float = 0.01
+    isam2_relinearize_skip: int = 10
     extra: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
@@ -114,10 +128,11 @@ class NNStep:
 
 @dataclass
 class ChainEpoch:
-    pim: object | None  # preintegrated k-1 -> k (None at k = 0)
+    pims: list  # preintegrated sub-intervals of k-1 -> k (empty at k = 0)
     alpha_rad: float  # spin angle guess from gravity's direction in the wheel plane
     gyr_s_radps: np.ndarray  # bias-corrected sensor rate at the epoch
     nn: list  # NNSteps that became available at this epoch
+    sub_alpha_rad: list = field(default_factory=list)  # spin-angle guesses at the intermediate states
 
 
 @dataclass
@@ -132,6 +147,8 @@ class EpochInputs:
     dist_m: float  # centre rolled distance over k-1 -> k (0 at k = 0)
     slip_dist_m: float  # integral of speed x |yaw rate| over k-1 -> k
     chains: list  # ChainEpoch per chain (front, rear)
+    sub_t_s: list = field(default_factory=list)  # times of the intermediate IMU states inside k-1 -> k
+    sub_yaw_rad: list = field(default_factory=list)
 
 
 class Chain:
@@ -187,6 +204,7 @@ class GraphInputs:
         self.yaw_rate = np.gradient(self.yaw, self.t)
         self.geometry = rec.geometry
         self._centre_rolling()
+        self.n_sub = self._substeps()
         self._nn = self._network_steps(models) if cfg.nn else [dict() for _ in self.chains]
 
     # ------------------------------------------------------------ precomputed signals
@@ -238,18 +256,32 @@ class GraphInputs:
 
     # ------------------------------------------------------------ per epoch
 
+    def _substeps(self) -> int:
+        """IMU sub-intervals per epoch interval: GTSAM's tangent-space preintegration degrades as one
+        interval's rotation grows (the notes: 0.02 deg at 2 rad, 0.9 deg at 5.6 rad), so a fast wheel
+        gets intermediate pose/velocity states, each spanning at most ``max_rotation_per_state_rad``."""
+        if not self.cfg.imu:
+            return 1
+        dt = float(np.max(np.diff(self.t))) if self.K > 1 else 0.2
+        spin = max(float(np.max(np.abs(s))) for s in self.spin)
+        return int(min(MAX_SUBSTEPS, max(1, np.ceil(spin * dt / self.cfg.max_rotation_per_state_rad))))
+
     def epoch(self, k: int) -> EpochInputs:
         t = self.t[k]
+        n = self.n_sub
+        edges = np.linspace(self.t[k - 1], t, n + 1) if k > 0 else np.array([t])
         chains = []
         for i, ch in enumerate(self.chains):
-            pim = ch.pre.between(self.t[k - 1], t, ch.bias_guess()) if (k > 0 and self.cfg.imu) else None
+            pims = [ch.pre.between(a, b, ch.bias_guess()) for a, b in zip(edges[:-1], edges[1:])] if (k > 0 and self.cfg.imu) else []
             alpha = (wheel_spin_angle0_rad(ch.imu, ch.acc_rest) if k == 0 else ch.alpha_at(t, self.spin[i][k]))
+            sub_alpha = [ch.alpha_at(ts, abs(ch.pre.gyr_at(ts) @ ch.imu.mounting.spin_axis_sensor)) for ts in edges[1:-1]]
             gyr = ch.pre.gyr_at(t) - ch.bias0
-            chains.append(ChainEpoch(pim, alpha, gyr, self._nn[i].get(k, [])))
+            chains.append(ChainEpoch(pims, alpha, gyr, self._nn[i].get(k, []), sub_alpha))
         dist = self.dist[k] - self.dist[k - 1] if k > 0 else 0.0
         slip = self.slip_dist[k] - self.slip_dist[k - 1] if k > 0 else 0.0
+        sub_t = [float(x) for x in edges[1:-1]]
         return EpochInputs(k, float(t), float(self.yaw[k]), float(self.yaw_rate[k]), float(self.speed[k]),
-                           float(dist), float(slip), chains)
+                           float(dist), float(slip), chains, sub_t, [float(np.interp(x, self.t, self.yaw)) for x in sub_t])
 
     def hub0(self, ch: Chain) -> np.ndarray:
         xy = point_to_reference(self.proto.xy0_n_m[None], np.array([self.proto.yaw0_rad]), -ch.lever)[0]
@@ -262,10 +294,16 @@ class GraphInputs:
         g, vals = gtsam.NonlinearFactorGraph(), gtsam.Values()
         F = _yaw_frame(inp.yaw_rad)
         guess = {}
-        if k == 0 and cfg.physics:
-            vals.insert(VEHICLE, np.array([1.0, 0.0]))
-            g.add(gtsam.PriorFactorVector(VEHICLE, np.array([1.0, 0.0]),
-                                          gtsam.noiseModel.Diagonal.Sigmas(np.array([cfg.rho_sigma, cfg.slip_sigma]))))
+        if cfg.physics:
+            vals.insert(VEHICLE(k), np.array([1.0, 0.0]) if k == 0 else prev["vehicle"])
+            if k == 0:
+                g.add(gtsam.PriorFactorVector(VEHICLE(0), np.array([1.0, 0.0]),
+                                              gtsam.noiseModel.Diagonal.Sigmas(np.array([cfg.rho_sigma, cfg.slip_sigma]))))
+            else:
+                dt = self.t[k] - self.t[k - 1]
+                rw = gtsam.noiseModel.Diagonal.Sigmas(np.sqrt(dt) * np.array([cfg.rho_rw, cfg.slip_rw]))
+                g.add(gtsam.BetweenFactorVector(VEHICLE(k - 1), VEHICLE(k), np.zeros(2), rw))
+            guess["vehicle"] = vals.atVector(VEHICLE(k))
         for ch, ce in zip(self.chains, inp.chains):
             kx, kv, kb, kp, kh = ch.keys
             if k == 0:
@@ -294,7 +332,7 @@ class GraphInputs:
                 dt = self.t[k] - self.t[k - 1]
                 rw = gtsam.noiseModel.Diagonal.Sigmas(np.sqrt(dt) * np.array([cfg.bias_rw_acc] * 3 + [cfg.bias_rw_gyr] * 3))
                 g.add(gtsam.BetweenFactorConstantBias(kb(k - 1), kb(k), gtsam.imuBias.ConstantBias(), rw))
-                g.add(gtsam.ImuFactor(kx(k - 1), kv(k - 1), kx(k), kv(k), kb(k - 1), ce.pim))
+                self._imu_factors(g, vals, ch, ce, inp, prev[ch.role][0], hub, v_roll + lever_v)
             if cfg.heading and cfg.imu:
                 self._heading_factor(g, ch, k, inp.yaw_rad)
             if cfg.physics:
@@ -316,6 +354,24 @@ class GraphInputs:
             g.add(gtsam.RangeFactor3(f.keys[3](k), r.keys[3](k), self.geometry.wheelbase_m,
                                      gtsam.noiseModel.Isotropic.Sigma(1, cfg.wheelbase_sigma_m)))
         return g, vals, guess
+
+    def _imu_factors(self, g, vals, ch: Chain, ce: ChainEpoch, inp: EpochInputs, hub_prev, hub, v_guess):
+        """ImuFactors k-1 -> k through the intermediate states (if any), all on bias k-1. Intermediate
+        guesses: attitude from the chassis heading and gravity, position between the hub guesses."""
+        kx, kv, kb = ch.keys[:3]
+        sx, sv = SUB_KEYS[ch.role]
+        k = inp.k
+        chain = [(kx(k - 1), kv(k - 1))]
+        for i, (ts, yaw, alpha) in enumerate(zip(inp.sub_t_s, inp.sub_yaw_rad, ce.sub_alpha_rad), start=1):
+            key = k * MAX_SUBSTEPS + i
+            f = (ts - self.t[k - 1]) / (inp.t_s - self.t[k - 1])
+            R = ch.attitude(yaw, alpha)
+            vals.insert(sx(key), gtsam.Pose3(gtsam.Rot3(R), (1 - f) * hub_prev + f * hub - R @ ch.hub_s))
+            vals.insert(sv(key), v_guess)
+            chain.append((sx(key), sv(key)))
+        chain.append((kx(k), kv(k)))
+        for (x0, v0), (x1, v1), pim in zip(chain[:-1], chain[1:], ce.pims):
+            g.add(gtsam.ImuFactor(x0, v0, x1, v1, kb(k - 1), pim))
 
     def _first_priors(self, g, ch: Chain, vals, hub):
         kx, kv, kb, kp, _ = ch.keys
@@ -349,7 +405,7 @@ class GraphInputs:
         Fm = np.column_stack([fwd, [-fwd[1], fwd[0]]])
         A_w = -np.column_stack([fwd * inp.dist_m, -fwd * inp.slip_dist_m])
         kp = ch.keys[3]
-        _add_linear(g, [(kp(k), E2), (kp(k - 1), -E2), (VEHICLE, A_w)], rigid, Fm @ np.diag([sig_along**2, sig_cross**2]) @ Fm.T)
+        _add_linear(g, [(kp(k), E2), (kp(k - 1), -E2), (VEHICLE(k), A_w)], rigid, Fm @ np.diag([sig_along**2, sig_cross**2]) @ Fm.T)
 
     def _rolling_velocity(self, g, ch: Chain, inp: EpochInputs, F, lever_v, spin_radps: float):
         """The wheel IMU's velocity: rolling forward, nothing along the axle, vertical from rolling
@@ -360,7 +416,7 @@ class GraphInputs:
         lever_sig = 0.2 * spin_radps * ch.imu.mounting.radial_offset_m  # 0.2 rad of spin-angle doubt
         sig = np.array([cfg.velocity_sigma_mps + cfg.rolling_sigma_rel * abs(inp.speed_mps) + lever_sig,
                         cfg.lateral_sigma_mps, cfg.velocity_sigma_mps + lever_sig])
-        _add_linear(g, [(ch.keys[1](inp.k), F.T), (VEHICLE, A_w)], b, np.diag(sig**2))
+        _add_linear(g, [(ch.keys[1](inp.k), F.T), (VEHICLE(inp.k), A_w)], b, np.diag(sig**2))
 
 
 def _add_linear(g, terms, b, cov):

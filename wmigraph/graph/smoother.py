@@ -29,7 +29,12 @@ _KEY_ROLES = {
     "p": ("front hub", "nn/wc/physics/imu"), "q": ("rear hub", "nn/wc/physics/imu"),
     "h": ("front hub offset", "imu"), "g": ("rear hub offset", "imu"),
     "w": ("vehicle radius scale / slip", "physics"),
+    "j": ("front intermediate pose", "imu"), "l": ("front intermediate velocity", "imu"),
+    "e": ("rear intermediate pose", "imu"), "f": ("rear intermediate velocity", "imu"),
 }
+
+
+FINAL_RELINEARIZATIONS = 3
 
 
 class GraphSolveError(WmigraphError):
@@ -91,10 +96,15 @@ class BatchSmoother:
         return graph, values
 
     def solve(self) -> SmootherResult:
-        name = self.inputs.rec.name
         t0 = time.perf_counter()
         self.graph, self.initial = self.build()
-        t_build = time.perf_counter() - t0
+        self._build_s = time.perf_counter() - t0
+        return self.solve_built()
+
+    def solve_built(self) -> SmootherResult:
+        """Levenberg-Marquardt on ``self.graph`` from ``self.initial`` (both set by :meth:`build`)."""
+        name = self.inputs.rec.name
+        t0 = time.perf_counter()
         params = gtsam.LevenbergMarquardtParams()
         params.setMaxIterations(self.cfg.lm_max_iterations)
         try:
@@ -102,11 +112,10 @@ class BatchSmoother:
             est = opt.optimize()
         except RuntimeError as exc:
             raise _explain(exc, f"{name}: graph_batch") from None
-        t_solve = time.perf_counter() - t0 - t_build
         self.estimate = est
-        stats = {"build_s": t_build, "solve_s": t_solve, "iterations": opt.iterations(),
-                 "error_initial": self.graph.error(self.initial), "error_final": self.graph.error(est),
-                 "factors": self.graph.size()}
+        stats = {"build_s": getattr(self, "_build_s", float("nan")), "solve_s": time.perf_counter() - t0,
+                 "iterations": opt.iterations(), "error_initial": self.graph.error(self.initial),
+                 "error_final": self.graph.error(est), "factors": self.graph.size()}
         return self._result(est, stats, name)
 
     def _result(self, est, stats, name):
@@ -131,7 +140,7 @@ class BatchSmoother:
             except RuntimeError as exc:
                 raise _explain(exc, f"{name}: graph_batch marginals") from None
             stats["covariance_s"] = time.perf_counter() - t0
-        vehicle = np.asarray(est.atVector(VEHICLE)) if est.exists(VEHICLE) else None
+        vehicle = np.asarray(est.atVector(VEHICLE(K - 1))) if est.exists(VEHICLE(K - 1)) else None
         return SmootherResult(inp.t, hubs, xy, yaw, cov_xy, hub_cov, vehicle, stats)
 
 
@@ -157,8 +166,8 @@ class IncrementalSmoother:
     def __init__(self, inputs: GraphInputs, covariance: bool = True):
         self.inputs, self.cfg, self.covariance = inputs, inputs.cfg, covariance
         params = gtsam.ISAM2Params()
-        params.setRelinearizeThreshold(float(self.cfg.extra.get("isam2_relinearize_threshold", 0.01)))
-        params.relinearizeSkip = int(self.cfg.extra.get("isam2_relinearize_skip", 1))
+        params.setRelinearizeThreshold(self.cfg.isam2_relinearize_threshold)
+        params.relinearizeSkip = self.cfg.isam2_relinearize_skip
         self.lag = self.cfg.fixed_lag_s
         if self.lag is not None:
             # Network steps arrive up to one window late and must still find their states.
@@ -184,8 +193,6 @@ class IncrementalSmoother:
                 stamps = gtsam.FixedLagSmootherKeyTimestampMap()
                 for key in vals.keys():
                     stamps.insert((key, inp.t_s))
-                if inp.k > 0:
-                    stamps.insert((VEHICLE, inp.t_s)) if self.cfg.physics else None
                 self.isam.update(g, vals, stamps)
                 est_of = self.isam.calculateEstimatePoint3
             else:
@@ -199,6 +206,8 @@ class IncrementalSmoother:
             if not np.isfinite(hub).all():
                 raise GraphSolveError(f"{self.inputs.rec.name}: graph_isam2: non-finite estimate at epoch {inp.k}")
         self.prev = {role: (hubs[role], guess[role][1]) for role in KEYS}
+        if "vehicle" in guess:
+            self.prev["vehicle"] = np.asarray(self.isam.calculateEstimateVector(VEHICLE(inp.k)))
         self.k = inp.k
         xy, yaw = _reference(self.inputs, hubs["front"][None], hubs["rear"][None])
         cov = np.full((2, 2), np.nan)
@@ -215,14 +224,20 @@ class IncrementalSmoother:
         return np.asarray(self.isam.marginalCovariance(key))[:2, :2]
 
     def final(self) -> SmootherResult:
-        """The smoothed estimate of every epoch still in the graph (all of them without a lag)."""
+        """The smoothed estimate of every epoch still in the graph (all of them without a lag).
+        Without a lag, first relinearise everything a few times (updates skip that for speed)."""
+        if self.lag is None:
+            force = gtsam.ISAM2UpdateParams()
+            force.force_relinearize = True
+            for _ in range(FINAL_RELINEARIZATIONS):
+                self.isam.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), force)
         est = self.isam.calculateEstimate()
         inp = self.inputs
         ks = [k for k in range(self.k + 1) if est.exists(KEYS["front"][3](k))]
         hubs = {role: np.array([est.atPoint3(KEYS[role][3](k)) for k in ks]) for role in KEYS}
         xy, yaw = _reference(inp, hubs["front"], hubs["rear"])
         nan = np.full((len(ks), 2, 2), np.nan)
-        vehicle = np.asarray(est.atVector(VEHICLE)) if est.exists(VEHICLE) else None
+        vehicle = np.asarray(est.atVector(VEHICLE(self.k))) if est.exists(VEHICLE(self.k)) else None
         lat = np.array(self.latency_s) * 1e3
         stats = {"isam2_p50_ms": float(np.percentile(lat, 50)), "isam2_p99_ms": float(np.percentile(lat, 99))}
         return SmootherResult(inp.t[ks], hubs, xy, yaw, nan, {r: nan.copy() for r in KEYS}, vehicle, stats)
