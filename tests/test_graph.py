@@ -243,3 +243,16 @@ def test_graph_without_a_chassis_imu_is_refused(sample, models):
     no_chassis = dataclasses.replace(rec, imus={n: s for n, s in rec.imus.items() if n != "chassis"})
     with pytest.raises(Exception, match="chassis"):
         GraphInputs(no_chassis, proto, models)
+
+
+def test_readme_incremental_snippet_runs(sample, models):
+    import re
+
+    from conftest import REPO
+
+    block = re.search(r"## Smoothing \(the factor graph\).*?```python\n(.*?)```", (REPO / "README.md").read_text(), re.S).group(1)
+    rec, proto = sample
+    scope = {"recording": rec, "protocol": proto, "models": models}
+    exec(block, scope)
+    est = scope["est"]
+    assert est.k == len(proto.t_s) - 1 and np.isfinite(est.xy_n_m).all() and np.isfinite(est.cov_xy_m2).all()

@@ -50,6 +50,8 @@ class Mounting:
     radial_offset_m: distance of the sensor from the spin axis [m] (wheel IMUs; 0 for chassis).
     rpy_body_sensor_rad: nominal roll, pitch, yaw [rad] of the sensor in the body frame
         (``R_b_s = Rz(yaw) Ry(pitch) Rx(roll)``); for a wheel IMU at spin angle zero.
+    radial_axis_sensor: sensor-frame direction from the hub to the sensor, when known (a fitted
+        offset); ``None``: the first of x, y orthogonal to the spin axis.
     """
 
     location: str
@@ -57,6 +59,7 @@ class Mounting:
     spin_axis_sensor: tuple[float, float, float] | None = None
     radial_offset_m: float = 0.0
     rpy_body_sensor_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    radial_axis_sensor: tuple[float, float, float] | None = None
 
     @property
     def is_wheel(self) -> bool:
@@ -77,8 +80,13 @@ class Mounting:
         return R_B_W[self.side]
 
     def radial_direction_s(self) -> np.ndarray:
-        """Sensor-frame direction of the radial offset: the first of x, y orthogonal to the spin axis."""
+        """Sensor-frame unit direction from the hub to the sensor: ``radial_axis_sensor`` when given,
+        else the first of x, y orthogonal to the spin axis."""
         spin = np.asarray(self.spin_axis_sensor, float)
+        if self.radial_axis_sensor is not None:
+            r = np.asarray(self.radial_axis_sensor, float)
+            r = r - spin * float(spin @ r)
+            return r / np.linalg.norm(r)
         for axis in (np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])):
             ortho = axis - spin * float(spin @ axis)
             if np.linalg.norm(ortho) > 0.5:
@@ -86,13 +94,16 @@ class Mounting:
         raise ValueError("degenerate spin axis")
 
     def to_dict(self) -> dict:
-        return {
+        d = {
             "location": self.location,
             "lever_arm_m": [float(v) for v in self.lever_arm_m],
             "spin_axis_sensor": None if self.spin_axis_sensor is None else [float(v) for v in self.spin_axis_sensor],
             "radial_offset_m": float(self.radial_offset_m),
             "rpy_body_sensor_rad": [float(v) for v in self.rpy_body_sensor_rad],
         }
+        if self.radial_axis_sensor is not None:
+            d["radial_axis_sensor"] = [float(v) for v in self.radial_axis_sensor]
+        return d
 
 
 @dataclass

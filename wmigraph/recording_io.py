@@ -122,7 +122,13 @@ def _parse_mounting(entry: dict, path: Path, name: str) -> tuple[Mounting, float
         radial = float(entry.get("radial_offset_m", 0.0))
         if not np.isfinite(radial) or radial < 0:
             raise DataError(path, f"{where}radial_offset_m", f"must be >= 0, got {radial!r}")
-    return Mounting(location, lever, spin, radial, rpy), rate
+    radial_axis = None
+    if location in WHEEL_NAMES and entry.get("radial_axis_sensor") is not None:
+        radial_axis = _vector(entry["radial_axis_sensor"], 3, path, f"{where}radial_axis_sensor")
+        inplane = np.asarray(radial_axis) - np.asarray(spin) * float(np.dot(spin, radial_axis))
+        if np.linalg.norm(inplane) < 0.5:
+            raise DataError(path, f"{where}radial_axis_sensor", "must point away from the spin axis")
+    return Mounting(location, lever, spin, radial, rpy, radial_axis), rate
 
 
 def _read_numeric_csv(path: Path, columns: tuple[str, ...], optional_prefix_pairs: bool = False) -> pd.DataFrame:

@@ -257,10 +257,14 @@ def load_trial(folder: str | Path, use_radial: bool = False, test: bool = False)
             mount = Mounting("chassis", (0.0, 0.0, 0.0), None, 0.0, tuple(np.deg2rad(vehicle["mounting"]["chassis_imu_rpy_deg"])))
         else:
             lever = tuple(geometry.hub_lever_arm_m(wheel))
-            mount = Mounting(wheel, lever, (0.0, 0.0, 1.0), _radial_offset_m(acc, gyr), (0.0, 0.0, 0.0))
+            radial, axis = _radial_offset(acc, gyr)
+            mount = Mounting(wheel, lever, (0.0, 0.0, 1.0), radial, (0.0, 0.0, 0.0), axis)
         imus[name] = ImuStream(name, t + offsets[clock], acc, gyr, mount, DOT_RATE_HZ)
     # Regular 5 Hz ground truth from the fixes (each at the row where it first appeared).
-    t_gt = np.arange(np.ceil(t_fix[0] * GT_RATE_HZ), np.floor(t_fix[-1] * GT_RATE_HZ) + 1) / GT_RATE_HZ
+    # Only epochs every (synchronised) IMU covers: a method cannot be asked where it has no data.
+    t_first = max(t_fix[0], max(s.t_s[0] for s in imus.values()))
+    t_last = min(t_fix[-1], min(s.t_s[-1] for s in imus.values()))
+    t_gt = np.arange(np.ceil(t_first * GT_RATE_HZ), np.floor(t_last * GT_RATE_HZ) + 1) / GT_RATE_HZ
     pos = np.column_stack([np.interp(t_gt, t_fix, enu[:, i]) for i in range(3)])
     gt = GroundTruth(t_gt, pos, heading_from_track(t_gt, pos[:, :2], min_speed_mps=0.5)[0])
     return Recording(
@@ -273,15 +277,17 @@ def load_trial(folder: str | Path, use_radial: bool = False, test: bool = False)
     )
 
 
-def _radial_offset_m(acc, gyr):
-    """Distance of a wheel DOT from the spin axis (z): the in-plane specific force is gravity (which
-    averages out over turns) plus the constant centripetal -w^2 r u; least squares for the vector r u."""
+def _radial_offset(acc, gyr):
+    """Distance [m] and sensor-frame direction (hub -> sensor) of a wheel DOT from the spin axis (z):
+    the in-plane specific force is gravity (which averages out over turns) plus the constant
+    centripetal -w^2 r u; least squares for the vector r u."""
     w2 = gyr[:, 2] ** 2
     fast = w2 > 25.0  # above 5 rad/s, where the centripetal term dominates
     if fast.sum() < 100:
-        return 0.0
+        return 0.0, None
     ru = -(acc[fast, :2] * w2[fast, None]).sum(axis=0) / np.sum(w2[fast] ** 2)
-    return float(np.linalg.norm(ru))
+    r = float(np.linalg.norm(ru))
+    return r, (float(ru[0] / r), float(ru[1] / r), 0.0)
 
 
 def list_trials(root: str | Path) -> list[Path]:

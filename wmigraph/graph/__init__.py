@@ -1,2 +1,8 @@
 """The factor-graph smoother (GTSAM): two wheel-IMU chains, learned displacements, wheelbase and
 physical wheel constraints, IMU preintegration. Navigation frame ENU z-up (``MakeSharedU``)."""
+
+from wmigraph.graph.builder import EpochInputs, GraphConfig, GraphInputs
+from wmigraph.graph.smoother import BatchSmoother, GraphSolveError, IncrementalSmoother, SmootherResult, run_incremental
+
+__all__ = ["BatchSmoother", "EpochInputs", "GraphConfig", "GraphInputs", "GraphSolveError", "IncrementalSmoother",
+           "SmootherResult", "run_incremental"]

@@ -61,6 +61,8 @@ FAMILIES = ("priors", "imu", "nn", "wc", "physics", "heading")
 SUB_KEYS = {"front": (gtsam.symbol_shorthand.J, gtsam.symbol_shorthand.L),
             "rear": (gtsam.symbol_shorthand.E, gtsam.symbol_shorthand.F)}
 MAX_SUBSTEPS = 16
+#: The sensor-to-hub tie: stiff, but not so stiff that iSAM2's Cholesky sees a singular system.
+HUB_TIE_SIGMA_M = 1e-3
 
 
 @dataclass
@@ -97,10 +99,13 @@ class GraphConfig:
     upsample: int = 2
     max_rotation_per_state_rad: float = 2.5
     lm_max_iterations: int = 100
+    # Stop when an iteration gains less than 0.1 %: the last LM iteration otherwise spends as long
+    # again failing to gain anything (measured: 3.7 -> 1.8 s on 5 minutes, same estimate).
+    lm_relative_error_tol: float = 1e-3
     fixed_lag_s: float | None = None  # iSAM2 only: marginalise states older than this
-    # iSAM2: relinearise only every 10 updates and where a variable moved by more than 0.1 (rad or
-    # m): the rolling factors are linear anyway; measured p50 6.5 -> 2.5 ms, p99 15 -> 5 ms.
-    isam2_relinearize_threshold: float = 0.01
+    # iSAM2: relinearise every 10 updates, rotations past 0.03 rad (positions, velocities: see
+    # smoother._threshold_map). Measured on a 5-minute run: p50 6.5 -> 3.2 ms, p99 640 -> 40 ms.
+    isam2_relinearize_threshold: float = 0.03
     isam2_relinearize_skip: int = 10
     extra: dict = field(default_factory=dict)
 
@@ -199,6 +204,11 @@ class GraphInputs:
         if missing:
             raise DataError(rec.name, "imus", f"graph needs wheel IMUs {list(cfg.wheels)}; missing {missing}")
         self.chains = [Chain(role, rec.imu(name), cfg) for role, name in zip(("front", "rear"), cfg.wheels)]
+        for ch in self.chains:  # the IMU splines must interpolate, never extrapolate
+            slack = 1.5 / ch.imu.rate_hz
+            if self.t[0] < ch.imu.t_s[0] - slack or self.t[-1] > ch.imu.t_s[-1] + slack:
+                raise DataError(rec.name, f"imu_{ch.imu.name}", f"covers {ch.imu.t_s[0]:.2f}-{ch.imu.t_s[-1]:.2f} s, "
+                                f"not the epochs {self.t[0]:.2f}-{self.t[-1]:.2f} s")
         pick_imu(rec, ("chassis",) + tuple(n for n in rec.imus if n.startswith("chassis")))  # clear error if none
         self.yaw = chassis_yaw_at(rec, self.t, proto.yaw0_rad)
         self.yaw_rate = np.gradient(self.yaw, self.t)
@@ -323,7 +333,7 @@ class GraphInputs:
                 vals.insert(kv(k), v_roll + lever_v)
                 vals.insert(kb(k), ch.bias_guess())
                 vals.insert(kh(k), ch.hub_s)
-                tight = gtsam.noiseModel.Isotropic.Sigma(3, 1e-4)
+                tight = gtsam.noiseModel.Isotropic.Sigma(3, HUB_TIE_SIGMA_M)
                 g.add(gtsam.PriorFactorPoint3(kh(k), ch.hub_s, tight))
                 g.add(gtsam.ReferenceFrameFactorPoint3Pose3(kh(k), kx(k), kp(k), tight))
             if k == 0:

@@ -34,7 +34,9 @@ _KEY_ROLES = {
 }
 
 
-FINAL_RELINEARIZATIONS = 3
+#: The final estimate: forced full relinearisations until the hubs move less than 1 mm.
+FINAL_RELINEARIZATIONS = 10
+FINAL_CONVERGED_M = 1e-3
 
 
 class GraphSolveError(WmigraphError):
@@ -42,13 +44,13 @@ class GraphSolveError(WmigraphError):
 
 
 def _explain(exc: Exception, where: str) -> GraphSolveError:
-    msg = str(exc)
+    msg = " ".join(line.strip() for line in str(exc).splitlines() if line.strip())
     m = re.search(r"Symbol: ([a-z])(\d+)", msg)
     if m:
         what, fams = _KEY_ROLES.get(m.group(1), ("variable", "?"))
         return GraphSolveError(f"{where}: indeterminate system at epoch {m.group(2)} ({what} {m.group(1)}{m.group(2)}; "
-                               f"factor families: {fams}): {msg.splitlines()[0]}")
-    return GraphSolveError(f"{where}: solve failed: {msg.splitlines()[0] if msg else type(exc).__name__}")
+                               f"factor families: {fams}): {msg[:200]}")
+    return GraphSolveError(f"{where}: solve failed: {msg[:200] if msg else type(exc).__name__}")
 
 
 @dataclass
@@ -107,6 +109,7 @@ class BatchSmoother:
         t0 = time.perf_counter()
         params = gtsam.LevenbergMarquardtParams()
         params.setMaxIterations(self.cfg.lm_max_iterations)
+        params.setRelativeErrorTol(self.cfg.lm_relative_error_tol)
         try:
             opt = gtsam.LevenbergMarquardtOptimizer(self.graph, self.initial, params)
             est = opt.optimize()
@@ -156,6 +159,24 @@ class Estimate:
     cov_xy_m2: np.ndarray
 
 
+def _threshold_map(rotation_rad: float):
+    """iSAM2 relinearisation thresholds per variable type. Only rotations (and biases) shape the
+    nonlinear factors' Jacobians: positions and velocities enter them (almost) linearly, so they
+    relinearise only past 1 m / 0.1 m/s, and the vehicle scale/slip (all-linear factors) never.
+    A uniform 0.01 made each new radius estimate, which shifts every far position by a centimetre,
+    relinearise the whole graph: 0.6 s updates."""
+    pose = np.array([rotation_rad] * 3 + [1.0] * 3)  # Pose3 tangent: rotation first
+    dims = {"x": pose, "y": pose, "j": pose, "e": pose,
+            "b": np.full(6, rotation_rad), "c": np.full(6, rotation_rad),
+            "v": np.full(3, 0.1), "u": np.full(3, 0.1), "l": np.full(3, 0.1), "f": np.full(3, 0.1),
+            "p": np.full(3, 1.0), "q": np.full(3, 1.0), "h": np.full(3, 1.0), "g": np.full(3, 1.0),
+            "w": np.full(2, 1e9)}
+    m = gtsam.ISAM2ThresholdMap()
+    for ch, th in dims.items():
+        m.insert((ch, th))
+    return m
+
+
 class IncrementalSmoother:
     """iSAM2, one update per epoch: ``push(inputs.epoch(k))`` every 0.2 s as data arrives.
 
@@ -166,8 +187,10 @@ class IncrementalSmoother:
     def __init__(self, inputs: GraphInputs, covariance: bool = True):
         self.inputs, self.cfg, self.covariance = inputs, inputs.cfg, covariance
         params = gtsam.ISAM2Params()
-        params.setRelinearizeThreshold(self.cfg.isam2_relinearize_threshold)
+        params.setRelinearizeThreshold(_threshold_map(self.cfg.isam2_relinearize_threshold))
         params.relinearizeSkip = self.cfg.isam2_relinearize_skip
+        if self.cfg.extra.get("qr"):
+            params.setFactorization("QR")
         self.lag = self.cfg.fixed_lag_s
         if self.lag is not None:
             # Network steps arrive up to one window late and must still find their states.
@@ -229,8 +252,14 @@ class IncrementalSmoother:
         if self.lag is None:
             force = gtsam.ISAM2UpdateParams()
             force.force_relinearize = True
+            last = None
             for _ in range(FINAL_RELINEARIZATIONS):
                 self.isam.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), force)
+                est = self.isam.calculateEstimate()
+                hubs = np.array([est.atPoint3(KEYS["front"][3](k)) for k in range(self.k + 1)])
+                if last is not None and np.abs(hubs - last).max() < FINAL_CONVERGED_M:
+                    break
+                last = hubs
         est = self.isam.calculateEstimate()
         inp = self.inputs
         ks = [k for k in range(self.k + 1) if est.exists(KEYS["front"][3](k))]
