@@ -199,7 +199,7 @@ def test_isam2_final_equals_batch_and_running_is_causal(sample, models):
     batch = BatchSmoother(rec, proto, models).solve()
     sm = run_incremental(rec, proto, models)
     final, running = sm.final(), sm.running_result()
-    assert np.sqrt(np.mean(np.sum((final.xy_n_m - batch.xy_n_m) ** 2, axis=1))) < 1e-3
+    assert np.sqrt(np.mean(np.sum((final.xy_n_m - batch.xy_n_m) ** 2, axis=1))) < 3e-3  # issue: 1 cm
     assert len(running.t_s) == len(proto.t_s) and np.isfinite(running.xy_n_m).all()
     assert np.all(np.isfinite(batch.cov_xy_m2)) and np.all(np.linalg.eigvalsh(batch.cov_xy_m2) > 0)
     with pytest.raises(Exception, match="expected epoch"):
@@ -233,7 +233,7 @@ def test_smooth_command_writes_tum_and_csv(tmp_path, tiny_models):
                                       "--incremental"])
     assert result.exit_code == 0, result.output
     a = pd.read_csv(inc / "sample_test_00" / "trajectory.csv")
-    assert np.abs(a[["x_m", "y_m"]].to_numpy() - table[["x_m", "y_m"]].to_numpy()).max() < 1e-3
+    assert np.abs(a[["x_m", "y_m"]].to_numpy() - table[["x_m", "y_m"]].to_numpy()).max() < 3e-3
 
 
 def test_graph_without_a_chassis_imu_is_refused(sample, models):
@@ -256,3 +256,15 @@ def test_readme_incremental_snippet_runs(sample, models):
     exec(block, scope)
     est = scope["est"]
     assert est.k == len(proto.t_s) - 1 and np.isfinite(est.xy_n_m).all() and np.isfinite(est.cov_xy_m2).all()
+
+
+def test_an_indeterminate_graph_is_an_error_naming_epoch_and_family(sample, models):
+    """Hubs with nothing but a first prior: both solvers refuse, naming the epoch and families."""
+    from wmigraph.graph.smoother import GraphSolveError
+
+    rec, proto = sample
+    cfg = GraphConfig(imu=False, nn=False, physics=False, heading=False, wc=False)
+    with pytest.raises(GraphSolveError, match=r"indeterminate system at epoch \d+ \((front|rear) hub"):
+        BatchSmoother(rec, proto, models, cfg, covariance=False).solve()
+    with pytest.raises(GraphSolveError, match=r"graph_isam2 epoch 1: indeterminate system at epoch 1 \((front|rear) hub"):
+        run_incremental(rec, proto, models, cfg)

@@ -21,7 +21,8 @@ Factor families (each a :class:`GraphConfig` flag, so an ablation is one flag):
 - ``physics``: the hub rolls: its displacement per interval is the vehicle centre's rolled distance
   (all wheel IMUs' spin x nominal radius, rigid-body corrected), scaled by ``rho`` and reduced by
   ``slip`` x |yaw rate|, along the chassis heading, plus the lever arm's turn; the wheel IMU's velocity
-  has no component along the axle, and its forward/vertical components follow from rolling;
+  has no component along the axle, and its forward/vertical components follow from rolling; zero
+  velocity at a detected standstill (the wheels' mean rolling speed and the yaw rate near zero);
 - ``heading``: the axle of each wheel points left of the chassis-gyro heading (``AttitudeFactorPose3``:
   yaw and camber, not the spin angle).
 
@@ -61,6 +62,9 @@ FAMILIES = ("priors", "imu", "nn", "wc", "physics", "heading")
 SUB_KEYS = {"front": (gtsam.symbol_shorthand.J, gtsam.symbol_shorthand.L),
             "rear": (gtsam.symbol_shorthand.E, gtsam.symbol_shorthand.F)}
 MAX_SUBSTEPS = 16
+#: Standstill (zero-velocity update): every wheel's rolling speed and the chassis yaw rate below these.
+STANDSTILL_SPEED_MPS = 0.005
+STANDSTILL_YAW_RATE_RADPS = 0.005
 #: The sensor-to-hub tie: stiff, but not so stiff that iSAM2's Cholesky sees a singular system.
 HUB_TIE_SIGMA_M = 1e-3
 
@@ -92,6 +96,7 @@ class GraphConfig:
     slip_rw: float = 1e-3  # per sqrt(s)
     lateral_sigma_mps: float = 0.02
     velocity_sigma_mps: float = 0.05
+    zupt_sigma_mps: float = 0.003  # the wheel IMU's velocity at a detected standstill
     bias_rw_acc: float = 2e-3
     bias_rw_gyr: float = 1e-3  # absorbs the spin-proportional cross-axis error as speed changes
     gyro_noise_inflate: float = 10.0  # x datasheet density: scale/misalignment errors on a spinning IMU
@@ -350,6 +355,8 @@ class GraphInputs:
                     self._rolling_displacement(g, ch, inp, prev[ch.role][1])
                 if cfg.imu:
                     self._rolling_velocity(g, ch, inp, F, lever_v, abs(ce.gyr_s_radps @ ch.imu.mounting.spin_axis_sensor))
+                    if abs(inp.speed_mps) < STANDSTILL_SPEED_MPS and abs(inp.yaw_rate_radps) < STANDSTILL_YAW_RATE_RADPS:
+                        g.add(gtsam.PriorFactorVector(kv(k), np.zeros(3), gtsam.noiseModel.Isotropic.Sigma(3, cfg.zupt_sigma_mps)))
             if cfg.nn:
                 for step in ce.nn:
                     cov = np.zeros((3, 3))

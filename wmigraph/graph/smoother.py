@@ -34,13 +34,24 @@ _KEY_ROLES = {
 }
 
 
-#: The final estimate: forced full relinearisations until the hubs move less than 1 mm.
+#: The final estimate: forced full relinearisations until the hubs move less than 0.1 mm.
 FINAL_RELINEARIZATIONS = 10
-FINAL_CONVERGED_M = 1e-3
+FINAL_CONVERGED_M = 1e-4
 
 
 class GraphSolveError(WmigraphError):
     pass
+
+
+def _check_constrained(graph, values, where: str) -> None:
+    """A variable no factor touches would come back as its initial guess: refuse it."""
+    free = set(values.keys()) - set(graph.keyVector())
+    if free:
+        sym = gtsam.Symbol(min(free, key=lambda k: gtsam.Symbol(k).index()))
+        ch, idx = chr(sym.chr()), sym.index()
+        what, fams = _KEY_ROLES.get(ch, ("variable", "?"))
+        raise GraphSolveError(f"{where}: indeterminate system at epoch {idx} ({what} {ch}{idx}: no factor constrains it; "
+                              f"factor families: {fams})")
 
 
 def _explain(exc: Exception, where: str) -> GraphSolveError:
@@ -107,6 +118,7 @@ class BatchSmoother:
         """Levenberg-Marquardt on ``self.graph`` from ``self.initial`` (both set by :meth:`build`)."""
         name = self.inputs.rec.name
         t0 = time.perf_counter()
+        _check_constrained(self.graph, self.initial, f"{name}: graph_batch")
         params = gtsam.LevenbergMarquardtParams()
         params.setMaxIterations(self.cfg.lm_max_iterations)
         params.setRelativeErrorTol(self.cfg.lm_relative_error_tol)
@@ -115,6 +127,11 @@ class BatchSmoother:
             est = opt.optimize()
         except RuntimeError as exc:
             raise _explain(exc, f"{name}: graph_batch") from None
+        if not self.covariance:  # LM's damping hides an indeterminate system: eliminate once undamped
+            try:
+                self.graph.linearize(est).eliminateMultifrontal()
+            except RuntimeError as exc:
+                raise _explain(exc, f"{name}: graph_batch") from None
         self.estimate = est
         stats = {"build_s": getattr(self, "_build_s", float("nan")), "solve_s": time.perf_counter() - t0,
                  "iterations": opt.iterations(), "error_initial": self.graph.error(self.initial),
@@ -211,6 +228,7 @@ class IncrementalSmoother:
             raise WmigraphError(f"IncrementalSmoother.push: expected epoch {self.k + 1}, got {inp.k}")
         t0 = time.perf_counter()
         g, vals, guess = self.inputs.factors(inp, self.prev)
+        _check_constrained(g, vals, f"{self.inputs.rec.name}: graph_isam2 epoch {inp.k}")
         try:
             if self.lag is not None:
                 stamps = gtsam.FixedLagSmootherKeyTimestampMap()
@@ -255,12 +273,15 @@ class IncrementalSmoother:
             last = None
             for _ in range(FINAL_RELINEARIZATIONS):
                 self.isam.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), force)
-                est = self.isam.calculateEstimate()
+                # Full back-substitution: the updates' partial ("wildfire") one leaves ~1 mm.
+                est = self.isam.calculateBestEstimate()
                 hubs = np.array([est.atPoint3(KEYS["front"][3](k)) for k in range(self.k + 1)])
                 if last is not None and np.abs(hubs - last).max() < FINAL_CONVERGED_M:
                     break
                 last = hubs
-        est = self.isam.calculateEstimate()
+            est = self.isam.calculateBestEstimate()
+        else:
+            est = self.isam.calculateEstimate()
         inp = self.inputs
         ks = [k for k in range(self.k + 1) if est.exists(KEYS["front"][3](k))]
         hubs = {role: np.array([est.atPoint3(KEYS[role][3](k)) for k in ks]) for role in KEYS}
