@@ -127,11 +127,6 @@ class BatchSmoother:
             est = opt.optimize()
         except RuntimeError as exc:
             raise _explain(exc, f"{name}: graph_batch") from None
-        if not self.covariance:  # LM's damping hides an indeterminate system: eliminate once undamped
-            try:
-                self.graph.linearize(est).eliminateMultifrontal()
-            except RuntimeError as exc:
-                raise _explain(exc, f"{name}: graph_batch") from None
         self.estimate = est
         stats = {"build_s": getattr(self, "_build_s", float("nan")), "solve_s": time.perf_counter() - t0,
                  "iterations": opt.iterations(), "error_initial": self.graph.error(self.initial),
