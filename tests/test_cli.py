@@ -62,3 +62,19 @@ def test_bad_yaml_config(tmp_path):
     cfg.write_text("name: [unclosed\n")
     proc = _cli("simulate", "--config", str(cfg), "--out", str(tmp_path / "x"))
     assert proc.returncode == 2 and "not valid YAML" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_train_model_all_writes_every_checkpoint_evaluation_needs(tmp_path, tiny_data):
+    from conftest import REPO
+    from wmigraph.training import MODEL_SETS
+
+    out = tmp_path / "models"
+    result = CliRunner().invoke(app, ["train", "--model", "all", "--data", str(tiny_data), "--out", str(out),
+                                      "--epochs", "1", "--configs", str(REPO / "training")])
+    assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in out.iterdir()) == sorted(f"{m}.pt" for m in MODEL_SETS["sim"][1])
+
+
+def test_train_needs_exactly_one_of_config_and_model(tmp_path):
+    proc = _cli("train", "--data", str(tmp_path), "--out", str(tmp_path / "m"))
+    assert proc.returncode == 2 and "exactly one of --config" in proc.stderr

@@ -58,28 +58,34 @@ def presets():
 
 @app.command()
 def train(
-    config: Path = typer.Option(..., "--config", help="Training YAML, e.g. training/wminet.yaml."),
-    data: str = typer.Option(..., "--data", help="Folder of recordings, or morpinet:PATH (split 'train' ones are used)."),
-    out: Path = typer.Option(..., "--out", help="Checkpoint file to write (.pt)."),
+    data: str = typer.Option(..., "--data", help="Folder of recordings, morpinet:PATH or wid:PATH@TEST (split 'train' ones are used)."),
+    out: Path = typer.Option(..., "--out", help="Checkpoint file (.pt) with --config; a models folder with --model."),
+    config: Optional[Path] = typer.Option(None, "--config", help="Training YAML, e.g. training/wminet.yaml."),
+    model: Optional[str] = typer.Option(None, "--model", help="Instead of --config: a model type, or 'all' (every model evaluation needs for this dataset)."),
+    configs: Path = typer.Option(Path("training"), "--configs", help="With --model: the folder of training YAMLs."),
     resume: bool = typer.Option(False, "--resume", help="Continue the run saved in OUT."),
     epochs: Optional[int] = typer.Option(None, "--epochs", help="Override the config's epoch count."),
     device: Optional[str] = typer.Option(None, "--device", help="cpu (default) or cuda."),
 ):
-    """Train a displacement network; validation holds out whole recordings."""
-    from wmigraph.training import TrainConfig
+    """Train displacement networks; validation holds out whole recordings."""
+    from wmigraph.training import TrainConfig, configs_for
     from wmigraph.training import train as run_training
 
-    cfg = TrainConfig.from_yaml(config)
-    if epochs is not None:
-        cfg.epochs = epochs
-    if device is not None:
-        cfg.device = device
-    ckpt = run_training(cfg, data, out, resume=resume)
-    m = ckpt["metrics"]
-    typer.echo(
-        f"wrote {out}: {ckpt['model_type']}, {ckpt['epoch']} epochs in {m['train_seconds']:.0f} s, "
-        f"train RMSE {m['train_rmse_m']:.4f} m, validation RMSE {m['val_rmse_m']:.4f} m"
-    )
+    if (config is None) == (model is None):
+        raise WmigraphError("train: give exactly one of --config FILE or --model NAME|all")
+    jobs = [(TrainConfig.from_yaml(config), out)] if config else \
+        [(TrainConfig.from_yaml(path), out / f"{kind}.pt") for kind, path in configs_for(data, model, configs)]
+    for cfg, target in jobs:
+        if epochs is not None:
+            cfg.epochs = epochs
+        if device is not None:
+            cfg.device = device
+        ckpt = run_training(cfg, data, target, resume=resume)
+        m = ckpt["metrics"]
+        typer.echo(
+            f"wrote {target}: {ckpt['model_type']}, {ckpt['epoch']} epochs in {m['train_seconds']:.0f} s, "
+            f"train RMSE {m['train_rmse_m']:.4f} m, validation RMSE {m['val_rmse_m']:.4f} m"
+        )
 
 
 @app.command()

@@ -68,6 +68,32 @@ class TrainConfig:
         return asdict(self)
 
 
+#: Dataset kind -> (config file prefix, models that evaluation needs for it).
+MODEL_SETS = {"sim": ("", ("wminet", "wminet_wc", "wminet_hi", "dnet")),
+              "wid": ("wid_", ("wminet", "wminet_wc", "wminet_hi", "dnet")),
+              "morpinet": ("", ("dnet",))}
+#: Config files whose name does not follow <prefix><model>.yaml.
+_SPECIAL = {("morpinet", "dnet"): "dnet_morpinet.yaml"}
+
+
+def configs_for(data: str, model: str, folder: str | Path) -> list[tuple[str, Path]]:
+    """(model type, training YAML) pairs for ``--model NAME|all`` on dataset spec ``data``."""
+    kind = data.split(":", 1)[0] if ":" in data else "sim"
+    if kind not in MODEL_SETS:
+        raise ConfigError(f"--data {data}: unknown dataset kind {kind!r}")
+    prefix, needed = MODEL_SETS[kind]
+    models = needed if model == "all" else (model,)
+    if model != "all" and model not in MODEL_TYPES:
+        raise ConfigError(f"--model must be one of {MODEL_TYPES} or all, got {model!r}")
+    out = []
+    for m in models:
+        path = Path(folder) / _SPECIAL.get((kind, m), f"{prefix}{m}.yaml")
+        if not path.is_file():
+            raise ConfigError(f"{path}: no training config for {m} on {kind} data (pass --configs DIR)")
+        out.append((m, path))
+    return out
+
+
 def build_model(model_type: str, net: dict) -> torch.nn.Module:
     if model_type == "dnet":
         return DNet(**net)

@@ -46,7 +46,7 @@ from wmigraph.baselines.odometry import chassis_yaw_at
 from wmigraph.errors import DataError, WmigraphError
 from wmigraph.frames import rot_z
 from wmigraph.graph.preintegration import Preintegrator, imu_params
-from wmigraph.inertial import spin_rate_radps, standstill_mask, wheel_spin_angle0_rad
+from wmigraph.inertial import cumulative_trapezoid, spin_rate_radps, standstill_mask, wheel_spin_angle0_rad
 from wmigraph.recording import Recording
 from wmigraph.trajectory import point_to_reference
 
@@ -198,7 +198,7 @@ def _yaw_frame(yaw: float) -> np.ndarray:
 
 class GraphInputs:
     """Inputs of the two-chain graph for one recording: ``epoch(k)`` gives epoch k's
-    :class:`EpochInputs`, ``factors(inp, guess_from)`` the factors and new initial values."""
+    :class:`EpochInputs`, ``factors(inp, prev)`` the factors and new initial values."""
 
     def __init__(self, rec: Recording, proto: Protocol, models: dict, cfg: GraphConfig | None = None):
         self.rec, self.proto, self.cfg = rec, proto, cfg or GraphConfig()
@@ -214,7 +214,8 @@ class GraphInputs:
             if self.t[0] < ch.imu.t_s[0] - slack or self.t[-1] > ch.imu.t_s[-1] + slack:
                 raise DataError(rec.name, f"imu_{ch.imu.name}", f"covers {ch.imu.t_s[0]:.2f}-{ch.imu.t_s[-1]:.2f} s, "
                                 f"not the epochs {self.t[0]:.2f}-{self.t[-1]:.2f} s")
-        pick_imu(rec, ("chassis",) + tuple(n for n in rec.imus if n.startswith("chassis")))  # clear error if none
+        # Heading and yaw rate come from the chassis gyro (a clear error when there is none).
+        self.chassis = pick_imu(rec, ("chassis",) + tuple(n for n in rec.imus if n.startswith("chassis")))
         self.yaw = chassis_yaw_at(rec, self.t, proto.yaw0_rad)
         self.yaw_rate = np.gradient(self.yaw, self.t)
         self.geometry = rec.geometry
@@ -228,8 +229,7 @@ class GraphInputs:
         """Centre speed from every wheel IMU: rolling rate x nominal radius, rigid-body corrected for
         the wheel's lateral lever arm (opposite sides' skid-steer turn slip then cancels)."""
         r = self.geometry.wheel_radius_m
-        chassis = pick_imu(self.rec, ("chassis",) + tuple(n for n in self.rec.imus if n.startswith("chassis")))
-        t_imu = chassis.t_s
+        t_imu = self.chassis.t_s
         yaw_rate_imu = np.interp(t_imu, self.t, self.yaw_rate)
         speeds = []
         for imu in self.rec.wheel_imus.values():
@@ -237,9 +237,8 @@ class GraphInputs:
             rate = np.interp(t_imu, imu.t_s, spin_rate_radps(imu, bias))
             speeds.append(rate * r + yaw_rate_imu * imu.mounting.lever_arm_m[1])
         speed = np.mean(speeds, axis=0)
-        dist = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(t_imu))])
-        slip = speed * np.abs(yaw_rate_imu)
-        slip_dist = np.concatenate([[0.0], np.cumsum(0.5 * (slip[1:] + slip[:-1]) * np.diff(t_imu))])
+        dist = cumulative_trapezoid(t_imu, speed)
+        slip_dist = cumulative_trapezoid(t_imu, speed * np.abs(yaw_rate_imu))
         self.speed = np.interp(self.t, t_imu, speed)
         self.dist = np.interp(self.t, t_imu, dist)
         self.slip_dist = np.interp(self.t, t_imu, slip_dist)

@@ -1,0 +1,14 @@
+# wminet for the WID car (left wheels), for leave-one-trial-out evaluation:
+#   wmigraph train --config training/wid_wminet_hi.yaml --data wid:../shared/data/wid-car@02 --out models/wid_loo02/wminet.pt
+# (the trial after @ is held out as the test recording; the others train, one of them validates).
+model: wminet
+imus: [front_left, rear_left]
+window: 120
+stride: 24
+epochs: 150
+batch_size: 128
+lr: 0.002
+seed: 0
+val_fraction: 0.34
+# The WID trials start with a few seconds at rest, not ten.
+bias_calibration_s: 3.0
