@@ -89,7 +89,7 @@ def write_report(path: Path, table: pd.DataFrame, methods: list[str]) -> None:
 
 #: Graph ablations: method -> the factor family it leaves out.
 ABLATIONS = {"graph_no_wc": "wheelbase distance", "graph_no_imu": "IMU preintegration (and the poses it needs)",
-             "graph_no_nn": "network displacements", "graph_no_physics": "rolling / non-holonomic / radius and slip",
+             "graph_no_nn": "network displacements", "graph_no_physics": "rolling / non-holonomic / zero velocity / radius and slip",
              "graph_no_heading": "chassis-gyro axle direction"}
 
 
@@ -99,11 +99,11 @@ def _ablation_lines(table, methods, mean) -> list[str]:
     base = mean.loc["graph_batch"]
     lines = ["", "## What each factor family contributes (graph ablations)", "",
              "| method | left out | PRMSE [m] | change vs graph_batch | final error [%] |", "|---|---|---|---|---|",
-             f"| graph_batch | nothing | {_fmt(base.prmse_m, 3)} | | {_fmt(base.final_err_pct)} |"]
+             f"| graph_batch | nothing | {_fmt(base.prmse_m, 4)} | | {_fmt(base.final_err_pct)} |"]
     for m, what in ABLATIONS.items():
         if m in methods:
             r = mean.loc[m]
-            lines.append(f"| {m} | {what} | {_fmt(r.prmse_m, 3)} | {_fmt(100 * (r.prmse_m - base.prmse_m) / base.prmse_m, 0)} % | "
+            lines.append(f"| {m} | {what} | {_fmt(r.prmse_m, 4)} | {_fmt(100 * (r.prmse_m - base.prmse_m) / base.prmse_m, 0)} % | "
                          f"{_fmt(r.final_err_pct)} |")
     return lines
 

@@ -84,7 +84,10 @@ class GraphConfig:
     huber_k: float = 1.345
     nn_sigma_m: float = 0.015  # nav-frame WMINet (no predicted variance)
     nn_sigma_floor_m: float = 0.005
-    nn_var_inflate: float = 30.0  # the predicted variance times this: its errors are correlated and biased
+    # The predicted variance times this: its errors are correlated, and biased off its training data.
+    # Chosen on the varied preset's training runs (no network saw them): PRMSE 0.47 m at x30, 0.30 at
+    # x100, 0.24 at x300, 0.25 without the network.
+    nn_var_inflate: float = 300.0
     wheelbase_sigma_m: float = 0.005
     heading_sigma_rad: float = 0.02
     rolling_sigma_m: float = 0.001  # per interval, plus rolling_sigma_rel x distance
