@@ -115,7 +115,7 @@ class GraphConfig:
     # smoother._threshold_map). Measured on a 5-minute run: p50 6.5 -> 3.2 ms, p99 640 -> 40 ms.
     isam2_relinearize_threshold: float = 0.03
     isam2_relinearize_skip: int = 10
-    extra: dict = field(default_factory=dict)
+    isam2_qr: bool = False  # QR instead of Cholesky: more robust, slower (p50 4.5 vs 3.2 ms at 5 minutes)
 
     def to_dict(self) -> dict:
         d = asdict(self)

@@ -201,7 +201,7 @@ class IncrementalSmoother:
         params = gtsam.ISAM2Params()
         params.setRelinearizeThreshold(_threshold_map(self.cfg.isam2_relinearize_threshold))
         params.relinearizeSkip = self.cfg.isam2_relinearize_skip
-        if self.cfg.extra.get("qr"):
+        if self.cfg.isam2_qr:
             params.setFactorization("QR")
         self.lag = self.cfg.fixed_lag_s
         if self.lag is not None:
@@ -255,8 +255,6 @@ class IncrementalSmoother:
         return est
 
     def _marginal(self, key):
-        if self.lag is not None:
-            return np.asarray(self.isam.marginalCovariance(key))[:2, :2]
         return np.asarray(self.isam.marginalCovariance(key))[:2, :2]
 
     def final(self) -> SmootherResult:
