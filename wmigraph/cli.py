@@ -98,11 +98,12 @@ def evaluate(
 ):
     """Run every comparison method on the recordings; write metrics, TUM trajectories, report, figures."""
     from wmigraph.pipeline import METHODS, EvaluationPipeline
+    from wmigraph.report import summary_number
 
     chosen = [m.strip() for m in methods.split(",")] if methods else list(METHODS)
     table = EvaluationPipeline(data, out, models, chosen, overwrite).run()
     summary = table.groupby("method", sort=False)[["prmse_m", "tde_pct", "final_err_pct"]].mean()
-    typer.echo(summary.to_string(float_format=lambda v: f"{v:.3f}"))
+    typer.echo(summary.to_string(float_format=summary_number))
     typer.echo(f"report: {out / 'report.md'}")
 
 

@@ -14,6 +14,7 @@ from wmigraph.cache import cached_simulation
 from wmigraph.errors import WmigraphError
 from wmigraph.pipeline import METHODS, EvaluationPipeline
 from wmigraph.presets import data_dir
+from wmigraph.report import summary_number
 
 PRESET = "paper"
 
@@ -32,7 +33,7 @@ def run_demo(out: str | Path, overwrite: bool = True) -> Path:
     summary = table.pivot_table(index="method", columns="recording", values="prmse_m", sort=False)
     summary["mean PRMSE [m]"] = summary.mean(axis=1)
     summary["mean TDE [%]"] = table.groupby("method", sort=False).tde_pct.mean()
-    print(summary.to_string(float_format=lambda v: f"{v:.3f}"))
+    print(summary.to_string(float_format=summary_number))
     print(f"data: {data}")
     print(f"report: {Path(out) / 'report.md'}  ({time.perf_counter() - t0:.0f} s)")
     return Path(out)

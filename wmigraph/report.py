@@ -23,6 +23,11 @@ TABLE3_METHODS = {"wmin_2d": "WMIN (model-based)", "morpinet": "MoRPINet (baseli
 OVERLAY_LIMIT_FACTOR = 3.0
 
 
+def summary_number(v: float) -> str:
+    """Console tables: centimetre-level errors need four decimals, kilometre-level ones none."""
+    return f"{v:.4f}" if abs(v) < 1 else f"{v:.3f}" if abs(v) < 1000 else f"{v:.0f}"
+
+
 def _fmt(v, digits=2):
     return "n/a" if v is None or (isinstance(v, float) and np.isnan(v)) else f"{v:.{digits}f}"
 
