@@ -32,6 +32,15 @@ def point_to_reference(xy_n_m: np.ndarray, yaw_rad: np.ndarray, lever_b_m) -> np
     return xy_n_m - np.column_stack([c * lx - s * ly, s * lx + c * ly])
 
 
+def pair_to_reference(front_xy_n_m, rear_xy_n_m, lever_front_b_m, lever_rear_b_m):
+    """Reference point (M, 2) and heading (M,) from a front and a rear hub track on the same side."""
+    d = front_xy_n_m - rear_xy_n_m
+    yaw = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+    ref_f = point_to_reference(front_xy_n_m, yaw, lever_front_b_m)
+    ref_r = point_to_reference(rear_xy_n_m, yaw, lever_rear_b_m)
+    return 0.5 * (ref_f + ref_r), yaw
+
+
 def heading_of_travel(xy_n_m: np.ndarray, yaw0_rad: float, min_step_m: float = 0.01) -> np.ndarray:
     """Heading of a track's motion (direction of each step), held where it barely moves."""
     d = np.diff(xy_n_m, axis=0)

@@ -14,7 +14,7 @@ from wmigraph.baselines import Protocol
 from wmigraph.baselines.odometry import chassis_yaw_at
 from wmigraph.errors import DataError, WmigraphError
 from wmigraph.recording import Recording
-from wmigraph.trajectory import Trajectory, heading_of_travel, point_to_reference
+from wmigraph.trajectory import Trajectory, heading_of_travel, pair_to_reference, point_to_reference
 from wmigraph.windows import make_windows
 
 
@@ -66,21 +66,12 @@ def wminet(rec: Recording, proto: Protocol, models: dict) -> Trajectory:
     return Trajectory(proto.t_s, point_to_reference(hub, yaw, imu.mounting.lever_arm_m), yaw)
 
 
-def _pair_to_reference(proto, front, rear, lever_front, lever_rear):
-    """Reference point and heading from a front and a rear hub track on the same side."""
-    d = front - rear
-    yaw = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
-    ref_f = point_to_reference(front, yaw, lever_front)
-    ref_r = point_to_reference(rear, yaw, lever_rear)
-    return 0.5 * (ref_f + ref_r), yaw
-
-
 def wminet_wc(rec: Recording, proto: Protocol, models: dict) -> Trajectory:
     model, ckpt = _model(models, "wminet_wc")
     names = ckpt["train_config"]["imus"]
     levers = [rec.imu(n).mounting.lever_arm_m for n in names]
     tracks = [_track(_hub0(proto, lv), step_predictions(rec, n, model, ckpt, len(proto.t_s))[0]) for n, lv in zip(names, levers)]
-    xy, yaw = _pair_to_reference(proto, tracks[0], tracks[1], levers[0], levers[1])
+    xy, yaw = pair_to_reference(tracks[0], tracks[1], levers[0], levers[1])
     return Trajectory(proto.t_s, xy, yaw)
 
 

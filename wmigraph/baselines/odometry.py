@@ -13,25 +13,26 @@ import numpy as np
 
 from wmigraph.baselines import Protocol, pick_imu
 from wmigraph.errors import DataError
-from wmigraph.inertial import R_b_s, cumulative_trapezoid, spin_rate_radps, standstill_mask
+from wmigraph.inertial import R_b_s, cumulative_trapezoid, gyro_bias_at_rest_radps, spin_rate_radps
 from wmigraph.recording import Recording
 from wmigraph.trajectory import Trajectory, dead_reckon
 
 
-def _bias(imu):
-    return imu.gyr_radps[standstill_mask(imu)].mean(axis=0)
-
-
 def wheel_distance_at(imu, t_s: np.ndarray, radius_m: float) -> np.ndarray:
     """Distance rolled by one wheel from its first sample up to each of ``t_s`` [m]."""
-    angle = cumulative_trapezoid(imu.t_s, spin_rate_radps(imu, _bias(imu)))
+    angle = cumulative_trapezoid(imu.t_s, spin_rate_radps(imu, gyro_bias_at_rest_radps(imu)))
     return np.interp(t_s, imu.t_s, angle) * radius_m
+
+
+def chassis_imu(rec: Recording):
+    """The chassis IMU (``chassis``, else the first ``chassis_*``); a clear error when there is none."""
+    return pick_imu(rec, ("chassis",) + tuple(n for n in rec.imus if n.startswith("chassis")))
 
 
 def chassis_yaw_at(rec: Recording, t_s: np.ndarray, yaw0_rad: float) -> np.ndarray:
     """Heading at ``t_s`` from the chassis gyro's body-frame z rate, starting at ``yaw0_rad``."""
-    imu = pick_imu(rec, ("chassis",) + tuple(n for n in rec.imus if n.startswith("chassis")))
-    rate_b = (imu.gyr_radps - _bias(imu)) @ R_b_s(imu).T
+    imu = chassis_imu(rec)
+    rate_b = (imu.gyr_radps - gyro_bias_at_rest_radps(imu)) @ R_b_s(imu).T
     yaw = cumulative_trapezoid(imu.t_s, rate_b[:, 2])
     return yaw0_rad + np.interp(t_s, imu.t_s, yaw) - np.interp(t_s[0], imu.t_s, yaw)
 

@@ -15,6 +15,7 @@ from wmigraph.baselines import Protocol, pick_imu
 from wmigraph.frames import rot_z
 from wmigraph.inertial import (
     cumulative_trapezoid,
+    gyro_bias_at_rest_radps,
     initial_sensor_attitude,
     spin_rate_radps,
     standstill_mask,
@@ -29,7 +30,7 @@ WHEELS = ("front_left", "rear_left", "front_right", "rear_right")
 
 def run_wmin(rec: Recording, proto: Protocol, planar: bool) -> Trajectory:
     imu = pick_imu(rec, WHEELS)
-    bias = imu.gyr_radps[standstill_mask(imu)].mean(axis=0)
+    bias = gyro_bias_at_rest_radps(imu)
     gyr = imu.gyr_radps - bias
     R0 = initial_sensor_attitude(imu, proto.yaw0_rad)
     m = imu.mounting

@@ -40,13 +40,14 @@ import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import B, C, G, H, P, Q, U, V, X, Y
 
-from wmigraph.baselines import Protocol, pick_imu
+from wmigraph.baselines import Protocol
 from wmigraph.baselines.networks import step_predictions
-from wmigraph.baselines.odometry import chassis_yaw_at
+from wmigraph.baselines.odometry import chassis_imu, chassis_yaw_at
 from wmigraph.errors import DataError, WmigraphError
 from wmigraph.frames import rot_z
 from wmigraph.graph.preintegration import Preintegrator, imu_params
-from wmigraph.inertial import cumulative_trapezoid, spin_rate_radps, standstill_mask, wheel_spin_angle0_rad
+from wmigraph.inertial import (cumulative_trapezoid, gyro_bias_at_rest_radps, spin_rate_radps, standstill_mask,
+                               wheel_spin_angle0_rad)
 from wmigraph.recording import Recording
 from wmigraph.trajectory import point_to_reference
 
@@ -170,9 +171,8 @@ class Chain:
     def __init__(self, role: str, imu, cfg: GraphConfig):
         m = imu.mounting
         self.role, self.imu, self.keys = role, imu, KEYS[role]
-        rest = standstill_mask(imu)
-        self.bias0 = imu.gyr_radps[rest].mean(axis=0)
-        self.acc_rest = imu.acc_mps2[rest].mean(axis=0)
+        self.bias0 = gyro_bias_at_rest_radps(imu)
+        self.acc_rest = imu.acc_mps2[standstill_mask(imu)].mean(axis=0)
         self.hub_s = -m.radial_offset_m * m.radial_direction_s()
         self.lever = np.asarray(m.lever_arm_m, float)
         self.left_s = m.side * np.asarray(m.spin_axis_sensor, float)  # body-left axis seen by the sensor
@@ -218,7 +218,7 @@ class GraphInputs:
                 raise DataError(rec.name, f"imu_{ch.imu.name}", f"covers {ch.imu.t_s[0]:.2f}-{ch.imu.t_s[-1]:.2f} s, "
                                 f"not the epochs {self.t[0]:.2f}-{self.t[-1]:.2f} s")
         # Heading and yaw rate come from the chassis gyro (a clear error when there is none).
-        self.chassis = pick_imu(rec, ("chassis",) + tuple(n for n in rec.imus if n.startswith("chassis")))
+        self.chassis = chassis_imu(rec)
         self.yaw = chassis_yaw_at(rec, self.t, proto.yaw0_rad)
         self.yaw_rate = np.gradient(self.yaw, self.t)
         self.geometry = rec.geometry
@@ -236,8 +236,7 @@ class GraphInputs:
         yaw_rate_imu = np.interp(t_imu, self.t, self.yaw_rate)
         speeds = []
         for imu in self.rec.wheel_imus.values():
-            bias = imu.gyr_radps[standstill_mask(imu)].mean(axis=0)
-            rate = np.interp(t_imu, imu.t_s, spin_rate_radps(imu, bias))
+            rate = np.interp(t_imu, imu.t_s, spin_rate_radps(imu, gyro_bias_at_rest_radps(imu)))
             speeds.append(rate * r + yaw_rate_imu * imu.mounting.lever_arm_m[1])
         speed = np.mean(speeds, axis=0)
         dist = cumulative_trapezoid(t_imu, speed)

@@ -16,10 +16,10 @@ import gtsam
 import numpy as np
 
 from wmigraph.baselines import Protocol
-from wmigraph.baselines.networks import _pair_to_reference
 from wmigraph.errors import WmigraphError
 from wmigraph.graph.builder import KEYS, VEHICLE, EpochInputs, GraphConfig, GraphInputs
 from wmigraph.recording import Recording
+from wmigraph.trajectory import pair_to_reference
 
 #: Key character -> (what it is, factor families that touch it), for error messages.
 _KEY_ROLES = {
@@ -82,7 +82,7 @@ class SmootherResult:
 
 def _reference(inputs: GraphInputs, front, rear):
     levers = [ch.lever for ch in inputs.chains]
-    return _pair_to_reference(inputs.proto, front[:, :2], rear[:, :2], levers[0], levers[1])
+    return pair_to_reference(front[:, :2], rear[:, :2], levers[0], levers[1])
 
 
 def _check_finite(arr, where, k_offset=0):
@@ -230,11 +230,9 @@ class IncrementalSmoother:
                 for key in vals.keys():
                     stamps.insert((key, inp.t_s))
                 self.isam.update(g, vals, stamps)
-                est_of = self.isam.calculateEstimatePoint3
             else:
                 self.isam.update(g, vals)
-                est_of = self.isam.calculateEstimatePoint3
-            hubs = {role: np.asarray(est_of(self._hub_key(role, inp.k))) for role in KEYS}
+            hubs = {role: np.asarray(self.isam.calculateEstimatePoint3(self._hub_key(role, inp.k))) for role in KEYS}
         except RuntimeError as exc:
             raise _explain(exc, f"{self.inputs.rec.name}: graph_isam2 epoch {inp.k}") from None
         self.latency_s.append(time.perf_counter() - t0)
@@ -272,7 +270,6 @@ class IncrementalSmoother:
                 if last is not None and np.abs(hubs - last).max() < FINAL_CONVERGED_M:
                     break
                 last = hubs
-            est = self.isam.calculateBestEstimate()
         else:
             est = self.isam.calculateEstimate()
         inp = self.inputs
