@@ -213,6 +213,12 @@ def test_fixed_lag_runs_and_stays_close(sample, models):
     full = run_incremental(rec, proto, models).running_result()
     lagged = sm.running_result()
     assert np.sqrt(np.mean(np.sum((lagged.xy_n_m - full.xy_n_m) ** 2, axis=1))) < 0.05
+    # The fixed-lag smoothed track covers every epoch, not only those left in the window.
+    smoothed = sm.final()
+    assert len(smoothed.t_s) == len(proto.t_s) and np.isfinite(smoothed.xy_n_m).all()
+    batch = BatchSmoother(rec, proto, models).solve()
+    rms = lambda a: np.sqrt(np.mean(np.sum((a.xy_n_m - batch.xy_n_m) ** 2, axis=1)))
+    assert rms(smoothed) < rms(lagged)  # smoothing inside the lag improves on the online estimate
 
 
 def test_smooth_command_writes_tum_and_csv(tmp_path, tiny_models):

@@ -72,8 +72,7 @@ def smooth(data: str, models_dir: Path, out: Path, incremental: bool = False, fi
                 bar = (lambda it: tqdm(it, desc=f"iSAM2 {rec.name}", unit="epoch", leave=False)) if progress else None
                 sm = run_incremental(rec, proto, models, cfg, covariance=True, progress=bar)
                 res = sm.final()
-                if fixed_lag_s is None:  # every epoch is in the final estimate: give each its online covariance
-                    res.cov_xy_m2 = sm.running_result().cov_xy_m2
+                res.cov_xy_m2 = sm.running_result().cov_xy_m2  # each epoch's online covariance
                 extra = {"isam2_p50_ms": res.stats["isam2_p50_ms"], "isam2_p99_ms": res.stats["isam2_p99_ms"]}
             else:
                 res = BatchSmoother(rec, proto, models, cfg, covariance=True).solve()

@@ -214,6 +214,9 @@ class IncrementalSmoother:
         self.k = -1
         self.latency_s: list[float] = []
         self.running: list[Estimate] = []
+        # Fixed lag: each epoch's last estimate before it is marginalised, {k: {role: hub (3,)}}.
+        self.lagged: dict[int, dict] = {}
+        self._oldest = 0
 
     def _hub_key(self, role, k):
         return KEYS[role][3](k)
@@ -236,6 +239,8 @@ class IncrementalSmoother:
         except RuntimeError as exc:
             raise _explain(exc, f"{self.inputs.rec.name}: graph_isam2 epoch {inp.k}") from None
         self.latency_s.append(time.perf_counter() - t0)
+        if self.lag is not None:
+            self._remember_window(inp.k)
         for role, hub in hubs.items():
             if not np.isfinite(hub).all():
                 raise GraphSolveError(f"{self.inputs.rec.name}: graph_isam2: non-finite estimate at epoch {inp.k}")
@@ -252,12 +257,22 @@ class IncrementalSmoother:
         self.running.append(est)
         return est
 
+    def _remember_window(self, k: int) -> None:
+        """Record the window's estimates (small: the lag's epochs) so that epochs the fixed-lag
+        smoother marginalises keep their smoothed value."""
+        est = self.isam.calculateEstimate()
+        while self._oldest < k and not est.exists(self._hub_key("front", self._oldest)):
+            self._oldest += 1
+        for j in range(self._oldest, k + 1):
+            self.lagged[j] = {role: np.asarray(est.atPoint3(self._hub_key(role, j))) for role in KEYS}
+
     def _marginal(self, key):
         return np.asarray(self.isam.marginalCovariance(key))[:2, :2]
 
     def final(self) -> SmootherResult:
-        """The smoothed estimate of every epoch still in the graph (all of them without a lag).
-        Without a lag, first relinearise everything a few times (updates skip that for speed)."""
+        """The smoothed estimate of every epoch. Without a lag, first relinearise everything a few
+        times (updates skip that for speed). With a lag, an epoch the smoother has marginalised keeps
+        its last estimate from inside the lag window (fixed-lag smoothing)."""
         if self.lag is None:
             force = gtsam.ISAM2UpdateParams()
             force.force_relinearize = True
@@ -273,8 +288,13 @@ class IncrementalSmoother:
         else:
             est = self.isam.calculateEstimate()
         inp = self.inputs
-        ks = [k for k in range(self.k + 1) if est.exists(KEYS["front"][3](k))]
-        hubs = {role: np.array([est.atPoint3(KEYS[role][3](k)) for k in ks]) for role in KEYS}
+        ks = np.arange(self.k + 1)
+
+        def hub(role, k):
+            key = self._hub_key(role, k)
+            return est.atPoint3(key) if est.exists(key) else self.lagged[k][role]
+
+        hubs = {role: np.array([hub(role, k) for k in ks]) for role in KEYS}
         xy, yaw = _reference(inp, hubs["front"], hubs["rear"])
         nan = np.full((len(ks), 2, 2), np.nan)
         vehicle = np.asarray(est.atVector(VEHICLE(self.k))) if est.exists(VEHICLE(self.k)) else None
