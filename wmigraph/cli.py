@@ -95,13 +95,14 @@ def evaluate(
     models: Optional[Path] = typer.Option(None, "--models", help="Folder with <model>.pt checkpoints."),
     methods: Optional[str] = typer.Option(None, "--methods", help="Comma-separated methods (default: all)."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it exists."),
+    segment_m: Optional[float] = typer.Option(None, "--segment-m", help="Evaluate consecutive pieces of this many metres travelled, each from its own start."),
 ):
     """Run every comparison method on the recordings; write metrics, TUM trajectories, report, figures."""
     from wmigraph.pipeline import METHODS, EvaluationPipeline
     from wmigraph.report import summary_number
 
     chosen = [m.strip() for m in methods.split(",")] if methods else list(METHODS)
-    table = EvaluationPipeline(data, out, models, chosen, overwrite).run()
+    table = EvaluationPipeline(data, out, models, chosen, overwrite, segment_m=segment_m).run()
     summary = table.groupby("method", sort=False)[["prmse_m", "tde_pct", "final_err_pct"]].mean()
     typer.echo(summary.to_string(float_format=summary_number))
     typer.echo(f"report: {out / 'report.md'}")

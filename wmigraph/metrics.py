@@ -33,6 +33,35 @@ def path_length_m(xy: np.ndarray, min_chord_m: float = 0.0) -> float:
     return total + float(np.linalg.norm(xy[-1] - anchor))
 
 
+def travelled_m(xy: np.ndarray, min_chord_m: float = DISTANCE_CHORD_M) -> np.ndarray:
+    """(M,) distance travelled [m] up to each epoch, counted as :func:`path_length_m` counts it
+    (chords of at least ``min_chord_m``; held between them)."""
+    xy = np.asarray(xy, dtype=float)[:, :2]
+    out, total, anchor = np.zeros(len(xy)), 0.0, xy[0]
+    for i, p in enumerate(xy[1:], start=1):
+        step = float(np.linalg.norm(p - anchor))
+        if step >= min_chord_m:
+            total, anchor = total + step, p
+        out[i] = total
+    return out
+
+
+def distance_segments(xy: np.ndarray, length_m: float, min_fraction: float = 0.8) -> list[tuple[int, int]]:
+    """Consecutive epoch ranges (first, last; each starts where the previous ends) of a track, each
+    ``length_m`` travelled; the last is kept if at least ``min_fraction`` of that."""
+    travelled = travelled_m(xy)
+    out, start = [], 0
+    while start < len(travelled) - 1:
+        end = int(np.searchsorted(travelled, travelled[start] + length_m))
+        if end >= len(travelled):
+            if travelled[-1] - travelled[start] >= min_fraction * length_m:
+                out.append((start, len(travelled) - 1))
+            break
+        out.append((start, end))
+        start = end
+    return out
+
+
 def prmse_m(gt_xy: np.ndarray, est_xy: np.ndarray) -> float:
     """Paper eq. 26: sqrt(sum_i |x_i - x^_i|^2 / N), horizontal."""
     d = np.asarray(gt_xy)[:, :2] - np.asarray(est_xy)[:, :2]

@@ -28,8 +28,10 @@ from wmigraph.baselines.odometry import wheel_odometry, wheel_odometry_diff
 from wmigraph.baselines.wmin import wmin_2d, wmin_3d
 from wmigraph.datasets import load_recordings
 from wmigraph.graph import methods as graph
+from wmigraph.graph.chassis import graph_chassis
 from wmigraph.errors import WmigraphError
-from wmigraph.metrics import prmse_m, trajectory_metrics
+from wmigraph.metrics import distance_segments, prmse_m, trajectory_metrics
+from wmigraph.recording import slice_recording
 from wmigraph.report import write_figures, write_report
 from wmigraph.trajectory import Trajectory, write_tum
 
@@ -51,6 +53,7 @@ METHODS = {
     "graph_no_nn": (graph.graph_no_nn, ()),
     "graph_no_physics": (graph.graph_no_physics, ("wminet_hi",)),
     "graph_no_heading": (graph.graph_no_heading, ("wminet_hi",)),
+    "graph_chassis": (graph_chassis, ("dnet",)),
 }
 #: The issue's columns in its order, then the RPE columns and the PRMSE against the (RTK-noisy)
 #: gt.csv. Every other column scores against the simulator's exact truth where a recording has one.
@@ -80,6 +83,11 @@ class EvaluationPipeline:
     methods: list[str] = field(default_factory=lambda: list(METHODS))
     overwrite: bool = False
     progress: bool = True
+    #: Evaluate consecutive pieces of this many metres travelled (each from its own ground-truth
+    #: start) instead of whole recordings: the published MoRPINet figures are for 25 m missions.
+    segment_m: float | None = None
+    #: IMU data each piece keeps from before its start, for a filter's warm-up (MoRPINet's AHRS).
+    segment_preroll_s: float = 5.0
 
     def __post_init__(self):
         unknown = [m for m in self.methods if m not in METHODS]
@@ -92,6 +100,13 @@ class EvaluationPipeline:
         chosen = tests if tests else recs  # unlabelled data: evaluate everything
         for r in chosen:
             Protocol.from_recording(r)  # refuse a recording without ground truth before any work
+        if self.segment_m:
+            if self.segment_m <= 0:
+                raise WmigraphError(f"--segment-m must be positive, got {self.segment_m}")
+            chosen = [slice_recording(r, i0, i1, self.segment_preroll_s, f"{r.name}_s{j:02d}")
+                      for r in chosen for j, (i0, i1) in enumerate(distance_segments(r.ground_truth.score_xy_n_m, self.segment_m))]
+            if not chosen:
+                raise WmigraphError(f"{self.data}: no recording is {self.segment_m} m long")
         return chosen
 
     def run(self) -> pd.DataFrame:
@@ -125,12 +140,14 @@ class EvaluationPipeline:
             (tmp / "config.yaml").write_text(yaml.safe_dump({
                 "wmigraph_version": wmigraph.__version__,
                 "command": f"wmigraph evaluate --data {self.data} --models {self.models_dir} --out {self.out} "
-                           f"--methods {','.join(self.methods)}",
+                           f"--methods {','.join(self.methods)}" + (f" --segment-m {self.segment_m}" if self.segment_m else ""),
                 "data": str(self.data),
                 "models": None if self.models_dir is None else str(self.models_dir),
                 "checkpoints": {k: {"data_fingerprint": c["data_fingerprint"], "train_config": c["train_config"]}
                                 for k, (_, c) in models.items()},
                 "methods": self.methods,
+                "segment_m": self.segment_m,
+                "segment_preroll_s": self.segment_preroll_s if self.segment_m else None,
                 "recordings": [r.name for r in recs],
                 "protocol": "initial position and yaw from the ground truth's first epoch; metrics on the reference point "
                             "(against the simulator's noise-free truth where a recording has one; prmse_rtk_m: gt.csv)",

@@ -173,3 +173,24 @@ class Recording:
             return self.imus[name]
         except KeyError:
             raise KeyError(f"recording {self.name!r} has no IMU {name!r}; it has {sorted(self.imus)}") from None
+
+
+def slice_recording(rec: Recording, i0: int, i1: int, preroll_s: float = 0.0, name: str | None = None) -> Recording:
+    """Ground-truth epochs ``i0..i1`` (inclusive) of ``rec`` as a recording of their own, with the
+    IMU samples from ``preroll_s`` before epoch ``i0`` (a filter's warm-up) to just after ``i1``."""
+    gt = rec.ground_truth
+    if gt is None:
+        raise ValueError(f"{rec.name}: slicing needs ground truth")
+    sel = slice(i0, i1 + 1)
+    t0, t1 = gt.t_s[i0] - preroll_s, gt.t_s[i1]
+    imus = {}
+    for key, s in rec.imus.items():
+        dt = 1.0 / s.rate_hz
+        keep = (s.t_s >= t0 - dt) & (s.t_s <= t1 + 2 * dt)
+        imus[key] = ImuStream(s.name, s.t_s[keep], s.acc_mps2[keep], s.gyr_radps[keep], s.mounting, s.rate_hz)
+    cut = lambda a: None if a is None else a[sel]  # noqa: E731
+    part = GroundTruth(gt.t_s[sel], gt.pos_n_m[sel], gt.yaw_rad[sel], {k: v[sel] for k, v in gt.hub_xy_n_m.items()},
+                       cut(gt.exact_xy_n_m), cut(gt.exact_yaw_rad))
+    meta = {**rec.meta, "segment_of": rec.name, "segment_epochs": [int(i0), int(i1)], "preroll_s": float(preroll_s)}
+    return Recording(name or f"{rec.name}_{i0}", imus, rec.geometry, part, rec.split, meta)
+

@@ -1,0 +1,109 @@
+"""The chassis-only smoother (graph_chassis) and evaluation by distance segments."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from conftest import SAMPLE, SHARED_DATA
+from wmigraph.baselines import Protocol
+from wmigraph.baselines.morpinet import morpinet
+from wmigraph.frames import wrap_angle_rad
+from wmigraph.graph.chassis import ChassisGraphConfig, ChassisSmoother
+from wmigraph.metrics import distance_segments, path_length_m, prmse_m
+from wmigraph.pipeline import EvaluationPipeline, load_models
+from wmigraph.recording import slice_recording
+from wmigraph.recording_io import read_recording
+
+
+@pytest.fixture(scope="module")
+def sample():
+    rec = read_recording(SAMPLE)
+    return rec, Protocol.from_recording(rec)
+
+
+@pytest.fixture(scope="module")
+def dnet(tiny_models):
+    return load_models(tiny_models, {"dnet"})
+
+
+def test_standstill_gives_the_gyro_bias_and_a_better_heading_than_the_ahrs(sample, dnet):
+    """The sample run starts at rest: the zero-velocity / no-rotation factors there make the chassis
+    gyro's turn-on bias (-2.0 deg/s about z) observable, which the published AHRS never removes."""
+    rec, proto = sample
+    sm = ChassisSmoother(rec, proto, dnet)
+    traj = sm.solve()
+    still = sm.standstill()
+    xy = rec.ground_truth.exact_xy_n_m[sm.knots]
+    at_rest = np.linalg.norm(np.diff(xy, axis=0), axis=1) < 1e-4
+    assert still[:10].all() and at_rest.any() and (~at_rest).any()
+    assert np.mean(still == at_rest) > 0.95  # the IMU-only detector agrees with the truth
+    true_bz = rec.meta["simulation"]["truth"]["imus"]["chassis"]["gyro_turn_on_bias_radps"][2]
+    assert abs(sm.gyro_bias_radps[0, 2] - true_bz) < np.deg2rad(0.05)
+    truth_yaw = rec.ground_truth.exact_yaw_rad
+    rms = lambda yaw: np.sqrt(np.mean(wrap_angle_rad(yaw - truth_yaw) ** 2))  # noqa: E731
+    ahrs = morpinet(rec, proto, dnet)
+    assert rms(traj.yaw_rad) < np.deg2rad(1.0) < rms(ahrs.yaw_rad)
+    assert traj.xy_n_m.shape == (len(proto.t_s), 2) and np.isfinite(traj.xy_n_m).all()
+
+
+def test_without_a_standstill_the_bias_stays_at_its_prior(sample, dnet):
+    rec, proto = sample
+    moving = ChassisGraphConfig(still_gyr_std_radps=0.0)  # detector off
+    sm = ChassisSmoother(rec, proto, dnet, moving)
+    sm.solve()
+    assert not sm.standstill().any()
+    assert abs(sm.gyro_bias_radps[0, 2]) < np.deg2rad(0.5)
+
+
+def test_graph_chassis_needs_a_dnet_and_a_chassis_imu(sample, dnet):
+    rec, proto = sample
+    with pytest.raises(Exception, match="dnet"):
+        ChassisSmoother(rec, proto, {})
+    wheels_only = type(rec)(rec.name, rec.wheel_imus, rec.geometry, rec.ground_truth)
+    with pytest.raises(Exception, match="chassis IMU"):
+        ChassisSmoother(wheels_only, proto, dnet)
+
+
+def test_distance_segments_and_slices(sample):
+    rec, _ = sample
+    xy = rec.ground_truth.score_xy_n_m
+    segs = distance_segments(xy, 1.0)
+    run = lambda a, b: path_length_m(xy[a:b + 1], 0.25)  # noqa: E731  (as the metrics count it)
+    assert len(segs) >= 2 and segs[0][0] == 0
+    assert all(b == c for (_, b), (c, _) in zip(segs, segs[1:]))  # consecutive, sharing an epoch
+    assert all(run(a, b) >= 0.95 for a, b in segs[:-1]) and run(*segs[-1]) >= 0.75
+    i0, i1 = segs[1]
+    part = slice_recording(rec, i0, i1, preroll_s=2.0, name="piece")
+    t0 = rec.ground_truth.t_s[i0]
+    np.testing.assert_array_equal(part.ground_truth.t_s, rec.ground_truth.t_s[i0:i1 + 1])
+    np.testing.assert_array_equal(part.ground_truth.exact_xy_n_m, rec.ground_truth.exact_xy_n_m[i0:i1 + 1])
+    imu = part.imus["chassis"]
+    assert t0 - 2.0 - 1.0 / imu.rate_hz <= imu.t_s[0] <= t0 - 2.0 + 1.0 / imu.rate_hz
+    assert part.meta["segment_of"] == rec.name and part.name == "piece"
+
+
+def test_evaluate_by_segments_scores_each_piece_from_its_own_start(tmp_path):
+    out = tmp_path / "res"
+    table = EvaluationPipeline(str(SAMPLE), out, None, ["wheel_odometry"], progress=False, segment_m=1.0).run()
+    names = list(table.recording)
+    assert len(names) >= 2 and all(n.startswith("sample_test_00_s") for n in names)
+    assert (table.distance_m >= 0.75).all()
+    assert pd.read_csv(out / "metrics.csv").shape[0] == len(names)
+    with pytest.raises(Exception, match="segment"):
+        EvaluationPipeline(str(SAMPLE), tmp_path / "bad", None, ["wheel_odometry"], progress=False, segment_m=-1).run()
+
+
+MORPINET = SHARED_DATA / "morpinet"
+
+
+@pytest.mark.skipif(not MORPINET.is_dir(), reason=f"real MoRPINet data not found at {MORPINET}")
+def test_graph_chassis_beats_morpinet_on_a_held_out_straight_mission():
+    from wmigraph.datasets.morpinet import load_mission
+    from wmigraph.presets import data_dir
+
+    models = load_models(data_dir() / "checkpoints" / "morpinet", {"dnet"})
+    rec = load_mission(MORPINET, "b")
+    proto = Protocol.from_recording(rec)
+    gt = rec.ground_truth.pos_n_m[:, :2]
+    graph = prmse_m(gt, ChassisSmoother(rec, proto, models).solve().xy_n_m)
+    assert graph < 0.8 * prmse_m(gt, morpinet(rec, proto, models).xy_n_m)
