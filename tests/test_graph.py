@@ -274,3 +274,14 @@ def test_an_indeterminate_graph_is_an_error_naming_epoch_and_family(sample, mode
         BatchSmoother(rec, proto, models, cfg, covariance=False).solve()
     with pytest.raises(GraphSolveError, match=r"graph_isam2 epoch 1: indeterminate system at epoch 1 \((front|rear) hub"):
         run_incremental(rec, proto, models, cfg)
+
+
+def test_vehicle_graph_settings_reach_every_graph_method(sample):
+    import dataclasses
+
+    rec, _ = sample
+    tuned = dataclasses.replace(rec, meta={**rec.meta, "graph_config": {"acc_noise_inflate": 1000.0}})
+    assert GraphConfig.for_recording(rec) == GraphConfig()
+    cfg = GraphConfig.for_recording(tuned)
+    assert cfg.acc_noise_inflate == 1000.0 and cfg.without("wc").acc_noise_inflate == 1000.0
+    assert GraphConfig.for_recording(tuned, acc_noise_inflate=5.0).acc_noise_inflate == 5.0

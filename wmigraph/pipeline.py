@@ -149,6 +149,7 @@ class EvaluationPipeline:
                 "segment_m": self.segment_m,
                 "segment_preroll_s": self.segment_preroll_s if self.segment_m else None,
                 "recordings": [r.name for r in recs],
+                "graph_config_from_vehicle": {r.name: r.meta["graph_config"] for r in recs if r.meta.get("graph_config")},
                 "protocol": "initial position and yaw from the ground truth's first epoch; metrics on the reference point "
                             "(against the simulator's noise-free truth where a recording has one; prmse_rtk_m: gt.csv)",
             }, sort_keys=False))

@@ -60,13 +60,15 @@ def smooth(data: str, models_dir: Path, out: Path, incremental: bool = False, fi
            xy0=(0.0, 0.0), yaw0_rad: float = 0.0, overwrite: bool = False, progress: bool = True) -> pd.DataFrame:
     from wmigraph.pipeline import load_models
 
-    cfg = GraphConfig(fixed_lag_s=fixed_lag_s)
+    base = GraphConfig(fixed_lag_s=fixed_lag_s)
     recs = load_recordings(data)
-    models = load_models(models_dir, {cfg.nn_model} if cfg.nn else set())
-    rows = []
+    models = load_models(models_dir, {base.nn_model} if base.nn else set())
+    rows, configs = [], {}
     with atomic_dir(out, overwrite=overwrite) as tmp:
         for rec in tqdm(recs, desc="smooth", unit="rec", disable=not progress or len(recs) < 2):
             proto = protocol_for(rec, xy0, yaw0_rad)
+            cfg = GraphConfig.for_recording(rec, fixed_lag_s=fixed_lag_s)
+            configs[rec.name] = cfg.to_dict()
             t0 = time.perf_counter()
             if incremental:
                 bar = (lambda it: tqdm(it, desc=f"iSAM2 {rec.name}", unit="epoch", leave=False)) if progress else None
@@ -87,6 +89,6 @@ def smooth(data: str, models_dir: Path, out: Path, incremental: bool = False, fi
             "wmigraph_version": wmigraph.__version__, "data": str(data), "models": str(models_dir),
             "solver": ("iSAM2" + (f", fixed lag {fixed_lag_s} s" if fixed_lag_s else "")) if incremental else "batch LM",
             "start": "ground truth's first epoch where present, else " + f"xy0={list(xy0)}, yaw0_rad={yaw0_rad}",
-            "graph": cfg.to_dict(),
+            "graph": configs,
         }, sort_keys=False))
     return table

@@ -20,6 +20,12 @@ mounting:
   chassis_imu_lever_arm_m: [0.0, 0.0, 0.0]   # not given in the dataset
   chassis_imu_rpy_deg: [0.0, 0.0, -90.0]     # CAR DOT: x right, y forward, z up
   rtk_lever_arm_m: [0.0, 0.0, 0.0]           # unknown in the dataset
+# Smoother settings for this car's sensors (GraphConfig fields; the WID adapter passes them on).
+# The hub DOTs' accelerometers pull the graph's radius scale 1-1.6 % long on trials 04 and 06
+# (no network; final error 3.76 / 1.48 % against wheel odometry's 3.39 / 1.20 %); weighted x1000
+# they no longer do (3.38 / 1.20 %), x100 halfway (3.42 / 1.23 %). Chosen on 04 and 06 only.
+graph_config:
+  acc_noise_inflate: 1000.0
 simulation:
   effective_radius_run_spread: 0.01
   effective_radius_wheel_spread: 0.008

@@ -17,6 +17,12 @@ used by the tests, to check the method):
 - clock A (IMU1*, IMU2*): clock B plus the group difference, from cross-correlating wheel rolling
   rates across the groups (front/front, rear/rear, and the crossed pairs); quality = their spread.
 
+Ground-truth heading: the RTK track's direction where the car moves at ``HEADING_SPEED_MPS`` or more;
+at rest and at low speed (the start, stops) the track has no reliable direction, so the reference
+unit's own ``Gyro_Z`` (its standstill bias removed) carries the heading from the nearest such epoch
+(backwards for the start). Back-filling the first moving direction instead put the initial heading,
+which every method starts from, 3-11 deg off on the four trials.
+
 A trial whose sync is not established (correlation or agreement below the thresholds) is refused.
 Dropped or corrupt DOT samples (PacketCounter gaps, repeated timestamps, non-finite values) are
 detected and reported in ``meta["defects"]``; gaps up to ``MAX_GAP_SAMPLES`` are interpolated,
@@ -46,6 +52,7 @@ MAX_HALF_DISAGREEMENT_S = 0.03
 MAX_PAIR_SPREAD_S = 0.1
 MIN_PAIR_CORRELATION = 0.8  # of band-passed rolling rates, which correlate less than raw ones
 SEARCH_S = 20.0
+HEADING_SPEED_MPS = 2.0  # the RTK track's direction is the heading above this
 
 #: DOT file -> (IMU name, wheel, clock). Hub DOTs are the wheel IMUs; radial DOTs keep their own names.
 FILES = {
@@ -266,15 +273,36 @@ def load_trial(folder: str | Path, use_radial: bool = False, test: bool = False)
     t_last = min(t_fix[-1], min(s.t_s[-1] for s in imus.values()))
     t_gt = np.arange(np.ceil(t_first * GT_RATE_HZ), np.floor(t_last * GT_RATE_HZ) + 1) / GT_RATE_HZ
     pos = np.column_stack([np.interp(t_gt, t_fix, enu[:, i]) for i in range(3)])
-    gt = GroundTruth(t_gt, pos, heading_from_track(t_gt, pos[:, :2], min_speed_mps=0.5)[0])
+    gt = GroundTruth(t_gt, pos, reference_heading(t_gt, pos[:, :2], t_rows, gyro_z, folder / "GNSS.csv.gz"))
     return Recording(
         name=f"wid_{folder.name}", imus=imus, geometry=geometry, ground_truth=gt, split="test" if test else "train",
         meta={"source": "WID (ansfl/WID Datasets)", "trial": folder.name, "geodetic_origin": origin,
               "sync": {"offset_clock_b_s": offset_b, "offset_clock_a_s": offset_a, "clock_b_correlation": corr_b,
                        "clock_b_halves_disagreement_s": halves_b, "clock_a_pair_offsets_s": pair_offsets,
                        "clock_a_pair_spread_s": spread_a, "clock_a_min_correlation": corr_a},
-              "defects": defects, "gnss_fixes": int(len(t_fix))},
+              "defects": defects, "gnss_fixes": int(len(t_fix)),
+              "graph_config": dict(vehicle.get("graph_config", {}))},
     )
+
+
+def reference_heading(t_gt, xy, t_rows, gyro_z_radps, path) -> np.ndarray:
+    """Heading [rad] at the GT epochs: the track's direction where it is fast enough, carried by the
+    reference unit's yaw rate through slow parts (see the module docstring)."""
+    yaw = heading_from_track(t_gt, xy, min_speed_mps=0.5)[0]
+    speed = np.linalg.norm(np.gradient(xy, t_gt, axis=0), axis=1)
+    good = np.flatnonzero(speed >= HEADING_SPEED_MPS)
+    if not len(good):
+        raise DataError(path, "Lat_GNSS/Long_GNSS", f"the track never reaches {HEADING_SPEED_MPS} m/s: no heading reference")
+    moving = t_gt[np.argmax(speed > 0.2)]
+    rest = t_rows < max(moving - 1.0, t_rows[0] + 1.0)
+    rate = gyro_z_radps - gyro_z_radps[rest].mean()
+    turned = np.interp(t_gt, t_rows, np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(t_rows))]))
+    # Each slow epoch from the last fast one before it (the first fast one for the start).
+    anchor = good[np.clip(np.searchsorted(good, np.arange(len(t_gt)), side="right") - 1, 0, None)]
+    slow = speed < HEADING_SPEED_MPS
+    out = yaw.copy()
+    out[slow] = yaw[anchor[slow]] + turned[slow] - turned[anchor[slow]]
+    return np.unwrap(out)
 
 
 def _radial_offset(acc, gyr):

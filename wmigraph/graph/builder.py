@@ -123,6 +123,12 @@ class GraphConfig:
         d["wheels"] = list(self.wheels)
         return d
 
+    @classmethod
+    def for_recording(cls, rec: Recording, **overrides) -> "GraphConfig":
+        """The defaults, then what the recording's vehicle preset sets for its sensors
+        (``meta["graph_config"]``, e.g. the WID car's accelerometer weight), then ``overrides``."""
+        return cls(**{**rec.meta.get("graph_config", {}), **overrides})
+
     def without(self, family: str) -> "GraphConfig":
         if family not in FAMILIES:
             raise WmigraphError(f"unknown factor family {family!r}; known: {', '.join(FAMILIES)}")
@@ -204,7 +210,7 @@ class GraphInputs:
     :class:`EpochInputs`, ``factors(inp, prev)`` the factors and new initial values."""
 
     def __init__(self, rec: Recording, proto: Protocol, models: dict, cfg: GraphConfig | None = None):
-        self.rec, self.proto, self.cfg = rec, proto, cfg or GraphConfig()
+        self.rec, self.proto, self.cfg = rec, proto, cfg or GraphConfig.for_recording(rec)
         cfg = self.cfg
         self.t = proto.t_s
         self.K = len(self.t)

@@ -31,7 +31,7 @@ def _isam2(rec, proto, models):
     if key not in _isam2_memo:
         _isam2_memo.clear()
         t0 = time.perf_counter()
-        sm = run_incremental(rec, proto, models, GraphConfig())
+        sm = run_incremental(rec, proto, models, GraphConfig.for_recording(rec))
         _isam2_memo[key] = (sm.running_result(), sm.final(), time.perf_counter() - t0)
     return _isam2_memo[key]
 
@@ -52,7 +52,7 @@ def graph_isam2_final(rec, proto, models):
 
 def _ablation(family: str):
     def method(rec, proto, models):
-        return batch(rec, proto, models, GraphConfig().without(family))
+        return batch(rec, proto, models, GraphConfig.for_recording(rec).without(family))
 
     method.__name__ = f"graph_no_{family}"
     method.__doc__ = f"graph_batch without the {family} factors."
