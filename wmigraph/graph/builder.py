@@ -112,11 +112,18 @@ class GraphConfig:
     # again failing to gain anything (measured: 3.7 -> 1.8 s on 5 minutes, same estimate).
     lm_relative_error_tol: float = 1e-3
     fixed_lag_s: float | None = None  # iSAM2 only: marginalise states older than this
-    # iSAM2: relinearise every 10 updates, rotations past 0.03 rad (positions, velocities: see
-    # smoother._threshold_map). Measured on a 5-minute run: p50 6.5 -> 3.2 ms, p99 640 -> 40 ms.
+    # iSAM2: relinearise every 30 updates, rotations past 0.03 rad (positions, velocities: see
+    # smoother._threshold_map), checking only the cliques an update touches, and back-substitute only
+    # where the change exceeds 0.1 (each update needs the newest states; final() does a full one).
+    # Measured at 20 minutes (6001 epochs, 2 cores), p50 / p99: 6.1 / 189 ms with skip 10 and a full
+    # check and back-substitution; 2.9 / 44 ms so; the same final estimate (2.0 / 2.1 cm from batch).
+    # The partial check alone was slower (15.6 / 331 ms), a 0.1 rotation threshold left the final
+    # estimate 12 cm from batch.
     isam2_relinearize_threshold: float = 0.03
-    isam2_relinearize_skip: int = 10
+    isam2_relinearize_skip: int = 30
     isam2_qr: bool = False  # QR instead of Cholesky: more robust, slower (p50 4.5 vs 3.2 ms at 5 minutes)
+    isam2_partial_relinearization_check: bool = True
+    isam2_wildfire_threshold: float = 0.1
 
     def to_dict(self) -> dict:
         d = asdict(self)

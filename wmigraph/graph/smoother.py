@@ -203,6 +203,8 @@ class IncrementalSmoother:
         params.relinearizeSkip = self.cfg.isam2_relinearize_skip
         if self.cfg.isam2_qr:
             params.setFactorization("QR")
+        params.enablePartialRelinearizationCheck = self.cfg.isam2_partial_relinearization_check
+        params.setOptimizationParams(gtsam.ISAM2GaussNewtonParams(self.cfg.isam2_wildfire_threshold))
         self.lag = self.cfg.fixed_lag_s
         if self.lag is not None:
             # Network steps arrive up to one window late and must still find their states.
