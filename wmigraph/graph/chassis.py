@@ -54,7 +54,8 @@ class ChassisGraphConfig:
     gyro_noise_inflate: float = 10.0
     # The accelerometers of the RC car's DOTs barely help: on the k, h, m segments (25 m) the mean
     # PRMSE was 6.9 / 2.5 / 1.18 / 1.21 m at x30 / x300 / x1000 / x3000 (MoRPINet: 1.76 m). x1000
-    # leaves the ImuFactor mostly a gyro (rotation) factor.
+    # leaves the ImuFactor mostly a gyro (rotation) factor. On four simulated paper training runs:
+    # mean 11.3 / 7.6 / 6.0 m at x30 / x100 / x1000 (the median favours x30: 3.9 against 6.6 m).
     acc_noise_inflate: float = 1000.0
     gyro_bias_sigma_radps: float = 0.07  # DOT turn-on bias up to 4 deg/s
     acc_bias_sigma_mps2: float = 0.2
