@@ -107,3 +107,34 @@ def test_graph_chassis_beats_morpinet_on_a_held_out_straight_mission():
     gt = rec.ground_truth.pos_n_m[:, :2]
     graph = prmse_m(gt, ChassisSmoother(rec, proto, models).solve().xy_n_m)
     assert graph < 0.8 * prmse_m(gt, morpinet(rec, proto, models).xy_n_m)
+
+
+def test_smooth_command_uses_the_chassis_graph_for_a_chassis_only_recording(tmp_path, tiny_models):
+    import shutil
+
+    from typer.testing import CliRunner
+
+    from wmigraph.cli import app
+
+    rec = tmp_path / "chassis_only"
+    shutil.copytree(SAMPLE, rec)
+    import json
+
+    for f in rec.glob("imu_*_*.csv"):  # the four wheel IMUs; imu_chassis.csv stays
+        f.unlink()
+    meta = json.loads((rec / "meta.json").read_text())
+    meta["imus"] = {"chassis": meta["imus"]["chassis"]}
+    (rec / "meta.json").write_text(json.dumps(meta))
+    assert sorted(p.name for p in rec.glob("imu_*.csv")) == ["imu_chassis.csv"]
+    out = tmp_path / "smoothed"
+    result = CliRunner().invoke(app, ["smooth", "--data", str(rec), "--models", str(tiny_models), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    table = pd.read_csv(out / "sample_test_00" / "trajectory.csv")  # named by its meta.json
+    cov = table[["cov_xx_m2", "cov_yy_m2"]].to_numpy()
+    assert len(table) == 151 and np.isfinite(table[["x_m", "y_m"]].to_numpy()).all() and (cov > 0).all()
+    assert np.all(np.diff(cov[:, 0])[-20:] >= -1e-9)  # uncertainty grows towards the end of a dead-reckoned run
+    refused = tmp_path / "refused"
+    result = CliRunner().invoke(app, ["smooth", "--data", str(rec), "--models", str(tiny_models), "--out", str(refused),
+                                      "--incremental"])
+    assert result.exit_code != 0 and "leave out --incremental" in str(result.exception) + result.output
+    assert not refused.exists()

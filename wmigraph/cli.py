@@ -111,7 +111,7 @@ def evaluate(
 @app.command()
 def smooth(
     data: str = typer.Option(..., "--data", help="A recording folder, a folder of them, or morpinet:PATH / wid:PATH."),
-    models: Path = typer.Option(..., "--models", help="Folder with the wminet_hi.pt checkpoint."),
+    models: Path = typer.Option(..., "--models", help="Folder with wminet_hi.pt (dnet.pt for chassis-only recordings)."),
     out: Path = typer.Option(..., "--out", help="Output folder (written atomically)."),
     incremental: bool = typer.Option(False, "--incremental", help="iSAM2, one update per epoch (else batch LM)."),
     lag: Optional[float] = typer.Option(None, "--lag", help="With --incremental: fixed lag [s] (bounded cost)."),
@@ -120,7 +120,7 @@ def smooth(
     yaw0: float = typer.Option(0.0, "--yaw0", help="Start heading [rad, from east] when there is no ground truth."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it exists."),
 ):
-    """Smooth recordings with the two-chain factor graph; write TUM and CSV (with covariance) per recording."""
+    """Smooth recordings with the two-chain factor graph (chassis-only ones with the chassis graph); write TUM and CSV (with covariance)."""
     from wmigraph.smooth import smooth as run_smooth
 
     table = run_smooth(data, models, out, incremental, lag, (x0, y0), yaw0, overwrite)

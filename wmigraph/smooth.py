@@ -8,6 +8,9 @@ For every recording in ``--data``, writes (the whole folder atomically)::
     OUT/config.yaml                    graph configuration, models, solver, start state
     OUT/summary.csv                    per recording: epochs, solve time, estimated radius scale / slip
 
+A recording without the front and rear wheel IMUs (chassis IMUs only, the MoRPINet car) is smoothed
+by the chassis-only graph (``graph_chassis``; batch only, ``dnet.pt`` in the models folder).
+
 Start: the ground truth's first position and yaw when the recording has one, else ``--x0/--y0/--yaw0``.
 """
 
@@ -25,8 +28,9 @@ import wmigraph
 from wmigraph.atomic import atomic_dir
 from wmigraph.baselines import Protocol
 from wmigraph.datasets import load_recordings
-from wmigraph.errors import DataError
+from wmigraph.errors import DataError, WmigraphError
 from wmigraph.graph.builder import GraphConfig
+from wmigraph.graph.chassis import ChassisSmoother
 from wmigraph.graph.smoother import BatchSmoother, SmootherResult, run_incremental
 from wmigraph.trajectory import Trajectory, write_tum
 
@@ -62,14 +66,28 @@ def smooth(data: str, models_dir: Path, out: Path, incremental: bool = False, fi
 
     base = GraphConfig(fixed_lag_s=fixed_lag_s)
     recs = load_recordings(data)
-    models = load_models(models_dir, {base.nn_model} if base.nn else set())
+    chassis_only = {r.name for r in recs if not all(w in r.imus for w in base.wheels)}
+    if chassis_only and incremental:
+        raise WmigraphError(f"{sorted(chassis_only)[0]}: has no wheel IMUs {list(base.wheels)}; its chassis-only "
+                            "smoother runs in batch: leave out --incremental")
+    kinds = ({base.nn_model} if base.nn and len(chassis_only) < len(recs) else set()) | ({"dnet"} if chassis_only else set())
+    models = load_models(models_dir, kinds)
     rows, configs = [], {}
     with atomic_dir(out, overwrite=overwrite) as tmp:
         for rec in tqdm(recs, desc="smooth", unit="rec", disable=not progress or len(recs) < 2):
             proto = protocol_for(rec, xy0, yaw0_rad)
+            t0 = time.perf_counter()
+            if rec.name in chassis_only:  # chassis IMUs only (the MoRPINet car): graph_chassis's smoother
+                sm = ChassisSmoother(rec, proto, models)
+                configs[rec.name] = {"chassis_graph": sm.cfg.to_dict()}
+                traj = sm.solve(covariance=True)
+                write_smoothed(tmp / rec.name, SmootherResult(traj.t_s, {}, traj.xy_n_m, traj.yaw_rad, traj.cov_xy_m2,
+                                                              {}, None, {}))
+                rows.append({"recording": rec.name, "epochs": len(traj.t_s), "seconds": time.perf_counter() - t0,
+                             "gyro_bias_z_radps": float(sm.gyro_bias_radps[-1, 2])})
+                continue
             cfg = GraphConfig.for_recording(rec, fixed_lag_s=fixed_lag_s)
             configs[rec.name] = cfg.to_dict()
-            t0 = time.perf_counter()
             if incremental:
                 bar = (lambda it: tqdm(it, desc=f"iSAM2 {rec.name}", unit="epoch", leave=False)) if progress else None
                 sm = run_incremental(rec, proto, models, cfg, covariance=True, progress=bar)

@@ -33,7 +33,6 @@ from wmigraph.graph.smoother import GraphSolveError, _check_constrained, _explai
 from wmigraph.inertial import R_b_s, cumulative_trapezoid, level_body_attitude
 from wmigraph.recording import ImuStream, Mounting, Recording
 from wmigraph.trajectory import Trajectory, point_to_reference
-from wmigraph.windows import make_windows
 
 X, V, B = gtsam.symbol_shorthand.X, gtsam.symbol_shorthand.V, gtsam.symbol_shorthand.B
 
@@ -113,20 +112,27 @@ def _mean_stream(streams: list[ImuStream]) -> ImuStream:
                      Mounting("chassis", tuple(levers.mean(axis=0))), body[0].rate_hz)
 
 
-def _dnet_distances(rec, streams, model, window):
-    """Per window (non-overlapping, from the first epoch): D-Net distance [m] averaged over the
-    streams, and the windows' first epochs."""
-    dists, epochs = [], None
+def _dnet_distances(rec, streams, model, window: int, t_s: np.ndarray):
+    """D-Net distance [m] per non-overlapping window starting at every ``steps``-th of the epochs
+    ``t_s`` (the sample at or just after it, as :func:`wmigraph.windows.make_windows` picks it; no
+    ground truth needed), averaged over the streams, and the windows' first epochs."""
+    imu = streams[0]
+    steps = window // int(round(imu.rate_hz * float(np.median(np.diff(t_s)))))
+    if steps < 1:
+        raise WmigraphError(f"{rec.name}: D-Net window of {window} samples is shorter than one epoch interval")
+    first = np.searchsorted(imu.t_s, t_s - 0.5 / imu.rate_hz)
+    j = np.arange(0, len(t_s) - steps, steps)
+    ok = (first[j] + window <= len(imu)) & (np.abs(imu.t_s[np.minimum(first[j], len(imu) - 1)] - t_s[j]) < 1.0 / imu.rate_hz)
+    if not ok.any():
+        raise WmigraphError(f"{rec.name}: no complete D-Net window of {window} samples inside the epochs")
+    j = j[ok]
+    idx = first[j][:, None] + np.arange(window)
+    dists = []
     for s in streams:
-        ws = make_windows(rec, s.name, window=window, stride=window)
-        if epochs is None:
-            epochs = ws.epoch
-        elif not np.array_equal(epochs, ws.epoch):
-            raise WmigraphError(f"{rec.name}: chassis IMUs {streams[0].name} and {s.name} give different windows")
+        x = np.concatenate([s.acc_mps2[idx], s.gyr_radps[idx]], axis=-1).astype(np.float32)
         with torch.inference_mode():
-            x = torch.from_numpy(np.concatenate([ws.acc_mps2, ws.gyr_radps], axis=-1))
-            dists.append(model(x).numpy().astype(float).reshape(-1))
-    return np.mean(dists, axis=0), epochs
+            dists.append(model(torch.from_numpy(x)).numpy().astype(float).reshape(-1))
+    return np.mean(dists, axis=0), j, steps
 
 
 class ChassisSmoother:
@@ -141,8 +147,7 @@ class ChassisSmoother:
         streams = _chassis_streams(rec, list(tc["imus"]), self.cfg.imus)
         self.imu = _mean_stream(streams)
         self.window = int(tc["window"])
-        dist, epochs = _dnet_distances(rec, streams, model, self.window)
-        steps = self.window // int(round(self.imu.rate_hz * float(np.median(np.diff(proto.t_s)))))
+        dist, epochs, steps = _dnet_distances(rec, streams, model, self.window, proto.t_s)
         keep = np.concatenate([[True], np.diff(epochs) == steps])
         if not keep.all():  # a gap in the windows: smooth up to it
             cut = int(np.argmin(keep))
@@ -243,7 +248,10 @@ class ChassisSmoother:
                 graph.add(gtsam.BetweenFactorPose3(X(i), X(i + 1), self._chord(i, pim), chord_noise))
         return graph, values
 
-    def solve(self) -> Trajectory:
+    def solve(self, covariance: bool = False) -> Trajectory:
+        """The reference-point trajectory at the protocol's epochs (linear between the 0.2 s states),
+        with, if asked, each state's horizontal position covariance [m^2] (the IMU point's, in the
+        navigation frame; interpolated likewise)."""
         t_start = time.perf_counter()
         graph, values = self.build()
         name = f"{self.rec.name}: graph_chassis"
@@ -267,7 +275,28 @@ class ChassisSmoother:
         # Protocol epochs between (and beyond) the states: linear in time, held at the ends.
         t_out = self.proto.t_s
         xy = np.column_stack([np.interp(t_out, self.t_knot_s, ref[:, j]) for j in (0, 1)])
-        return Trajectory(t_out, xy, np.interp(t_out, self.t_knot_s, yaw), runtime_s=time.perf_counter() - t_start)
+        cov = None
+        if covariance:
+            knot_cov = self._position_covariances(graph, est, rot, name)
+            cov = np.stack([np.interp(t_out, self.t_knot_s, knot_cov[:, a, b]) for a in (0, 1) for b in (0, 1)],
+                           axis=-1).reshape(-1, 2, 2)
+        return Trajectory(t_out, xy, np.interp(t_out, self.t_knot_s, yaw), cov_xy_m2=cov,
+                          runtime_s=time.perf_counter() - t_start)
+
+
+    @staticmethod
+    def _position_covariances(graph, est, rot, name) -> np.ndarray:
+        """(n, 2, 2) horizontal covariance [m^2] of each state's position, navigation frame. QR
+        elimination: GTSAM's Cholesky-based Marginals calls these well-posed systems indeterminate
+        (the gyro-stiff rotations beside the loose accelerometers, measured on mission l)."""
+        try:
+            lin = graph.linearize(est)
+            tree = lin.eliminateMultifrontal(gtsam.Ordering.ColamdGaussianFactorGraph(lin), gtsam.EliminateQR)
+            # Pose3 tangent order is (rotation, translation), the translation in the body frame.
+            return np.array([(R @ np.linalg.inv(tree.marginalFactor(X(i), gtsam.EliminateQR).information())[3:, 3:]
+                              @ R.T)[:2, :2] for i, R in enumerate(rot)])
+        except (RuntimeError, np.linalg.LinAlgError) as exc:
+            raise _explain(exc, f"{name} marginals") from None
 
 
 def graph_chassis(rec: Recording, proto: Protocol, models: dict) -> Trajectory:
