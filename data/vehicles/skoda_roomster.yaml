@@ -21,11 +21,13 @@ mounting:
   chassis_imu_rpy_deg: [0.0, 0.0, -90.0]     # CAR DOT: x right, y forward, z up
   rtk_lever_arm_m: [0.0, 0.0, 0.0]           # unknown in the dataset
 # Smoother settings for this car's sensors (GraphConfig fields; the WID adapter passes them on).
-# The hub DOTs' accelerometers pull the graph's radius scale 1-1.6 % long on trials 04 and 06
-# (no network; final error 3.76 / 1.48 % against wheel odometry's 3.39 / 1.20 %); weighted x1000
-# they no longer do (3.38 / 1.20 %), x100 halfway (3.42 / 1.23 %). Chosen on 04 and 06 only.
+# With the simulator-tuned weights the hub DOTs' IMU chains pull the graph's radius scale 1-1.6 %
+# long on trials 04 and 06 (no network; final error 3.76 / 1.48 % against wheel odometry's
+# 3.39 / 1.20 %). The gyros are what the model gets wrong at 15-26 rad/s: gyro noise x30 / x100 /
+# x300 gave 3.45 / 3.35 / 3.35 % and 1.25 / 1.18 / 1.19 %; accelerometer noise x1000 instead
+# (the IMU left as a gyro) 3.38 / 1.20 %. Chosen on 04 and 06 only.
 graph_config:
-  acc_noise_inflate: 1000.0
+  gyro_noise_inflate: 100.0
 simulation:
   effective_radius_run_spread: 0.01
   effective_radius_wheel_spread: 0.008
