@@ -193,4 +193,3 @@ def slice_recording(rec: Recording, i0: int, i1: int, preroll_s: float = 0.0, na
                        cut(gt.exact_xy_n_m), cut(gt.exact_yaw_rad))
     meta = {**rec.meta, "segment_of": rec.name, "segment_epochs": [int(i0), int(i1)], "preroll_s": float(preroll_s)}
     return Recording(name or f"{rec.name}_{i0}", imus, rec.geometry, part, rec.split, meta)
-

@@ -133,7 +133,7 @@ class GraphConfig:
     @classmethod
     def for_recording(cls, rec: Recording, **overrides) -> "GraphConfig":
         """The defaults, then what the recording's vehicle preset sets for its sensors
-        (``meta["graph_config"]``, e.g. the WID car's accelerometer weight), then ``overrides``."""
+        (``meta["graph_config"]``, e.g. the WID car's hub-gyro weight), then ``overrides``."""
         return cls(**{**rec.meta.get("graph_config", {}), **overrides})
 
     def without(self, family: str) -> "GraphConfig":

@@ -11,8 +11,11 @@ the IMU), velocity and bias. Factors, all GTSAM C++:
   chord the IMU point travels if the vehicle rolls without side-slip about the zero-lateral-velocity
   point (``nhc_point_x_m``): length from D-Net's distance, direction half the gyro's heading change plus
   the lever arm's slip angle, vertical zero; Huber. Its rotation part is left loose (the gyro is in
-  the ``ImuFactor``). This is what makes the gyro bias observable: a yaw drift turns the chords
-  while the accelerometers, which feel the true turns, do not follow.
+  the ``ImuFactor``);
+- zero velocity and no rotation between states where the IMU alone shows a standstill: there the
+  gyro bias is observable. In motion a yaw-rate bias shows only through the lateral acceleration it
+  implies (speed x bias, ~0.002 m/s^2 on the RC car), below what an accelerometer bias or a tilt
+  error makes: the accelerometers are weighted down (``acc_noise_inflate``) rather than trusted.
 
 The reference-point trajectory follows from the IMU poses and the mounting's lever arm.
 """
@@ -83,11 +86,11 @@ class ChassisGraphConfig:
         return asdict(self)
 
 
-def _body_frame(imu: ImuStream, name: str | None = None) -> ImuStream:
+def _body_frame(imu: ImuStream) -> ImuStream:
     """The stream with its samples rotated into the body frame (FLU), mounting point unchanged."""
     R = R_b_s(imu)
     m = imu.mounting
-    return ImuStream(name or imu.name, imu.t_s, imu.acc_mps2 @ R.T, imu.gyr_radps @ R.T,
+    return ImuStream(imu.name, imu.t_s, imu.acc_mps2 @ R.T, imu.gyr_radps @ R.T,
                      Mounting(m.location, m.lever_arm_m), imu.rate_hz)
 
 
