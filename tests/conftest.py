@@ -66,3 +66,13 @@ def tiny_models(tiny_data, tmp_path_factory):
     train(TrainConfig(model="dnet", imus=["chassis"], window=24, epochs=1, batch_size=256, val_fraction=0.34, loss="l1"),
           tiny_data, folder / "dnet.pt", progress=False)
     return folder
+
+
+@pytest.fixture(scope="session")
+def sample():
+    """The shipped sample recording and its evaluation protocol."""
+    from wmigraph.baselines import Protocol
+    from wmigraph.recording_io import read_recording
+
+    rec = read_recording(SAMPLE)
+    return rec, Protocol.from_recording(rec)

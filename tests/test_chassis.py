@@ -12,13 +12,6 @@ from wmigraph.graph.chassis import ChassisGraphConfig, ChassisSmoother
 from wmigraph.metrics import distance_segments, path_length_m, prmse_m
 from wmigraph.pipeline import EvaluationPipeline, load_models
 from wmigraph.recording import slice_recording
-from wmigraph.recording_io import read_recording
-
-
-@pytest.fixture(scope="module")
-def sample():
-    rec = read_recording(SAMPLE)
-    return rec, Protocol.from_recording(rec)
 
 
 @pytest.fixture(scope="module")

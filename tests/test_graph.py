@@ -9,17 +9,9 @@ import pytest
 from gtsam.symbol_shorthand import P, Q, V
 
 from conftest import SAMPLE
-from wmigraph.baselines import Protocol
 from wmigraph.graph.builder import FAMILIES, VEHICLE, EpochInputs, GraphConfig, GraphInputs, _add_linear
 from wmigraph.graph.smoother import BatchSmoother, IncrementalSmoother, run_incremental
 from wmigraph.pipeline import load_models
-from wmigraph.recording_io import read_recording
-
-
-@pytest.fixture(scope="module")
-def sample():
-    rec = read_recording(SAMPLE)
-    return rec, Protocol.from_recording(rec)
 
 
 @pytest.fixture(scope="module")
