@@ -78,3 +78,21 @@ def test_train_model_all_writes_every_checkpoint_evaluation_needs(tmp_path, tiny
 def test_train_needs_exactly_one_of_config_and_model(tmp_path):
     proc = _cli("train", "--data", str(tmp_path), "--out", str(tmp_path / "m"))
     assert proc.returncode == 2 and "exactly one of --config" in proc.stderr
+
+
+def test_trials_option_maps_onto_the_wid_test_list(tmp_path):
+    from wmigraph.cli import _wid_trials
+    from wmigraph.errors import WmigraphError
+
+    for t in ("02", "04", "06", "08"):
+        (tmp_path / f"trial{t}").mkdir()
+        (tmp_path / f"trial{t}" / "GNSS.csv.gz").write_bytes(b"")
+    spec = f"wid:{tmp_path}"
+    assert _wid_trials(spec, "02,04", train=True) == f"{spec}@06,08"  # train on 02, 04; hold out the rest
+    assert _wid_trials(spec, "08", train=False) == f"{spec}@08"  # evaluate 08
+    assert _wid_trials(spec, "02,04,06,08", train=True) == spec
+    assert _wid_trials(spec, None, train=True) == spec
+    with pytest.raises(WmigraphError, match="no trial 09"):
+        _wid_trials(spec, "09", train=False)
+    with pytest.raises(WmigraphError, match="--trials goes with"):
+        _wid_trials("morpinet:/x", "b", train=False)

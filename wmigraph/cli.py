@@ -56,9 +56,29 @@ def presets():
         typer.echo(f"{kind}: {', '.join(available(kind))}")
 
 
+def _wid_trials(data: str, trials: Optional[str], train: bool) -> str:
+    """``--trials`` on a ``wid:PATH`` spec, as the spec's own ``@TEST`` list: for training the trials
+    not named are the held-out ones; for evaluation the named ones are."""
+    if not trials:
+        return data
+    if not data.startswith("wid:") or "@" in data:
+        raise WmigraphError(f"--trials goes with --data wid:PATH (without @...), got {data!r}")
+    from wmigraph.datasets.wid import list_trials
+
+    path = data[len("wid:"):]
+    names = [p.name.replace("trial", "") for p in list_trials(path)]
+    wanted = [t.strip().replace("trial", "") for t in trials.split(",") if t.strip()]
+    unknown = [t for t in wanted if t not in names]
+    if unknown:
+        raise WmigraphError(f"{path}: no trial {', '.join(unknown)}; it has {', '.join(names)}")
+    held_out = [n for n in names if n not in wanted] if train else wanted
+    return f"wid:{path}@{','.join(held_out)}" if held_out else data
+
+
 @app.command()
 def train(
-    data: str = typer.Option(..., "--data", help="Folder of recordings, morpinet:PATH or wid:PATH@TEST (split 'train' ones are used)."),
+    data: str = typer.Option(..., "--data", "--dataset", help="Folder of recordings, morpinet:PATH or wid:PATH@TEST (split 'train' ones are used)."),
+    trials: Optional[str] = typer.Option(None, "--trials", help="With wid:PATH: train on these trials only (e.g. 02,04); the others are held out."),
     out: Path = typer.Option(..., "--out", help="Checkpoint file (.pt) with --config; a models folder with --model."),
     config: Optional[Path] = typer.Option(None, "--config", help="Training YAML, e.g. training/wminet.yaml."),
     model: Optional[str] = typer.Option(None, "--model", help="Instead of --config: a model type, or 'all' (every model evaluation needs for this dataset)."),
@@ -73,6 +93,7 @@ def train(
 
     if (config is None) == (model is None):
         raise WmigraphError("train: give exactly one of --config FILE or --model NAME|all")
+    data = _wid_trials(data, trials, train=True)
     jobs = [(TrainConfig.from_yaml(config), out)] if config else \
         [(TrainConfig.from_yaml(path), out / f"{kind}.pt") for kind, path in configs_for(data, model, configs)]
     for cfg, target in jobs:
@@ -90,7 +111,8 @@ def train(
 
 @app.command()
 def evaluate(
-    data: str = typer.Option(..., "--data", help="Folder of recordings, or morpinet:PATH; 'test' recordings are evaluated."),
+    data: str = typer.Option(..., "--data", "--dataset", help="Folder of recordings, morpinet:PATH or wid:PATH@TEST; 'test' recordings are evaluated (all when none is)."),
+    trials: Optional[str] = typer.Option(None, "--trials", help="With wid:PATH: evaluate these trials (e.g. 08)."),
     out: Path = typer.Option(..., "--out", help="Results folder (written atomically)."),
     models: Optional[Path] = typer.Option(None, "--models", help="Folder with <model>.pt checkpoints."),
     methods: Optional[str] = typer.Option(None, "--methods", help="Comma-separated methods (default: all)."),
@@ -102,6 +124,7 @@ def evaluate(
     from wmigraph.report import summary_number
 
     chosen = [m.strip() for m in methods.split(",")] if methods else list(METHODS)
+    data = _wid_trials(data, trials, train=False)
     table = EvaluationPipeline(data, out, models, chosen, overwrite, segment_m=segment_m).run()
     summary = table.groupby("method", sort=False)[["prmse_m", "tde_pct", "final_err_pct"]].mean()
     typer.echo(summary.to_string(float_format=summary_number))
@@ -110,7 +133,7 @@ def evaluate(
 
 @app.command()
 def smooth(
-    data: str = typer.Option(..., "--data", help="A recording folder, a folder of them, or morpinet:PATH / wid:PATH."),
+    data: str = typer.Option(..., "--data", "--dataset", help="A recording folder, a folder of them, or morpinet:PATH / wid:PATH."),
     models: Path = typer.Option(..., "--models", help="Folder with wminet_hi.pt (dnet.pt for chassis-only recordings)."),
     out: Path = typer.Option(..., "--out", help="Output folder (written atomically)."),
     incremental: bool = typer.Option(False, "--incremental", help="iSAM2, one update per epoch (else batch LM)."),
