@@ -26,8 +26,11 @@ mounting:
 # 3.39 / 1.20 %). The gyros are what the model gets wrong at 15-26 rad/s: gyro noise x30 / x100 /
 # x300 gave 3.45 / 3.35 / 3.35 % and 1.25 / 1.18 / 1.19 %; accelerometer noise x1000 instead
 # (the IMU left as a gyro) 3.38 / 1.20 %. Chosen on 04 and 06 only.
+# LM runs to a 1e-6 relative decrease here, not the default 1e-3: with the network the cost is
+# flat along the radius scale on this car, and the default stopped before the optimum.
 graph_config:
   gyro_noise_inflate: 100.0
+  lm_relative_error_tol: 1.0e-6
 simulation:
   effective_radius_run_spread: 0.01
   effective_radius_wheel_spread: 0.008
