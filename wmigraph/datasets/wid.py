@@ -38,6 +38,7 @@ import pandas as pd
 import pymap3d
 
 from wmigraph.errors import DataError
+from wmigraph.inertial import cumulative_trapezoid
 from wmigraph.presets import load_preset
 from wmigraph.recording import GroundTruth, ImuStream, Mounting, Recording, VehicleGeometry
 from wmigraph.trajectory import heading_from_track
@@ -296,7 +297,7 @@ def reference_heading(t_gt, xy, t_rows, gyro_z_radps, path) -> np.ndarray:
     moving = t_gt[np.argmax(speed > 0.2)]
     rest = t_rows < max(moving - 1.0, t_rows[0] + 1.0)
     rate = gyro_z_radps - gyro_z_radps[rest].mean()
-    turned = np.interp(t_gt, t_rows, np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(t_rows))]))
+    turned = np.interp(t_gt, t_rows, cumulative_trapezoid(t_rows, rate))
     # Each slow epoch from the last fast one before it (the first fast one for the start).
     anchor = good[np.clip(np.searchsorted(good, np.arange(len(t_gt)), side="right") - 1, 0, None)]
     slow = speed < HEADING_SPEED_MPS

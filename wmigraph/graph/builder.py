@@ -206,12 +206,6 @@ class Chain:
         return wheel_spin_angle0_rad(self.imu, f)
 
 
-def _yaw_frame(yaw: float) -> np.ndarray:
-    """Columns: forward, left, up of a heading."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
 class GraphInputs:
     """Inputs of the two-chain graph for one recording: ``epoch(k)`` gives epoch k's
     :class:`EpochInputs`, ``factors(inp, prev)`` the factors and new initial values."""
@@ -272,8 +266,7 @@ class GraphInputs:
             by_epoch: dict[int, list] = {}
             for j in np.flatnonzero(arrival >= 0):
                 if var is not None:
-                    c, s = np.cos(self.yaw[j]), np.sin(self.yaw[j])
-                    Rz = np.array([[c, -s], [s, c]])
+                    Rz = rot_z(self.yaw[j])[:2, :2]
                     mean = Rz @ disp[j]
                     cov = Rz @ np.diag(np.maximum(var[j] * self.cfg.nn_var_inflate, self.cfg.nn_sigma_floor_m**2)) @ Rz.T
                 else:
@@ -321,7 +314,7 @@ class GraphInputs:
         previous epoch's estimate per chain: {role: (hub Point3, yaw)}; None at k = 0."""
         cfg, k = self.cfg, inp.k
         g, vals = gtsam.NonlinearFactorGraph(), gtsam.Values()
-        F = _yaw_frame(inp.yaw_rad)
+        F = rot_z(inp.yaw_rad)
         guess = {}
         if cfg.physics:
             vals.insert(VEHICLE(k), np.array([1.0, 0.0]) if k == 0 else prev["vehicle"])
@@ -339,8 +332,8 @@ class GraphInputs:
                 hub = self.hub0(ch)
             else:
                 p_prev, yaw_prev = prev[ch.role]
-                rigid = (_yaw_frame(inp.yaw_rad) - _yaw_frame(yaw_prev)) @ ch.lever
-                hub = p_prev + _yaw_frame(0.5 * (yaw_prev + inp.yaw_rad))[:, 0] * inp.dist_m + rigid
+                rigid = (rot_z(inp.yaw_rad) - rot_z(yaw_prev)) @ ch.lever
+                hub = p_prev + rot_z(0.5 * (yaw_prev + inp.yaw_rad))[:, 0] * inp.dist_m + rigid
                 hub[2] = p_prev[2]
             guess[ch.role] = (hub, inp.yaw_rad)
             vals.insert(kp(k), hub)
@@ -421,15 +414,15 @@ class GraphInputs:
             g.add(gtsam.PriorFactorPoint3(kp(0), hub, gtsam.noiseModel.Isotropic.Sigma(3, sig)))
 
     def _heading_factor(self, g, ch: Chain, k: int, yaw: float):
-        left_n = _yaw_frame(yaw)[:, 1]
+        left_n = rot_z(yaw)[:, 1]
         g.add(gtsam.AttitudeFactorPose3(ch.keys[0](k), gtsam.Unit3(left_n),
                                         gtsam.noiseModel.Isotropic.Sigma(2, self.cfg.heading_sigma_rad), gtsam.Unit3(ch.left_s)))
 
     def _rolling_displacement(self, g, ch: Chain, inp: EpochInputs, yaw_prev: float):
         """hub_k - hub_{k-1} = fwd_mid (rho D - slip E) + (R(yaw_k) - R(yaw_{k-1})) lever   (x, y)."""
         cfg, k = self.cfg, inp.k
-        fwd = _yaw_frame(0.5 * (yaw_prev + inp.yaw_rad))[:2, 0]
-        rigid = ((_yaw_frame(inp.yaw_rad) - _yaw_frame(yaw_prev)) @ ch.lever)[:2]
+        fwd = rot_z(0.5 * (yaw_prev + inp.yaw_rad))[:2, 0]
+        rigid = ((rot_z(inp.yaw_rad) - rot_z(yaw_prev)) @ ch.lever)[:2]
         E2 = np.eye(3)[:2]
         sig_along = cfg.rolling_sigma_m + cfg.rolling_sigma_rel * abs(inp.dist_m)
         sig_cross = cfg.rolling_sigma_m + cfg.rolling_cross_rel * abs(inp.dist_m)
