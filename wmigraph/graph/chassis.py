@@ -38,6 +38,9 @@ from wmigraph.recording import ImuStream, Mounting, Recording
 from wmigraph.trajectory import Trajectory, point_to_reference
 
 X, V, B = gtsam.symbol_shorthand.X, gtsam.symbol_shorthand.V, gtsam.symbol_shorthand.B
+#: Key character -> (what it is, factor families that touch it), for error messages.
+_KEY_ROLES = {"x": ("chassis IMU pose", "priors/imu/dnet chords/standstill"),
+              "v": ("chassis IMU velocity", "priors/imu/standstill"), "b": ("chassis IMU bias", "priors/imu")}
 
 
 @dataclass(frozen=True)
@@ -158,14 +161,18 @@ class ChassisSmoother:
         self.dist_m = dist
         self.knots = np.concatenate([epochs, [epochs[-1] + steps]])  # protocol epochs of the states
         self.t_knot_s = proto.t_s[self.knots]
+        # Sample index bounds of each state interval: [first, end) and [first, end] (once, not a mask
+        # over the whole recording per interval).
+        self._first = np.searchsorted(self.imu.t_s, self.t_knot_s[:-1], side="left")
+        self._end_open = np.searchsorted(self.imu.t_s, self.t_knot_s[1:], side="left")
+        self._end_closed = np.searchsorted(self.imu.t_s, self.t_knot_s[1:], side="right")
 
     def _window_motion(self, i: int):
         """Window i under rolling without side-slip: (IMU chord length [m], its direction in the body
         frame at the window start [rad], the reference point's slip angle [rad])."""
-        t0, t1 = self.t_knot_s[i], self.t_knot_s[i + 1]
-        dt = t1 - t0
-        in_window = (self.imu.t_s >= t0) & (self.imu.t_s < t1)
-        omega = float(self.imu.gyr_radps[in_window, 2].mean()) if in_window.any() else 0.0
+        dt = self.t_knot_s[i + 1] - self.t_knot_s[i]
+        rate_z = self.imu.gyr_radps[self._first[i]:self._end_open[i], 2]
+        omega = float(rate_z.mean()) if len(rate_z) else 0.0
         x_nhc = self.cfg.nhc_point_x_m
         l_ref, l_imu = 0.0 - x_nhc, self.imu.mounting.lever_arm_m[0] - x_nhc
         # D-Net measures the RTK antenna's (reference point's) distance; the no-slip point's follows.
@@ -183,13 +190,12 @@ class ChassisSmoother:
 
     def standstill(self) -> np.ndarray:
         """(n-1,) bool: the IMU is at rest over window i (all axes quiet)."""
-        imu, t = self.imu, self.t_knot_s
-        out = np.zeros(len(t) - 1, bool)
-        for i in range(len(t) - 1):
-            sel = (imu.t_s >= t[i]) & (imu.t_s <= t[i + 1])
-            if sel.sum() >= 3:
-                out[i] = (imu.gyr_radps[sel].std(axis=0).max() < self.cfg.still_gyr_std_radps
-                          and imu.acc_mps2[sel].std(axis=0).max() < self.cfg.still_acc_std_mps2)
+        imu = self.imu
+        out = np.zeros(len(self.t_knot_s) - 1, bool)
+        for i, (a, b) in enumerate(zip(self._first, self._end_closed)):
+            if b - a >= 3:
+                out[i] = (imu.gyr_radps[a:b].std(axis=0).max() < self.cfg.still_gyr_std_radps
+                          and imu.acc_mps2[a:b].std(axis=0).max() < self.cfg.still_acc_std_mps2)
         return out
 
     def build(self):
@@ -208,8 +214,7 @@ class ChassisSmoother:
         early = (imu.t_s >= t[0]) & (imu.t_s < t[0] + 0.5)
         R0 = level_body_attitude(imu.acc_mps2[early].mean(axis=0), 0.0)
         lever = np.asarray(imu.mounting.lever_arm_m, float)
-        c0, s0 = np.cos(yaw[0]), np.sin(yaw[0])
-        p = np.array([*self.proto.xy0_n_m, 0.0]) + np.array([c0 * lever[0] - s0 * lever[1], s0 * lever[0] + c0 * lever[1], 0.0])
+        p = np.append(point_to_reference(self.proto.xy0_n_m[None], yaw[:1], -lever)[0], 0.0)  # the IMU's point
         poses = []
         for i in range(n):
             Ri = gtsam.Rot3(np.array(gtsam.Rot3.Yaw(yaw[i]).matrix()) @ R0)
@@ -258,14 +263,14 @@ class ChassisSmoother:
         t_start = time.perf_counter()
         graph, values = self.build()
         name = f"{self.rec.name}: graph_chassis"
-        _check_constrained(graph, values, name)
+        _check_constrained(graph, values, name, _KEY_ROLES)
         params = gtsam.LevenbergMarquardtParams()
         params.setMaxIterations(self.cfg.lm_max_iterations)
         params.setRelativeErrorTol(self.cfg.lm_relative_error_tol)
         try:
             est = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
         except RuntimeError as exc:
-            raise _explain(exc, name) from None
+            raise _explain(exc, name, _KEY_ROLES) from None
         n = len(self.knots)
         pos = np.array([est.atPose3(X(i)).translation() for i in range(n)])
         rot = [est.atPose3(X(i)).rotation().matrix() for i in range(n)]
@@ -299,7 +304,7 @@ class ChassisSmoother:
             return np.array([(R @ np.linalg.inv(tree.marginalFactor(X(i), gtsam.EliminateQR).information())[3:, 3:]
                               @ R.T)[:2, :2] for i, R in enumerate(rot)])
         except (RuntimeError, np.linalg.LinAlgError) as exc:
-            raise _explain(exc, f"{name} marginals") from None
+            raise _explain(exc, f"{name} marginals", _KEY_ROLES) from None
 
 
 def graph_chassis(rec: Recording, proto: Protocol, models: dict) -> Trajectory:

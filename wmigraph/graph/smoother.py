@@ -43,22 +43,23 @@ class GraphSolveError(WmigraphError):
     pass
 
 
-def _check_constrained(graph, values, where: str) -> None:
-    """A variable no factor touches would come back as its initial guess: refuse it."""
+def _check_constrained(graph, values, where: str, roles: dict = _KEY_ROLES) -> None:
+    """A variable no factor touches would come back as its initial guess: refuse it. ``roles``: key
+    character -> (what it is, factor families), for the message."""
     free = set(values.keys()) - set(graph.keyVector())
     if free:
         sym = gtsam.Symbol(min(free, key=lambda k: gtsam.Symbol(k).index()))
         ch, idx = chr(sym.chr()), sym.index()
-        what, fams = _KEY_ROLES.get(ch, ("variable", "?"))
+        what, fams = roles.get(ch, ("variable", "?"))
         raise GraphSolveError(f"{where}: indeterminate system at epoch {idx} ({what} {ch}{idx}: no factor constrains it; "
                               f"factor families: {fams})")
 
 
-def _explain(exc: Exception, where: str) -> GraphSolveError:
+def _explain(exc: Exception, where: str, roles: dict = _KEY_ROLES) -> GraphSolveError:
     msg = " ".join(line.strip() for line in str(exc).splitlines() if line.strip())
     m = re.search(r"Symbol: ([a-z])(\d+)", msg)
     if m:
-        what, fams = _KEY_ROLES.get(m.group(1), ("variable", "?"))
+        what, fams = roles.get(m.group(1), ("variable", "?"))
         return GraphSolveError(f"{where}: indeterminate system at epoch {m.group(2)} ({what} {m.group(1)}{m.group(2)}; "
                                f"factor families: {fams}): {msg[:200]}")
     return GraphSolveError(f"{where}: solve failed: {msg[:200] if msg else type(exc).__name__}")
@@ -85,10 +86,10 @@ def _reference(inputs: GraphInputs, front, rear):
     return pair_to_reference(front[:, :2], rear[:, :2], levers[0], levers[1])
 
 
-def _check_finite(arr, where, k_offset=0):
+def _check_finite(arr, where):
     bad = ~np.isfinite(arr).all(axis=tuple(range(1, arr.ndim)))
     if bad.any():
-        raise GraphSolveError(f"{where}: non-finite estimate from epoch {int(np.flatnonzero(bad)[0]) + k_offset}")
+        raise GraphSolveError(f"{where}: non-finite estimate from epoch {int(np.flatnonzero(bad)[0])}")
 
 
 class BatchSmoother:
@@ -283,7 +284,7 @@ class IncrementalSmoother:
                 self.isam.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), force)
                 # Full back-substitution: the updates' partial ("wildfire") one leaves ~1 mm.
                 est = self.isam.calculateBestEstimate()
-                hubs = np.array([est.atPoint3(KEYS["front"][3](k)) for k in range(self.k + 1)])
+                hubs = np.array([est.atPoint3(self._hub_key("front", k)) for k in range(self.k + 1)])
                 if last is not None and np.abs(hubs - last).max() < FINAL_CONVERGED_M:
                     break
                 last = hubs
