@@ -68,6 +68,16 @@ def standstill_gyro_bias_radps(t_s: np.ndarray, gyr_radps: np.ndarray, seconds: 
     return gyr_radps[rest].mean(axis=0)
 
 
+def epoch_window_starts(imu, t_s: np.ndarray, window: int, steps: int, epoch_stride: int):
+    """Windows of ``window`` samples starting at every ``epoch_stride``-th of the epochs ``t_s`` (each
+    covering ``steps`` intervals): (epoch indices, first sample indices) of those that fit in the
+    stream and start within one sample of their epoch (the sample at or just after it)."""
+    first = np.searchsorted(imu.t_s, t_s - 0.5 / imu.rate_hz)
+    j = np.arange(0, len(t_s) - steps, epoch_stride)
+    ok = (first[j] + window <= len(imu)) & (np.abs(imu.t_s[np.minimum(first[j], len(imu) - 1)] - t_s[j]) < 1.0 / imu.rate_hz)
+    return j[ok], first[j[ok]]
+
+
 def make_windows(
     rec: Recording,
     imu_name: str,
@@ -96,17 +106,10 @@ def make_windows(
         gyr = gyr - standstill_gyro_bias_radps(imu.t_s, gyr, bias_calibration_s)
     steps = window // samples_per_epoch
     epoch_stride = stride // samples_per_epoch
-    # Sample index of each ground-truth epoch (nearest sample at or after it).
-    first_sample = np.searchsorted(imu.t_s, gt.t_s - 0.5 / imu.rate_hz)
-    valid = [
-        j
-        for j in range(0, len(gt) - steps, epoch_stride)
-        if first_sample[j] + window <= len(imu) and abs(imu.t_s[min(first_sample[j], len(imu) - 1)] - gt.t_s[j]) < 1.0 / imu.rate_hz
-    ]
-    if not valid:
+    j, first = epoch_window_starts(imu, gt.t_s, window, steps, epoch_stride)
+    if not len(j):
         raise DataError(rec.name, imu_name, "no complete window overlaps the ground truth")
-    j = np.array(valid)
-    idx = first_sample[j][:, None] + np.arange(window)
+    idx = first[:, None] + np.arange(window)
     ep = j[:, None] + np.arange(steps + 1)
     pos = track[ep]  # (N, steps+1, 2)
     disp_n = np.diff(pos, axis=1)

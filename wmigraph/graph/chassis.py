@@ -36,6 +36,7 @@ from wmigraph.graph.smoother import GraphSolveError, _check_constrained, _explai
 from wmigraph.inertial import R_b_s, cumulative_trapezoid, level_body_attitude
 from wmigraph.recording import ImuStream, Mounting, Recording
 from wmigraph.trajectory import Trajectory, point_to_reference
+from wmigraph.windows import epoch_window_starts
 
 X, V, B = gtsam.symbol_shorthand.X, gtsam.symbol_shorthand.V, gtsam.symbol_shorthand.B
 #: Key character -> (what it is, factor families that touch it), for error messages.
@@ -120,19 +121,16 @@ def _mean_stream(streams: list[ImuStream]) -> ImuStream:
 
 def _dnet_distances(rec, streams, model, window: int, t_s: np.ndarray):
     """D-Net distance [m] per non-overlapping window starting at every ``steps``-th of the epochs
-    ``t_s`` (the sample at or just after it, as :func:`wmigraph.windows.make_windows` picks it; no
-    ground truth needed), averaged over the streams, and the windows' first epochs."""
+    ``t_s`` (:func:`wmigraph.windows.epoch_window_starts`, as training picks them; no ground truth
+    needed), averaged over the streams, and the windows' first epochs."""
     imu = streams[0]
     steps = window // int(round(imu.rate_hz * float(np.median(np.diff(t_s)))))
     if steps < 1:
         raise WmigraphError(f"{rec.name}: D-Net window of {window} samples is shorter than one epoch interval")
-    first = np.searchsorted(imu.t_s, t_s - 0.5 / imu.rate_hz)
-    j = np.arange(0, len(t_s) - steps, steps)
-    ok = (first[j] + window <= len(imu)) & (np.abs(imu.t_s[np.minimum(first[j], len(imu) - 1)] - t_s[j]) < 1.0 / imu.rate_hz)
-    if not ok.any():
+    j, first = epoch_window_starts(imu, t_s, window, steps, steps)
+    if not len(j):
         raise WmigraphError(f"{rec.name}: no complete D-Net window of {window} samples inside the epochs")
-    j = j[ok]
-    idx = first[j][:, None] + np.arange(window)
+    idx = first[:, None] + np.arange(window)
     dists = []
     for s in streams:
         x = np.concatenate([s.acc_mps2[idx], s.gyr_radps[idx]], axis=-1).astype(np.float32)
