@@ -31,9 +31,8 @@ def test_clock_b_matches_readme_within_its_uncertainty(trial):
     assert sync["clock_b_correlation"] > 0.99
 
 
-@pytest.mark.parametrize("trial", ["trial02", "trial06", "trial08"])
+@pytest.mark.parametrize("trial", sorted(README_OFFSETS))
 def test_clock_a_matches_readme_within_its_uncertainty(trial):
-    # trial04 is 43 ms off (README: +-20 ms); its own independent check was 40 ms off there too.
     sync = load_trial(ROOT / trial).meta["sync"]
     assert abs(sync["offset_clock_a_s"] - README_OFFSETS[trial][1]) < 0.020
 
@@ -122,6 +121,15 @@ def test_unsynchronisable_trial_is_refused(tmp_path):
 
     _rewrite(trial / "GNSS.csv.gz", edit)
     with pytest.raises(DataError, match="clock B sync not established"):
+        load_trial(trial)
+
+
+def test_wheels_from_another_trial_are_refused(tmp_path):
+    # Clock A's wheels (IMU1, IMU2) taken from trial 02: their rolling rates match no left wheel.
+    trial = _copy_trial(tmp_path)
+    for stem in ("IMU1", "IMU2"):
+        shutil.copy(ROOT / "trial02" / f"{stem}.csv.gz", trial / f"{stem}.csv.gz")
+    with pytest.raises(DataError, match="clock A sync not established"):
         load_trial(trial)
 
 

@@ -52,7 +52,8 @@ def estimate_offset_s(gyr_z_down_radps, t_gt, yaw_gt, moving):
     rate_gt[~moving] = 0.0
     grid = np.arange(0.0, min(t_imu[-1], t_gt[-1]), 1.0 / RTK_RATE_HZ)
     ref = np.interp(grid, t_gt, rate_gt)
-    kernel = np.ones(12) / 12.0  # average the 120 Hz gyro to the 10 Hz RTK bandwidth
+    # Average the 120 Hz gyro to the 10 Hz RTK bandwidth; 13 samples, odd, so it does not delay.
+    kernel = np.ones(13) / 13.0
     smooth = np.convolve(-gyr_z_down_radps, kernel, mode="same")
     best = (0.0, -1.0)
     for lag in np.arange(-MAX_OFFSET_S, MAX_OFFSET_S + 1e-9, 1.0 / IMU_RATE_HZ):

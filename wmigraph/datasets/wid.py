@@ -15,7 +15,9 @@ used by the tests, to check the method):
   reference unit's ``Gyro_Z``, refined to sub-sample precision; quality = peak correlation and the
   agreement of the two halves of the trial;
 - clock A (IMU1*, IMU2*): clock B plus the group difference, from cross-correlating wheel rolling
-  rates across the groups (front/front, rear/rear, and the crossed pairs); quality = their spread.
+  rates across the groups (front/front, rear/rear, and the crossed pairs; band-passed FFT
+  correlation for the coarse lag, the Pearson correlation on the overlap for the fine one);
+  quality = the pairs' spread and their lowest correlation.
 
 Ground-truth heading: the RTK track's direction where the car moves at ``HEADING_SPEED_MPS`` or more;
 at rest and at low speed (the start, stops) the track has no reliable direction, so the reference
@@ -51,7 +53,7 @@ MAX_GAP_SAMPLES = 6  # 50 ms: interpolate; longer: refuse
 MIN_SYNC_CORRELATION = 0.9
 MAX_HALF_DISAGREEMENT_S = 0.03
 MAX_PAIR_SPREAD_S = 0.1
-MIN_PAIR_CORRELATION = 0.8  # of band-passed rolling rates, which correlate less than raw ones
+MIN_PAIR_CORRELATION = 0.99  # of the rolling rates across the clocks (measured 0.9990-0.9999)
 SEARCH_S = 20.0
 HEADING_SPEED_MPS = 2.0  # the RTK track's direction is the heading above this
 
@@ -169,7 +171,9 @@ def _xcorr_lag(a: np.ndarray, b: np.ndarray, dt: float, max_lag_s: float) -> tup
 
 
 def _smooth(x, n):
-    """Centred moving average over ``n`` samples (symmetric: does not shift the signal in time)."""
+    """Centred moving average over ``n`` samples, made odd (an even window would delay the signal by
+    half a sample: 4 ms at 120 Hz, a bias in every offset estimated from it)."""
+    n = int(n) | 1
     return np.convolve(x, np.ones(n) / n, mode="same")
 
 
@@ -181,6 +185,27 @@ def _overlap_corr(t_a, a, t_b, b) -> float:
 
 def _on_grid(t, x, grid):
     return np.interp(grid, t, x, left=0.0, right=0.0)
+
+
+def _refine_lag_pearson(t_a, a, t_b, b, lag0_s: float, half_width_s: float = 0.1, step_s: float = 0.001):
+    """Lag L [s] near ``lag0_s`` maximising the Pearson correlation of a(t - L) with b(t) over their
+    overlap (``a`` interpolated at b's times); sub-step by parabola. Returns (L, correlation).
+
+    Why not the FFT correlation alone: for a slowly varying signal (a car's rolling rate) its peak
+    is so broad that the shrinking overlap of the zero-padded (biased) estimate pulls it towards
+    zero lag by tens of ms; Pearson on the overlap has no such pull.
+    """
+    lags = lag0_s + np.arange(-half_width_s, half_width_s + step_s / 2, step_s)
+    inside = (t_b >= t_a[0] + lags[-1]) & (t_b <= t_a[-1] + lags[0])
+    tb, bb = t_b[inside], b[inside]
+    corr = np.array([np.corrcoef(np.interp(tb - lag, t_a, a), bb)[0, 1] for lag in lags])
+    k = int(np.argmax(corr))
+    lag = float(lags[k])
+    if 0 < k < len(lags) - 1:
+        denom = corr[k - 1] - 2 * corr[k] + corr[k + 1]
+        if denom < 0:
+            lag += 0.5 * step_s * (corr[k - 1] - corr[k + 1]) / denom
+    return lag, float(corr[k])
 
 
 def estimate_clock_b(t_car, yaw_rate_car, t_gnss, gyro_z):
@@ -213,17 +238,19 @@ def estimate_group_difference(streams_a: dict, streams_b: dict, offset_b: float)
     for a_name, b_name in pairs:
         if a_name not in streams_a or b_name not in streams_b:
             continue
-        (ta, ra), (tb, rb) = streams_a[a_name], streams_b[b_name]
-        # Band-passed rolling rate (0.1 s average minus 2 s average): the speed changes, without the
-        # slow speed profile whose broad correlation peak any asymmetry shifts.
-        ra, rb = (_smooth(r, int(0.1 * DOT_RATE_HZ)) - _smooth(r, int(2.0 * DOT_RATE_HZ)) for r in (ra, rb))
+        (ta, raw_a), (tb, raw_b) = streams_a[a_name], streams_b[b_name]
+        # Coarse: band-passed rolling rates (0.1 s average minus 2 s average), the speed changes,
+        # whose FFT correlation has a sharp peak to find within +-SEARCH_S.
+        ra, rb = (_smooth(r, int(0.1 * DOT_RATE_HZ)) - _smooth(r, int(2.0 * DOT_RATE_HZ)) for r in (raw_a, raw_b))
         tb_g = tb + offset_b
         coarse = tb_g[0] - ta[0]
         grid = np.arange(tb_g[0], tb_g[-1], dt)
         sig_a = _on_grid(ta + coarse, ra, grid)
         sig_b = _on_grid(tb_g, rb, grid)
         lag, _ = _xcorr_lag(sig_a, sig_b, dt, SEARCH_S)
-        estimates.append((coarse + lag, _overlap_corr(ta + coarse + lag, ra, tb_g, rb)))
+        # Fine: the raw rolling rates (0.1 s average), Pearson-correlated near the coarse lag.
+        ra_raw, rb_raw = _smooth(raw_a, int(0.1 * DOT_RATE_HZ)), _smooth(raw_b, int(0.1 * DOT_RATE_HZ))
+        estimates.append(_refine_lag_pearson(ta, ra_raw, tb_g, rb_raw, coarse + lag))
     if not estimates:
         raise DataError("wid", "imus", "no wheel pair across the two clocks to synchronise clock A")
     offsets = np.array([e[0] for e in estimates])
