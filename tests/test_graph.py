@@ -277,3 +277,15 @@ def test_vehicle_graph_settings_reach_every_graph_method(sample):
     cfg = GraphConfig.for_recording(tuned)
     assert cfg.acc_noise_inflate == 1000.0 and cfg.without("wc").acc_noise_inflate == 1000.0
     assert GraphConfig.for_recording(tuned, acc_noise_inflate=5.0).acc_noise_inflate == 5.0
+
+
+def test_a_calibrated_radius_scale_prior_scales_the_rolled_distance(sample, models):
+    # Rolling factors only (no IMU chains, no network): the track's length follows the prior.
+    rec, proto = sample
+
+    def length_m(**prior):
+        cfg = GraphConfig(imu=False, nn=False, rho_sigma=1e-6, slip_sigma=1e-6, rho_rw=1e-9, slip_rw=1e-9, **prior)
+        xy = BatchSmoother(rec, proto, models, cfg, covariance=False).solve().xy_n_m
+        return np.sum(np.linalg.norm(np.diff(xy, axis=0), axis=1))
+
+    assert length_m(rho_prior=1.02) / length_m() == pytest.approx(1.02, abs=2e-3)

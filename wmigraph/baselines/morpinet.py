@@ -19,7 +19,7 @@ from wmigraph.errors import WmigraphError
 from wmigraph.frames import G_MPS2
 from wmigraph.inertial import R_b_s
 from wmigraph.recording import Recording
-from wmigraph.trajectory import Trajectory, dead_reckon
+from wmigraph.trajectory import Trajectory, dead_reckon, point_to_reference
 from wmigraph.windows import make_windows
 
 
@@ -66,9 +66,8 @@ def morpinet(rec: Recording, proto: Protocol, models: dict) -> Trajectory:
     idx = np.arange(len(proto.t_s))
     xy = np.column_stack([np.interp(idx, knots, pos[:, i]) for i in (0, 1)])
     yaw = np.interp(proto.t_s, imu.t_s, yaw_samples)
-    # D-Net tracks the chassis IMU's point: move to the reference point.
-    lx, ly = imu.mounting.lever_arm_m[:2]
-    c, s = np.cos(yaw), np.sin(yaw)
-    c0, s0 = np.cos(proto.yaw0_rad), np.sin(proto.yaw0_rad)
-    xy = xy + np.array([c0 * lx - s0 * ly, s0 * lx + c0 * ly]) - np.column_stack([c * lx - s * ly, s * lx + c * ly])
-    return Trajectory(proto.t_s, xy, yaw)
+    # D-Net tracks the chassis IMU's point, which starts at the reference point's start plus the
+    # lever arm: shift the track there, then move it to the reference point.
+    lever = imu.mounting.lever_arm_m
+    imu_start = -point_to_reference(np.zeros((1, 2)), np.array([proto.yaw0_rad]), lever)[0]
+    return Trajectory(proto.t_s, point_to_reference(xy + imu_start, yaw, lever), yaw)

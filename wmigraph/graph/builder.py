@@ -94,6 +94,10 @@ class GraphConfig:
     rolling_sigma_m: float = 0.001  # per interval, plus rolling_sigma_rel x distance
     rolling_sigma_rel: float = 0.01
     rolling_cross_rel: float = 0.02  # cross-track, x distance (chassis heading error)
+    # Prior of the vehicle state at the start: radius scale r_eff / nominal (a calibration, where
+    # one exists) and over-spin [1 per rad/s of yaw rate].
+    rho_prior: float = 1.0
+    slip_prior: float = 0.0
     rho_sigma: float = 0.003  # radius scale prior (see the closing note: looser lets IMU errors in)
     slip_sigma: float = 0.01
     rho_rw: float = 1e-4  # per sqrt(s)
@@ -317,9 +321,10 @@ class GraphInputs:
         F = rot_z(inp.yaw_rad)
         guess = {}
         if cfg.physics:
-            vals.insert(VEHICLE(k), np.array([1.0, 0.0]) if k == 0 else prev["vehicle"])
+            vehicle0 = np.array([cfg.rho_prior, cfg.slip_prior])
+            vals.insert(VEHICLE(k), vehicle0 if k == 0 else prev["vehicle"])
             if k == 0:
-                g.add(gtsam.PriorFactorVector(VEHICLE(0), np.array([1.0, 0.0]),
+                g.add(gtsam.PriorFactorVector(VEHICLE(0), vehicle0,
                                               gtsam.noiseModel.Diagonal.Sigmas(np.array([cfg.rho_sigma, cfg.slip_sigma]))))
             else:
                 dt = self.t[k] - self.t[k - 1]

@@ -1,0 +1,64 @@
+"""What the distance scale is worth: graph_batch with each run's true rolled-distance scale given.
+
+An experiment on simulated recordings, not a method: it reads the simulator's truth, which no
+method may. For each test recording it sets the graph's radius-scale prior to the run's true path
+length over the wheels' nominal rolled distance (over-spin 0, both held tight) and prints PRMSE
+against the truth beside graph_batch and wheel odometry as evaluated.
+
+    python evaluation/oracle_distance_scale.py [--data FOLDER] [--models data/checkpoints/paper]
+
+FOLDER defaults to the cached paper preset (simulated on first use).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from wmigraph.baselines import Protocol
+from wmigraph.baselines.odometry import wheel_distance_at, wheel_odometry
+from wmigraph.cache import cached_simulation
+from wmigraph.datasets import load_recordings
+from wmigraph.graph.builder import GraphConfig
+from wmigraph.graph.methods import batch
+from wmigraph.metrics import prmse_m
+from wmigraph.pipeline import load_models
+
+
+def true_distance_scale(rec, proto) -> float:
+    """True path length of the reference point / the wheels' mean nominal rolled distance."""
+    xy = rec.ground_truth.exact_xy_n_m
+    true_m = float(np.sum(np.linalg.norm(np.diff(xy, axis=0), axis=1)))
+    rolled_m = float(np.mean([wheel_distance_at(imu, proto.t_s, rec.geometry.wheel_radius_m)[-1]
+                              for imu in rec.wheel_imus.values()]))
+    return true_m / rolled_m
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", default=None, help="simulated recordings (default: the cached paper preset)")
+    ap.add_argument("--models", default="data/checkpoints/paper")
+    args = ap.parse_args()
+    recs = [r for r in load_recordings(args.data or cached_simulation("paper")) if r.split == "test"]
+    if not recs or any(r.ground_truth.exact_xy_n_m is None for r in recs):
+        raise SystemExit("needs simulated test recordings (with truth.csv)")
+    models = load_models(args.models, {"wminet_hi"})
+    rows = []
+    print(f"{'recording':<16} {'scale':>8} {'odometry':>9} {'graph':>9} {'graph, true scale':>18}   PRMSE [m]")
+    for rec in recs:
+        proto = Protocol.from_recording(rec)
+        truth = rec.ground_truth.score_xy_n_m
+        scale = true_distance_scale(rec, proto)
+        oracle = GraphConfig.for_recording(rec, rho_prior=scale, slip_prior=0.0, rho_sigma=1e-5, slip_sigma=1e-4)
+        row = [prmse_m(truth, wheel_odometry(rec, proto).xy_n_m), prmse_m(truth, batch(rec, proto, models).xy_n_m),
+               prmse_m(truth, batch(rec, proto, models, oracle).xy_n_m)]
+        rows.append(row)
+        print(f"{rec.name:<16} {scale:8.4f} {row[0]:9.4f} {row[1]:9.4f} {row[2]:18.4f}")
+    mean = np.mean(rows, axis=0)
+    print(f"{'mean':<16} {'':>8} {mean[0]:9.4f} {mean[1]:9.4f} {mean[2]:18.4f}   "
+          f"(graph {mean[1] / mean[0]:.2f}x odometry; with the true scale {mean[2] / mean[0]:.2f}x)")
+
+
+if __name__ == "__main__":
+    main()
