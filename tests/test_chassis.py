@@ -19,6 +19,27 @@ def dnet(tiny_models):
     return load_models(tiny_models, {"dnet"})
 
 
+def test_isam2_final_matches_batch_and_running_is_causal(sample, dnet):
+    rec, proto = sample
+    lm = ChassisSmoother(rec, proto, dnet, ChassisGraphConfig(lm_relative_error_tol=1e-9, lm_max_iterations=1000))
+    batch = lm.solve()
+    inc = ChassisSmoother(rec, proto, dnet)
+    running, final, latency_s = inc.solve_incremental(covariance=True)
+    # As good a solution of the same graph (the tiny test D-Net leaves its cost flat to within
+    # centimetres along the 41 m track), and close to LM's.
+    assert lm.graph.error(inc.estimate) < lm.graph.error(lm.estimate) * 1.001
+    rms = lambda a, b: np.sqrt(np.mean(np.sum((a.xy_n_m - b.xy_n_m) ** 2, axis=1)))  # noqa: E731
+    assert rms(final, batch) < 0.02
+    assert len(latency_s) == len(inc.knots) - 1
+    assert np.isfinite(running.cov_xy_m2).all() and (np.linalg.eigvalsh(running.cov_xy_m2) > 0).all()
+    # Causal: the online estimate over the first half is the same when the second half is cut off.
+    half = len(proto.t_s) // 2
+    cut = slice_recording(rec, 0, half, 0.0, rec.name)
+    early, _, _ = ChassisSmoother(cut, Protocol.from_recording(cut), dnet).solve_incremental()
+    n = len(early.t_s) - 5  # the last few epochs are held / interpolated past the last state
+    assert np.allclose(early.xy_n_m[:n], running.xy_n_m[:n], atol=1e-6)
+
+
 def test_standstill_gives_the_gyro_bias_and_a_better_heading_than_the_ahrs(sample, dnet):
     """The sample run starts at rest: the zero-velocity / no-rotation factors there make the chassis
     gyro's turn-on bias (-2.0 deg/s about z) observable, which the published AHRS never removes."""
@@ -126,8 +147,16 @@ def test_smooth_command_uses_the_chassis_graph_for_a_chassis_only_recording(tmp_
     cov = table[["cov_xx_m2", "cov_yy_m2"]].to_numpy()
     assert len(table) == 151 and np.isfinite(table[["x_m", "y_m"]].to_numpy()).all() and (cov > 0).all()
     assert np.all(np.diff(cov[:, 0])[-20:] >= -1e-9)  # uncertainty grows towards the end of a dead-reckoned run
+    online = tmp_path / "online"
+    result = CliRunner().invoke(app, ["smooth", "--data", str(rec), "--models", str(tiny_models), "--out", str(online),
+                                      "--incremental"])
+    assert result.exit_code == 0, result.output
+    inc = pd.read_csv(online / "sample_test_00" / "trajectory.csv")
+    assert np.sqrt(np.mean((inc[["x_m", "y_m"]].to_numpy() - table[["x_m", "y_m"]].to_numpy()) ** 2)) < 0.05
+    assert (inc[["cov_xx_m2", "cov_yy_m2"]].to_numpy() > 0).all()
+    assert {"isam2_p50_ms", "isam2_p99_ms"} <= set(pd.read_csv(online / "summary.csv").columns)
     refused = tmp_path / "refused"
     result = CliRunner().invoke(app, ["smooth", "--data", str(rec), "--models", str(tiny_models), "--out", str(refused),
-                                      "--incremental"])
-    assert result.exit_code != 0 and "leave out --incremental" in str(result.exception) + result.output
+                                      "--incremental", "--lag", "4"])
+    assert result.exit_code != 0 and "leave out --lag" in str(result.exception) + result.output
     assert not refused.exists()

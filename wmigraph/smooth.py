@@ -67,9 +67,9 @@ def smooth(data: str, models_dir: Path, out: Path, incremental: bool = False, fi
     base = GraphConfig(fixed_lag_s=fixed_lag_s)
     recs = load_recordings(data)
     chassis_only = {r.name for r in recs if not all(w in r.imus for w in base.wheels)}
-    if chassis_only and incremental:
+    if chassis_only and fixed_lag_s is not None:
         raise WmigraphError(f"{sorted(chassis_only)[0]}: has no wheel IMUs {list(base.wheels)}; its chassis-only "
-                            "smoother runs in batch: leave out --incremental")
+                            "smoother has no fixed-lag mode: leave out --lag")
     kinds = ({base.nn_model} if base.nn and len(chassis_only) < len(recs) else set()) | ({"dnet"} if chassis_only else set())
     models = load_models(models_dir, kinds)
     rows, configs = [], {}
@@ -80,11 +80,19 @@ def smooth(data: str, models_dir: Path, out: Path, incremental: bool = False, fi
             if rec.name in chassis_only:  # chassis IMUs only (the MoRPINet car): graph_chassis's smoother
                 sm = ChassisSmoother(rec, proto, models)
                 configs[rec.name] = {"chassis_graph": sm.cfg.to_dict()}
-                traj = sm.solve(covariance=True)
+                extra = {}
+                if incremental:
+                    bar = (lambda it: tqdm(it, desc=f"iSAM2 {rec.name}", unit="state", leave=False)) if progress else None
+                    online, traj, latency_s = sm.solve_incremental(covariance=True, progress=bar)
+                    traj.cov_xy_m2 = online.cov_xy_m2  # each state's online covariance
+                    extra = {"isam2_p50_ms": float(np.median(latency_s) * 1e3),
+                             "isam2_p99_ms": float(np.percentile(latency_s, 99) * 1e3)}
+                else:
+                    traj = sm.solve(covariance=True)
                 write_smoothed(tmp / rec.name, SmootherResult(traj.t_s, {}, traj.xy_n_m, traj.yaw_rad, traj.cov_xy_m2,
                                                               {}, None, {}))
                 rows.append({"recording": rec.name, "epochs": len(traj.t_s), "seconds": time.perf_counter() - t0,
-                             "gyro_bias_z_radps": float(sm.gyro_bias_radps[-1, 2])})
+                             "gyro_bias_z_radps": float(sm.gyro_bias_radps[-1, 2]), **extra})
                 continue
             cfg = GraphConfig.for_recording(rec, fixed_lag_s=fixed_lag_s)
             configs[rec.name] = cfg.to_dict()

@@ -32,7 +32,7 @@ import torch
 from wmigraph.baselines import Protocol
 from wmigraph.errors import WmigraphError
 from wmigraph.graph.preintegration import Preintegrator, imu_params
-from wmigraph.graph.smoother import GraphSolveError, _check_constrained, _explain
+from wmigraph.graph.smoother import FINAL_CONVERGED_M, FINAL_RELINEARIZATIONS, GraphSolveError, _check_constrained, _explain
 from wmigraph.inertial import R_b_s, cumulative_trapezoid, level_body_attitude
 from wmigraph.recording import ImuStream, Mounting, Recording
 from wmigraph.trajectory import Trajectory, point_to_reference
@@ -85,6 +85,11 @@ class ChassisGraphConfig:
     nhc_point_x_m: float = 0.0
     lm_max_iterations: int = 100
     lm_relative_error_tol: float = 1e-4
+    # iSAM2 (solve_incremental): relinearise every 10 updates, rotations past 0.1 rad. Measured on
+    # missions b / n / i, p50 / p99 per update: 0.35 / 2.5, 0.77 / 18, 2.0 / 67 ms; with 0.01 and
+    # every update 3.1 / 66 ms on n, the same final estimate (17.72 against 17.60 m PRMSE).
+    isam2_relinearize_threshold: float = 0.1
+    isam2_relinearize_skip: int = 10
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -196,14 +201,10 @@ class ChassisSmoother:
                           and imu.acc_mps2[a:b].std(axis=0).max() < self.cfg.still_acc_std_mps2)
         return out
 
-    def build(self):
-        cfg, imu = self.cfg, self.imu
-        params = imu_params(cfg.gyro_noise_inflate, cfg.acc_noise_inflate)
-        pre = Preintegrator(imu, params, upsample=1)
-        graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
-        n = len(self.knots)
-        # Initial guess: heading from the raw gyro, chords from D-Net, tilt from the first half second.
-        t = self.t_knot_s
+    def _initial_guess(self):
+        """Poses and velocities from the raw gyro heading and D-Net's chords (causal: state i uses
+        data up to state i only); tilt from the first half second."""
+        imu, t, n = self.imu, self.t_knot_s, len(self.knots)
         turned = cumulative_trapezoid(imu.t_s, imu.gyr_radps[:, 2])
         # The protocol's yaw is the direction of travel (an RTK chord): the body is turned by the
         # reference point's slip angle from it.
@@ -220,38 +221,55 @@ class ChassisSmoother:
             if i < n - 1:
                 mid = 0.5 * (yaw[i] + yaw[i + 1])
                 p = p + self.dist_m[i] * np.array([np.cos(mid), np.sin(mid), 0.0])
-        dt = np.diff(t)
         vel = [np.array(poses[min(i + 1, n - 1)].translation() - poses[max(i - 1, 0)].translation())
                / (t[min(i + 1, n - 1)] - t[max(i - 1, 0)]) for i in range(n)]
-        zero_bias = gtsam.imuBias.ConstantBias()
-        for i in range(n):
-            values.insert(X(i), poses[i])
-            values.insert(V(i), vel[i])
-            values.insert(B(i), zero_bias)
-        # Priors.
-        graph.add(gtsam.PriorFactorPose3(X(0), poses[0], gtsam.noiseModel.Diagonal.Sigmas(np.array(
+        return poses, vel
+
+    def _prior_factors(self, pose0, vel0) -> gtsam.NonlinearFactorGraph:
+        cfg, g = self.cfg, gtsam.NonlinearFactorGraph()
+        g.add(gtsam.PriorFactorPose3(X(0), pose0, gtsam.noiseModel.Diagonal.Sigmas(np.array(
             [cfg.tilt_sigma_rad, cfg.tilt_sigma_rad, cfg.yaw0_sigma_rad, cfg.xy0_sigma_m, cfg.xy0_sigma_m, cfg.z0_sigma_m]))))
-        graph.add(gtsam.PriorFactorVector(V(0), vel[0], gtsam.noiseModel.Isotropic.Sigma(3, cfg.velocity0_sigma_mps)))
-        graph.add(gtsam.PriorFactorConstantBias(B(0), zero_bias, gtsam.noiseModel.Diagonal.Sigmas(np.array(
-            [cfg.acc_bias_sigma_mps2] * 3 + [cfg.gyro_bias_sigma_radps] * 3))))
+        g.add(gtsam.PriorFactorVector(V(0), vel0, gtsam.noiseModel.Isotropic.Sigma(3, cfg.velocity0_sigma_mps)))
+        g.add(gtsam.PriorFactorConstantBias(B(0), gtsam.imuBias.ConstantBias(), gtsam.noiseModel.Diagonal.Sigmas(
+            np.array([cfg.acc_bias_sigma_mps2] * 3 + [cfg.gyro_bias_sigma_radps] * 3))))
+        return g
+
+    def _interval_factors(self):
+        """Yields, per state interval i: (factors between states i and i + 1, its preintegration,
+        whether it is a standstill)."""
+        cfg = self.cfg
+        pre = Preintegrator(self.imu, imu_params(cfg.gyro_noise_inflate, cfg.acc_noise_inflate), upsample=1)
         huber = gtsam.noiseModel.mEstimator.Huber.Create(cfg.huber_k)
         chord_noise = gtsam.noiseModel.Robust.Create(huber, gtsam.noiseModel.Diagonal.Sigmas(np.array(
             [cfg.chord_rotation_sigma_rad] * 3 + [cfg.dnet_sigma_m, cfg.lateral_sigma_m, cfg.vertical_sigma_m])))
-        still = self.standstill()
-        self.still = still
         still_noise = gtsam.noiseModel.Diagonal.Sigmas(np.array([cfg.zaru_sigma_rad] * 3 + [cfg.zupt_sigma_mps * 0.2] * 3))
         zupt_noise = gtsam.noiseModel.Isotropic.Sigma(3, cfg.zupt_sigma_mps)
-        for i in range(n - 1):
+        zero_bias = gtsam.imuBias.ConstantBias()
+        t, still = self.t_knot_s, self.standstill()
+        self.still = still
+        for i in range(len(self.knots) - 1):
+            g = gtsam.NonlinearFactorGraph()
             pim = pre.between(t[i], t[i + 1])
-            graph.add(gtsam.ImuFactor(X(i), V(i), X(i + 1), V(i + 1), B(i), pim))
-            graph.add(gtsam.BetweenFactorConstantBias(B(i), B(i + 1), zero_bias, gtsam.noiseModel.Diagonal.Sigmas(
-                np.sqrt(dt[i]) * np.array([cfg.bias_rw_acc] * 3 + [cfg.bias_rw_gyr] * 3))))
+            g.add(gtsam.ImuFactor(X(i), V(i), X(i + 1), V(i + 1), B(i), pim))
+            g.add(gtsam.BetweenFactorConstantBias(B(i), B(i + 1), zero_bias, gtsam.noiseModel.Diagonal.Sigmas(
+                np.sqrt(t[i + 1] - t[i]) * np.array([cfg.bias_rw_acc] * 3 + [cfg.bias_rw_gyr] * 3))))
             if still[i]:  # zero velocity and no rotation: the gyro's reading is its bias
-                graph.add(gtsam.BetweenFactorPose3(X(i), X(i + 1), gtsam.Pose3(), still_noise))
+                g.add(gtsam.BetweenFactorPose3(X(i), X(i + 1), gtsam.Pose3(), still_noise))
                 for j in (i, i + 1):
-                    graph.add(gtsam.PriorFactorVector(V(j), np.zeros(3), zupt_noise))
+                    g.add(gtsam.PriorFactorVector(V(j), np.zeros(3), zupt_noise))
             else:
-                graph.add(gtsam.BetweenFactorPose3(X(i), X(i + 1), self._chord(i, pim), chord_noise))
+                g.add(gtsam.BetweenFactorPose3(X(i), X(i + 1), self._chord(i, pim), chord_noise))
+            yield g, pim, bool(still[i])
+
+    def build(self):
+        poses, vel = self._initial_guess()
+        graph, values = self._prior_factors(poses[0], vel[0]), gtsam.Values()
+        for i, (pose, v) in enumerate(zip(poses, vel)):
+            values.insert(X(i), pose)
+            values.insert(V(i), v)
+            values.insert(B(i), gtsam.imuBias.ConstantBias())
+        for g, _, _ in self._interval_factors():
+            graph.push_back(g)
         return graph, values
 
     def solve(self, covariance: bool = False) -> Trajectory:
@@ -270,25 +288,94 @@ class ChassisSmoother:
         except RuntimeError as exc:
             raise _explain(exc, name, _KEY_ROLES) from None
         n = len(self.knots)
-        pos = np.array([est.atPose3(X(i)).translation() for i in range(n)])
-        rot = [est.atPose3(X(i)).rotation().matrix() for i in range(n)]
-        yaw = np.unwrap([np.arctan2(R[1, 0], R[0, 0]) for R in rot])
+        poses = [est.atPose3(X(i)) for i in range(n)]
+        self.estimate, self.graph = est, graph
+        self.gyro_bias_radps = np.array([est.atConstantBias(B(i)).gyroscope() for i in range(n)])
+        knot_cov = None
+        if covariance:
+            knot_cov = self._position_covariances(graph, est, [p.rotation().matrix() for p in poses], name)
+        return self._trajectory(poses, knot_cov, name, time.perf_counter() - t_start)
+
+    def solve_incremental(self, covariance: bool = False, progress=None) -> tuple[Trajectory, Trajectory, np.ndarray]:
+        """iSAM2, one update per state interval (0.2 s) as the data arrives: (each state's estimate
+        when it was added, with, if asked, its horizontal position covariance [m^2] then; the final
+        smoothed trajectory; update latencies [s]). Each new state's guess is the previous estimate
+        moved by the interval's chord; nothing later is used."""
+        t_start = time.perf_counter()
+        name = f"{self.rec.name}: graph_chassis iSAM2"
+        params = gtsam.ISAM2Params()
+        params.setRelinearizeThreshold(self.cfg.isam2_relinearize_threshold)
+        params.relinearizeSkip = self.cfg.isam2_relinearize_skip
+        # QR: the gyro-stiff rotations beside the loose accelerometers are what Cholesky calls
+        # indeterminate here (see _position_covariances).
+        params.setFactorization("QR")
+        isam = gtsam.ISAM2(params)
+        poses, vel = self._initial_guess()
+        first, vals = self._prior_factors(poses[0], vel[0]), gtsam.Values()
+        vals.insert(X(0), poses[0])
+        vals.insert(V(0), vel[0])
+        vals.insert(B(0), gtsam.imuBias.ConstantBias())
+        running, latency, cov = [poses[0]], [], []
+        pose, bias = poses[0], gtsam.imuBias.ConstantBias()
+        intervals = self._interval_factors()
+        for i, (g, pim, still) in enumerate(progress(intervals) if progress else intervals):
+            t0 = time.perf_counter()
+            if i == 0:
+                g.push_back(first)
+            else:
+                vals = gtsam.Values()
+            if still:
+                nxt, v_next = pose, np.zeros(3)
+            else:
+                nxt = pose.compose(self._chord(i, pim))
+                v_next = (nxt.translation() - pose.translation()) / (self.t_knot_s[i + 1] - self.t_knot_s[i])
+            vals.insert(X(i + 1), nxt)
+            vals.insert(V(i + 1), v_next)
+            vals.insert(B(i + 1), bias)
+            try:
+                isam.update(g, vals)
+                pose = isam.calculateEstimatePose3(X(i + 1))
+                bias = isam.calculateEstimateConstantBias(B(i + 1))
+                latency.append(time.perf_counter() - t0)
+                # The newest state sits at the Bayes tree's root: its marginal is cheap.
+                for j in ([0, 1] if i == 0 else [i + 1]) if covariance else []:
+                    R = isam.calculateEstimatePose3(X(j)).rotation().matrix()
+                    cov.append((R @ isam.marginalCovariance(X(j))[3:, 3:] @ R.T)[:2, :2])
+            except RuntimeError as exc:
+                raise _explain(exc, f"{name} state {i + 1}", _KEY_ROLES) from None
+            running.append(pose)
+        # Final: relinearise everything until the positions settle (the updates skip that for speed).
+        force, last = gtsam.ISAM2UpdateParams(), None
+        force.force_relinearize = True
+        for _ in range(FINAL_RELINEARIZATIONS):
+            isam.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), force)
+            est = isam.calculateBestEstimate()
+            pos = np.array([est.atPose3(X(i)).translation() for i in range(len(self.knots))])
+            if last is not None and np.abs(pos - last).max() < FINAL_CONVERGED_M:
+                break
+            last = pos
+        final = [est.atPose3(X(i)) for i in range(len(self.knots))]
+        self.estimate = est
+        self.gyro_bias_radps = np.array([est.atConstantBias(B(i)).gyroscope() for i in range(len(self.knots))])
+        runtime = time.perf_counter() - t_start
+        return (self._trajectory(running, np.array(cov) if covariance else None, name, runtime),
+                self._trajectory(final, None, name, runtime), np.array(latency))
+
+    def _trajectory(self, poses, knot_cov, name, runtime_s) -> Trajectory:
+        """State poses (and position covariances) -> the reference point at the protocol's epochs,
+        linear in time between the states and held at the ends."""
+        pos = np.array([p.translation() for p in poses])
+        yaw = np.unwrap([np.arctan2(R[1, 0], R[0, 0]) for R in (p.rotation().matrix() for p in poses)])
         if not (np.isfinite(pos).all() and np.isfinite(yaw).all()):
             raise GraphSolveError(f"{name}: non-finite estimate")
         ref = point_to_reference(pos[:, :2], yaw, self.imu.mounting.lever_arm_m)
-        self.estimate, self.graph = est, graph
-        self.gyro_bias_radps = np.array([est.atConstantBias(B(i)).gyroscope() for i in range(n)])
-        # Protocol epochs between (and beyond) the states: linear in time, held at the ends.
         t_out = self.proto.t_s
         xy = np.column_stack([np.interp(t_out, self.t_knot_s, ref[:, j]) for j in (0, 1)])
         cov = None
-        if covariance:
-            knot_cov = self._position_covariances(graph, est, rot, name)
+        if knot_cov is not None:
             cov = np.stack([np.interp(t_out, self.t_knot_s, knot_cov[:, a, b]) for a in (0, 1) for b in (0, 1)],
                            axis=-1).reshape(-1, 2, 2)
-        return Trajectory(t_out, xy, np.interp(t_out, self.t_knot_s, yaw), cov_xy_m2=cov,
-                          runtime_s=time.perf_counter() - t_start)
-
+        return Trajectory(t_out, xy, np.interp(t_out, self.t_knot_s, yaw), cov_xy_m2=cov, runtime_s=runtime_s)
 
     @staticmethod
     def _position_covariances(graph, est, rot, name) -> np.ndarray:
@@ -307,3 +394,25 @@ class ChassisSmoother:
 
 def graph_chassis(rec: Recording, proto: Protocol, models: dict) -> Trajectory:
     return ChassisSmoother(rec, proto, models).solve()
+
+
+#: iSAM2 runs once per recording for both of its methods.
+_isam2_memo: dict = {}
+
+
+def _isam2(rec, proto, models):
+    key = (id(rec), rec.name)
+    if key not in _isam2_memo:
+        _isam2_memo.clear()
+        _isam2_memo[key] = ChassisSmoother(rec, proto, models).solve_incremental()
+    return _isam2_memo[key]
+
+
+def graph_chassis_isam2(rec: Recording, proto: Protocol, models: dict) -> Trajectory:
+    """The chassis graph's iSAM2 estimate of each state as it arrived (online)."""
+    return _isam2(rec, proto, models)[0]
+
+
+def graph_chassis_isam2_final(rec: Recording, proto: Protocol, models: dict) -> Trajectory:
+    """The chassis graph's iSAM2 smoothed estimate after the last update."""
+    return _isam2(rec, proto, models)[1]
