@@ -32,13 +32,15 @@ import torch
 from wmigraph.baselines import Protocol
 from wmigraph.errors import WmigraphError
 from wmigraph.graph.preintegration import Preintegrator, imu_params
-from wmigraph.graph.smoother import FINAL_CONVERGED_M, FINAL_RELINEARIZATIONS, GraphSolveError, _check_constrained, _explain
+from wmigraph.graph.smoother import GraphSolveError, _check_constrained, _explain
 from wmigraph.inertial import R_b_s, cumulative_trapezoid, level_body_attitude
 from wmigraph.recording import ImuStream, Mounting, Recording
 from wmigraph.trajectory import Trajectory, point_to_reference
 from wmigraph.windows import epoch_window_starts
 
 X, V, B = gtsam.symbol_shorthand.X, gtsam.symbol_shorthand.V, gtsam.symbol_shorthand.B
+ISAM2_TRANSLATION_THRESHOLD_M = 1.0
+ISAM2_VELOCITY_THRESHOLD_MPS = 0.1
 #: Key character -> (what it is, factor families that touch it), for error messages.
 _KEY_ROLES = {"x": ("chassis IMU pose", "priors/imu/dnet chords/standstill"),
               "v": ("chassis IMU velocity", "priors/imu/standstill"), "b": ("chassis IMU bias", "priors/imu")}
@@ -85,11 +87,16 @@ class ChassisGraphConfig:
     nhc_point_x_m: float = 0.0
     lm_max_iterations: int = 100
     lm_relative_error_tol: float = 1e-4
-    # iSAM2 (solve_incremental): relinearise every 10 updates, rotations past 0.1 rad. Measured on
-    # missions b / n / i, p50 / p99 per update: 0.35 / 2.5, 0.77 / 18, 2.0 / 67 ms; with 0.01 and
-    # every update 3.1 / 66 ms on n, the same final estimate (17.72 against 17.60 m PRMSE).
+    # iSAM2 (solve_incremental): relinearise every 50 updates, rotations past 0.1 rad (positions
+    # past 1 m), checking only the cliques an update touches, back-substituting only where the
+    # change exceeds 0.1. Measured per update, p50 / p99 [ms] on missions b / i / r (38 / 252 /
+    # 680 s): 0.31 / 0.6, 0.51 / 4.0, 2.0 / 15; every 10 updates with full checks 0.35 / 2.5,
+    # 2.0 / 67, 7.1 / 236 (r 236 -> 174 with the partial check and wildfire alone); final estimates
+    # within 0.2 m PRMSE of each other on i, n, b.
     isam2_relinearize_threshold: float = 0.1
-    isam2_relinearize_skip: int = 10
+    isam2_relinearize_skip: int = 50
+    isam2_partial_relinearization_check: bool = True
+    isam2_wildfire_threshold: float = 0.1
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -280,11 +287,8 @@ class ChassisSmoother:
         graph, values = self.build()
         name = f"{self.rec.name}: graph_chassis"
         _check_constrained(graph, values, name, _KEY_ROLES)
-        params = gtsam.LevenbergMarquardtParams()
-        params.setMaxIterations(self.cfg.lm_max_iterations)
-        params.setRelativeErrorTol(self.cfg.lm_relative_error_tol)
         try:
-            est = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
+            est = self._lm(graph, values)
         except RuntimeError as exc:
             raise _explain(exc, name, _KEY_ROLES) from None
         n = len(self.knots)
@@ -296,16 +300,32 @@ class ChassisSmoother:
             knot_cov = self._position_covariances(graph, est, [p.rotation().matrix() for p in poses], name)
         return self._trajectory(poses, knot_cov, name, time.perf_counter() - t_start)
 
+    def _lm(self, graph, values) -> gtsam.Values:
+        params = gtsam.LevenbergMarquardtParams()
+        params.setMaxIterations(self.cfg.lm_max_iterations)
+        params.setRelativeErrorTol(self.cfg.lm_relative_error_tol)
+        return gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
+
     def solve_incremental(self, covariance: bool = False, progress=None) -> tuple[Trajectory, Trajectory, np.ndarray]:
         """iSAM2, one update per state interval (0.2 s) as the data arrives: (each state's estimate
         when it was added, with, if asked, its horizontal position covariance [m^2] then; the final
-        smoothed trajectory; update latencies [s]). Each new state's guess is the previous estimate
-        moved by the interval's chord; nothing later is used."""
+        smoothed trajectory: LM on the same factors from iSAM2's last estimate; update latencies
+        [s]). Each new state's guess is the previous estimate moved by the interval's chord; nothing
+        later is used."""
         t_start = time.perf_counter()
         name = f"{self.rec.name}: graph_chassis iSAM2"
         params = gtsam.ISAM2Params()
-        params.setRelinearizeThreshold(self.cfg.isam2_relinearize_threshold)
+        # Rotations (and biases) shape the factors' Jacobians; positions and velocities enter them
+        # almost linearly, and a heading correction moves every far position by metres.
+        th = self.cfg.isam2_relinearize_threshold
+        thresholds = gtsam.ISAM2ThresholdMap()
+        for ch, v in {"x": [th] * 3 + [ISAM2_TRANSLATION_THRESHOLD_M] * 3, "v": [ISAM2_VELOCITY_THRESHOLD_MPS] * 3,
+                      "b": [th] * 6}.items():
+            thresholds.insert((ch, np.array(v)))
+        params.setRelinearizeThreshold(thresholds)
         params.relinearizeSkip = self.cfg.isam2_relinearize_skip
+        params.enablePartialRelinearizationCheck = self.cfg.isam2_partial_relinearization_check
+        params.setOptimizationParams(gtsam.ISAM2GaussNewtonParams(self.cfg.isam2_wildfire_threshold))
         # QR: the gyro-stiff rotations beside the loose accelerometers are what Cholesky calls
         # indeterminate here (see _position_covariances).
         params.setFactorization("QR")
@@ -344,16 +364,13 @@ class ChassisSmoother:
             except RuntimeError as exc:
                 raise _explain(exc, f"{name} state {i + 1}", _KEY_ROLES) from None
             running.append(pose)
-        # Final: relinearise everything until the positions settle (the updates skip that for speed).
-        force, last = gtsam.ISAM2UpdateParams(), None
-        force.force_relinearize = True
-        for _ in range(FINAL_RELINEARIZATIONS):
-            isam.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), force)
-            est = isam.calculateBestEstimate()
-            pos = np.array([est.atPose3(X(i)).translation() for i in range(len(self.knots))])
-            if last is not None and np.abs(pos - last).max() < FINAL_CONVERGED_M:
-                break
-            last = pos
+        # Final: LM on iSAM2's factors from its estimate. Forcing iSAM2 to relinearise still only
+        # moves the variables past the thresholds (positions past 1 m): it left the test sample's
+        # cost 47 % above LM's optimum; from this start LM takes a few iterations.
+        try:
+            est = self._lm(isam.getFactorsUnsafe(), isam.calculateBestEstimate())
+        except RuntimeError as exc:
+            raise _explain(exc, f"{name} final", _KEY_ROLES) from None
         final = [est.atPose3(X(i)) for i in range(len(self.knots))]
         self.estimate = est
         self.gyro_bias_radps = np.array([est.atConstantBias(B(i)).gyroscope() for i in range(len(self.knots))])
@@ -414,5 +431,5 @@ def graph_chassis_isam2(rec: Recording, proto: Protocol, models: dict) -> Trajec
 
 
 def graph_chassis_isam2_final(rec: Recording, proto: Protocol, models: dict) -> Trajectory:
-    """The chassis graph's iSAM2 smoothed estimate after the last update."""
+    """The chassis graph's smoothed estimate after the last update (iSAM2's, polished by LM)."""
     return _isam2(rec, proto, models)[1]
