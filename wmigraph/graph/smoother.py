@@ -273,9 +273,11 @@ class IncrementalSmoother:
         return np.asarray(self.isam.marginalCovariance(key))[:2, :2]
 
     def final(self) -> SmootherResult:
-        """The smoothed estimate of every epoch. Without a lag, first relinearise everything a few
-        times (updates skip that for speed). With a lag, an epoch the smoother has marginalised keeps
-        its last estimate from inside the lag window (fixed-lag smoothing)."""
+        """The smoothed estimate of every epoch. Without a lag, first a few forced relinearisation
+        checks (updates skip most for speed; a forced check still relinearises only the variables
+        past the thresholds: on paper_test_01 the cost stays 7.6 % above LM's optimum while the
+        trajectory is within 1.1 mm of LM's), then a full back-substitution. With a lag, an epoch
+        the smoother has marginalised keeps its last estimate from inside the lag window."""
         if self.lag is None:
             force = gtsam.ISAM2UpdateParams()
             force.force_relinearize = True
