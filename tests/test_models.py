@@ -6,9 +6,9 @@ import torch
 
 from conftest import SAMPLE
 from wmigraph.errors import WmigraphError
-from wmigraph.models import DNet, WMINet, WMINetConfig, gaussian_nll, wc_loss, wheelbase_residual
+from wmigraph.models import DNet, Ensemble, WMINet, WMINetConfig, gaussian_nll, wc_loss, wheelbase_residual
 from wmigraph.recording_io import read_recording
-from wmigraph.training import TrainConfig, load_model, train
+from wmigraph.training import TrainConfig, load_model, train, train_ensemble
 from wmigraph.windows import make_windows
 
 
@@ -118,6 +118,35 @@ def test_same_seed_same_weights_and_resume_matches(tiny_data, tmp_path):
     train(cfg, tiny_data, tmp_path / "r.pt", resume=True, progress=False)
     wr = _weights(tmp_path / "r.pt")
     assert all(torch.equal(wa[k], wr[k]) for k in wa)
+
+
+def test_ensemble_is_the_members_average_with_their_spread_as_variance(tiny_data, tmp_path):
+    cfg = TrainConfig(model="wminet_hi", epochs=2, batch_size=64, val_fraction=0.34)
+    ckpt = train_ensemble(cfg, tiny_data, tmp_path / "e.pt", members=2, progress=False)
+    assert [m["train_config"]["seed"] for m in ckpt["members"]] == [0, 1]
+    train(cfg, tiny_data, tmp_path / "s0.pt", progress=False)  # member 0 is the plain seed-0 training
+    ens, loaded = load_model(tmp_path / "e.pt", expected_type="wminet_hi")
+    single, _ = load_model(tmp_path / "s0.pt")
+    assert isinstance(ens, Ensemble) and len(ens.members) == 2 and loaded["metrics"]["members"] == 2
+    assert loaded["data_fingerprint"].count("+") == 1  # one fingerprint per member (evaluate records it)
+    w0 = single.state_dict()
+    assert all(torch.equal(w0[k], ens.members[0].state_dict()[k]) for k in w0)
+    acc, gyr = torch.randn(5, 120, 3), torch.randn(5, 120, 3)
+    with torch.inference_mode():
+        (m0, lv0), (m1, lv1) = ens.members[0](acc, gyr), ens.members[1](acc, gyr)
+        mean, log_var = ens(acc, gyr)
+    assert torch.allclose(mean, 0.5 * (m0 + m1), atol=1e-6)
+    spread = 0.25 * (m0 - m1) ** 2
+    assert torch.allclose(torch.exp(log_var), 0.5 * (torch.exp(lv0) + torch.exp(lv1)) + spread, rtol=1e-5)
+    assert not torch.allclose(m0, m1)  # the members differ: other seeds, other validation recordings
+    # Evaluation takes it like any checkpoint (and records it in config.yaml).
+    from wmigraph.pipeline import EvaluationPipeline
+
+    models = tmp_path / "models"
+    models.mkdir()
+    (tmp_path / "e.pt").rename(models / "wminet_hi.pt")
+    table = EvaluationPipeline(str(SAMPLE), tmp_path / "results", models, ["wminet_hi", "graph_batch"], progress=False).run()
+    assert np.isfinite(table.prmse_m).all() and (tmp_path / "results" / "config.yaml").is_file()
 
 
 def test_wrong_model_type_is_refused(tiny_data, tmp_path):

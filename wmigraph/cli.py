@@ -86,13 +86,16 @@ def train(
     resume: bool = typer.Option(False, "--resume", help="Continue the run saved in OUT."),
     epochs: Optional[int] = typer.Option(None, "--epochs", help="Override the config's epoch count."),
     device: Optional[str] = typer.Option(None, "--device", help="cpu (default) or cuda."),
+    ensemble: int = typer.Option(1, "--ensemble", help="Train this many members per model (seeds seed, seed+1, ...; each holds out its own validation recordings) and save their average."),
 ):
     """Train displacement networks; validation holds out whole recordings."""
-    from wmigraph.training import TrainConfig, configs_for
+    from wmigraph.training import TrainConfig, configs_for, train_ensemble
     from wmigraph.training import train as run_training
 
     if (config is None) == (model is None):
         raise WmigraphError("train: give exactly one of --config FILE or --model NAME|all")
+    if ensemble != 1 and resume:
+        raise WmigraphError("train: --resume continues one training; it cannot be combined with --ensemble")
     data = _wid_trials(data, trials, train=True)
     jobs = [(TrainConfig.from_yaml(config), out)] if config else \
         [(TrainConfig.from_yaml(path), out / f"{kind}.pt") for kind, path in configs_for(data, model, configs)]
@@ -101,10 +104,11 @@ def train(
             cfg.epochs = epochs
         if device is not None:
             cfg.device = device
-        ckpt = run_training(cfg, data, target, resume=resume)
+        ckpt = run_training(cfg, data, target, resume=resume) if ensemble == 1 else train_ensemble(cfg, data, target, ensemble)
         m = ckpt["metrics"]
         typer.echo(
-            f"wrote {target}: {ckpt['model_type']}, {ckpt['epoch']} epochs in {m['train_seconds']:.0f} s, "
+            f"wrote {target}: {ckpt['model_type']}{f' x{ensemble} (means over members)' if ensemble > 1 else ''}, "
+            f"{ckpt['epoch']} epochs in {m['train_seconds']:.0f} s, "
             f"train RMSE {m['train_rmse_m']:.4f} m, validation RMSE {m['val_rmse_m']:.4f} m"
         )
 

@@ -142,3 +142,23 @@ def gaussian_nll(mean, log_var, target):
     """Gaussian negative log-likelihood with a predicted log-variance per output (constant dropped)."""
     log_var = torch.clamp(log_var, -20.0, 5.0)
     return torch.mean(0.5 * (log_var + (target - mean) ** 2 * torch.exp(-log_var)))
+
+
+class Ensemble(nn.Module):
+    """Independently trained members of one model type (other seeds, hence other validation
+    recordings), averaged. A (mean, log-variance) output becomes the mixture's: the mean of the
+    means and log(mean variance + the means' spread), so disagreement reads as uncertainty."""
+
+    def __init__(self, members: list[nn.Module]):
+        super().__init__()
+        if not members:
+            raise ValueError("an ensemble needs at least one member")
+        self.members = nn.ModuleList(members)
+
+    def forward(self, *args):
+        outs = [m(*args) for m in self.members]
+        if isinstance(outs[0], tuple):
+            mean = torch.stack([o[0] for o in outs])
+            var = torch.stack([torch.exp(o[1]) for o in outs])
+            return mean.mean(0), torch.log(var.mean(0) + mean.var(0, unbiased=False))
+        return torch.stack(outs).mean(0)

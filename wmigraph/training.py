@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 import hashlib
+import tempfile
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -20,7 +21,7 @@ from tqdm import tqdm
 
 from wmigraph.atomic import atomic_file
 from wmigraph.errors import ConfigError, WmigraphError
-from wmigraph.models import DNet, WMINet, WMINetConfig, gaussian_nll, wc_loss, wheelbase_residual
+from wmigraph.models import DNet, Ensemble, WMINet, WMINetConfig, gaussian_nll, wc_loss, wheelbase_residual
 from wmigraph.presets import load_yaml
 from wmigraph.datasets import load_recordings
 from wmigraph.windows import WindowSet, make_windows
@@ -302,6 +303,34 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, resume: bool = Fa
     return ckpt
 
 
+def train_ensemble(cfg: TrainConfig, data: str | Path, out: str | Path, members: int, progress: bool = True) -> dict:
+    """``members`` trainings of ``cfg`` with seeds ``cfg.seed``, ``cfg.seed + 1``, ... (each its own
+    shuffles, initial weights and validation recordings), written as one checkpoint that
+    :func:`load_model` turns into a :class:`wmigraph.models.Ensemble`. Members' metrics are kept;
+    the ensemble's ``metrics`` are their means (validation: each on its own held-out recordings)."""
+    if members < 1:
+        raise WmigraphError(f"--ensemble must be at least 1, got {members}")
+    out = Path(out)
+    trained = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(members):
+            member_cfg = TrainConfig(**{**cfg.to_dict(), "seed": cfg.seed + i})
+            ck = train(member_cfg, data, Path(tmp) / f"member{i}.pt", progress=progress)
+            trained.append({k: ck[k] for k in ("train_config", "state_dict", "epoch", "recordings", "metrics", "data_fingerprint")})
+    mean = lambda key: float(np.mean([m["metrics"][key] for m in trained]))  # noqa: E731
+    ckpt = {
+        "format": CHECKPOINT_FORMAT, "model_type": cfg.model, "net_config": cfg.net, "train_config": cfg.to_dict(),
+        "members": trained, "epoch": max(m["epoch"] for m in trained),
+        "data_fingerprint": "+".join(m["data_fingerprint"] for m in trained),  # one per member's split
+        "metrics": {"train_rmse_m": mean("train_rmse_m"), "val_rmse_m": mean("val_rmse_m"),
+                    "train_seconds": float(sum(m["metrics"]["train_seconds"] for m in trained)), "members": members},
+        "torch_version": torch.__version__,
+    }
+    with atomic_file(out, "wb") as fh:
+        torch.save(ckpt, fh)
+    return ckpt
+
+
 def load_model(path: str | Path, expected_type: str | None = None) -> tuple[torch.nn.Module, dict]:
     """Load a checkpoint; refuse one of another model type with a one-line error."""
     path = Path(path)
@@ -315,7 +344,11 @@ def load_model(path: str | Path, expected_type: str | None = None) -> tuple[torc
         raise WmigraphError(f"{path}: not a wmigraph checkpoint")
     if expected_type is not None and ckpt["model_type"] != expected_type:
         raise WmigraphError(f"{path}: model_type is {ckpt['model_type']!r}, expected {expected_type!r}")
-    model = build_model(ckpt["model_type"], ckpt["net_config"])
-    model.load_state_dict(ckpt["state_dict"])
+    def built(state_dict):
+        m = build_model(ckpt["model_type"], ckpt["net_config"])
+        m.load_state_dict(state_dict)
+        return m
+
+    model = Ensemble([built(m["state_dict"]) for m in ckpt["members"]]) if "members" in ckpt else built(ckpt["state_dict"])
     model.eval()
     return model, ckpt
