@@ -89,10 +89,10 @@ class ChassisGraphConfig:
     lm_relative_error_tol: float = 1e-4
     # iSAM2 (solve_incremental): relinearise every 50 updates, rotations past 0.1 rad (positions
     # past 1 m), checking only the cliques an update touches, back-substituting only where the
-    # change exceeds 0.1. Measured per update, p50 / p99 [ms] on missions b / i / r (38 / 252 /
-    # 680 s): 0.31 / 0.6, 0.51 / 4.0, 2.0 / 15; every 10 updates with full checks 0.35 / 2.5,
-    # 2.0 / 67, 7.1 / 236 (r 236 -> 174 with the partial check and wildfire alone); final estimates
-    # within 0.2 m PRMSE of each other on i, n, b.
+    # change exceeds 0.1. Measured per update (preintegration included), p50 / p99 [ms] on missions
+    # b / i / r (38 / 252 / 680 s): 0.35 / 0.8, 0.76 / 3.2, 2.1 / 15; every 10 updates with full
+    # checks (preintegration not timed) 0.35 / 2.5, 2.0 / 67, 7.1 / 236 (r 236 -> 174 with the
+    # partial check and wildfire alone); online estimates within 0.8 m PRMSE of each other on i, n, b.
     isam2_relinearize_threshold: float = 0.1
     isam2_relinearize_skip: int = 50
     isam2_partial_relinearization_check: bool = True
@@ -338,8 +338,10 @@ class ChassisSmoother:
         running, latency, cov = [poses[0]], [], []
         pose, bias = poses[0], gtsam.imuBias.ConstantBias()
         intervals = self._interval_factors()
-        for i, (g, pim, still) in enumerate(progress(intervals) if progress else intervals):
-            t0 = time.perf_counter()
+        steps = range(len(self.knots) - 1)
+        for i in progress(steps) if progress else steps:
+            t0 = time.perf_counter()  # the latency includes preintegrating the interval
+            g, pim, still = next(intervals)
             if i == 0:
                 g.push_back(first)
             else:
