@@ -139,6 +139,10 @@ def test_ensemble_is_the_members_average_with_their_spread_as_variance(tiny_data
     spread = 0.25 * (m0 - m1) ** 2
     assert torch.allclose(torch.exp(log_var), 0.5 * (torch.exp(lv0) + torch.exp(lv1)) + spread, rtol=1e-5)
     assert not torch.allclose(m0, m1)  # the members differ: other seeds, other validation recordings
+    dnets = [DNet().eval(), DNet().eval()]  # single-output members (D-Net, nav-frame WMINet): the mean
+    x = torch.randn(4, 24, 6)
+    with torch.inference_mode():
+        assert torch.allclose(Ensemble(dnets)(x), 0.5 * (dnets[0](x) + dnets[1](x)), atol=1e-6)
     # Evaluation takes it like any checkpoint (and records it in config.yaml).
     from wmigraph.pipeline import EvaluationPipeline
 
