@@ -8,7 +8,7 @@ from conftest import SAMPLE, SHARED_DATA
 from wmigraph.baselines import Protocol
 from wmigraph.baselines.morpinet import morpinet
 from wmigraph.frames import wrap_angle_rad
-from wmigraph.graph.chassis import ChassisGraphConfig, ChassisSmoother
+from wmigraph.graph.chassis import ChassisGraphConfig, ChassisSmoother, IncrementalChassisSmoother
 from wmigraph.metrics import distance_segments, path_length_m, prmse_m
 from wmigraph.pipeline import EvaluationPipeline, load_models
 from wmigraph.recording import slice_recording
@@ -38,6 +38,20 @@ def test_isam2_final_matches_batch_and_running_is_causal(sample, dnet):
     early, _, _ = ChassisSmoother(cut, Protocol.from_recording(cut), dnet).solve_incremental()
     n = len(early.t_s) - 5  # the last few epochs are held / interpolated past the last state
     assert np.allclose(early.xy_n_m[:n], running.xy_n_m[:n], atol=1e-6)
+
+
+def test_incremental_chassis_smoother_pushes_in_order(sample, dnet):
+    rec, proto = sample
+    sm = ChassisSmoother(rec, proto, dnet)
+    inc = IncrementalChassisSmoother(sm, covariance=True)
+    with pytest.raises(Exception, match="expected interval 0"):
+        inc.push(1)
+    estimates = [inc.push(i) for i in range(5)]
+    assert [e.k for e in estimates] == [1, 2, 3, 4, 5]
+    assert all(np.isfinite(e.xy_n_m).all() and (np.linalg.eigvalsh(e.cov_xy_m2) > 0).all() for e in estimates)
+    with pytest.raises(Exception, match="expected interval 5"):
+        inc.push(7)
+    assert len(inc.final()) == 6
 
 
 def test_standstill_gives_the_gyro_bias_and_a_better_heading_than_the_ahrs(sample, dnet):

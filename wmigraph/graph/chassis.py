@@ -32,7 +32,7 @@ import torch
 from wmigraph.baselines import Protocol
 from wmigraph.errors import WmigraphError
 from wmigraph.graph.preintegration import Preintegrator, imu_params
-from wmigraph.graph.smoother import GraphSolveError, _check_constrained, _explain
+from wmigraph.graph.smoother import Estimate, GraphSolveError, _check_constrained, _explain
 from wmigraph.inertial import R_b_s, cumulative_trapezoid, level_body_attitude
 from wmigraph.recording import ImuStream, Mounting, Recording
 from wmigraph.trajectory import Trajectory, point_to_reference
@@ -307,78 +307,19 @@ class ChassisSmoother:
         return gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
 
     def solve_incremental(self, covariance: bool = False, progress=None) -> tuple[Trajectory, Trajectory, np.ndarray]:
-        """iSAM2, one update per state interval (0.2 s) as the data arrives: (each state's estimate
-        when it was added, with, if asked, its horizontal position covariance [m^2] then; the final
-        smoothed trajectory: LM on the same factors from iSAM2's last estimate; update latencies
-        [s]). Each new state's guess is the previous estimate moved by the interval's chord; nothing
-        later is used."""
+        """iSAM2 over the whole recording (:class:`IncrementalChassisSmoother`, one push per state):
+        (each state's estimate when it was added, with, if asked, its horizontal position covariance
+        [m^2] then; the final smoothed trajectory; update latencies [s])."""
         t_start = time.perf_counter()
-        name = f"{self.rec.name}: graph_chassis iSAM2"
-        params = gtsam.ISAM2Params()
-        # Rotations (and biases) shape the factors' Jacobians; positions and velocities enter them
-        # almost linearly, and a heading correction moves every far position by metres.
-        th = self.cfg.isam2_relinearize_threshold
-        thresholds = gtsam.ISAM2ThresholdMap()
-        for ch, v in {"x": [th] * 3 + [ISAM2_TRANSLATION_THRESHOLD_M] * 3, "v": [ISAM2_VELOCITY_THRESHOLD_MPS] * 3,
-                      "b": [th] * 6}.items():
-            thresholds.insert((ch, np.array(v)))
-        params.setRelinearizeThreshold(thresholds)
-        params.relinearizeSkip = self.cfg.isam2_relinearize_skip
-        params.enablePartialRelinearizationCheck = self.cfg.isam2_partial_relinearization_check
-        params.setOptimizationParams(gtsam.ISAM2GaussNewtonParams(self.cfg.isam2_wildfire_threshold))
-        # QR: the gyro-stiff rotations beside the loose accelerometers are what Cholesky calls
-        # indeterminate here (see _position_covariances).
-        params.setFactorization("QR")
-        isam = gtsam.ISAM2(params)
-        poses, vel = self._initial_guess()
-        first, vals = self._prior_factors(poses[0], vel[0]), gtsam.Values()
-        vals.insert(X(0), poses[0])
-        vals.insert(V(0), vel[0])
-        vals.insert(B(0), gtsam.imuBias.ConstantBias())
-        running, latency, cov = [poses[0]], [], []
-        pose, bias = poses[0], gtsam.imuBias.ConstantBias()
-        intervals = self._interval_factors()
+        inc = IncrementalChassisSmoother(self, covariance)
         steps = range(len(self.knots) - 1)
         for i in progress(steps) if progress else steps:
-            t0 = time.perf_counter()  # the latency includes preintegrating the interval
-            g, pim, still = next(intervals)
-            if i == 0:
-                g.push_back(first)
-            else:
-                vals = gtsam.Values()
-            if still:
-                nxt, v_next = pose, np.zeros(3)
-            else:
-                nxt = pose.compose(self._chord(i, pim))
-                v_next = (nxt.translation() - pose.translation()) / (self.t_knot_s[i + 1] - self.t_knot_s[i])
-            vals.insert(X(i + 1), nxt)
-            vals.insert(V(i + 1), v_next)
-            vals.insert(B(i + 1), bias)
-            try:
-                isam.update(g, vals)
-                pose = isam.calculateEstimatePose3(X(i + 1))
-                bias = isam.calculateEstimateConstantBias(B(i + 1))
-                latency.append(time.perf_counter() - t0)
-                # The newest state sits at the Bayes tree's root: its marginal is cheap.
-                for j in ([0, 1] if i == 0 else [i + 1]) if covariance else []:
-                    R = isam.calculateEstimatePose3(X(j)).rotation().matrix()
-                    cov.append((R @ isam.marginalCovariance(X(j))[3:, 3:] @ R.T)[:2, :2])
-            except RuntimeError as exc:
-                raise _explain(exc, f"{name} state {i + 1}", _KEY_ROLES) from None
-            running.append(pose)
-        # Final: LM on iSAM2's factors from its estimate. Forcing iSAM2 to relinearise still only
-        # moves the variables past the thresholds (positions past 1 m): it left the test sample's
-        # cost 47 % above LM's optimum; from this start LM takes a few iterations.
-        try:
-            est = self._lm(isam.getFactorsUnsafe(), isam.calculateBestEstimate())
-        except RuntimeError as exc:
-            raise _explain(exc, f"{name} final", _KEY_ROLES) from None
-        final = [est.atPose3(X(i)) for i in range(len(self.knots))]
-        self.estimate = est
-        self.gyro_bias_radps = np.array([est.atConstantBias(B(i)).gyroscope() for i in range(len(self.knots))])
+            inc.push(i)
+        final = inc.final()
         runtime = time.perf_counter() - t_start
-        return (self._trajectory(running, np.array(cov) if covariance else None, name, runtime),
-                self._trajectory(final, None, name, runtime), np.array(latency))
+        cov = np.array([e.cov_xy_m2 for e in inc.running_knots]) if covariance else None
+        running = self._trajectory(inc.running_poses, cov, inc.name, runtime)
+        return running, self._trajectory(final, None, inc.name, runtime), np.array(inc.latency_s)
 
     def _trajectory(self, poses, knot_cov, name, runtime_s) -> Trajectory:
         """State poses (and position covariances) -> the reference point at the protocol's epochs,
@@ -409,6 +350,100 @@ class ChassisSmoother:
                               @ R.T)[:2, :2] for i, R in enumerate(rot)])
         except (RuntimeError, np.linalg.LinAlgError) as exc:
             raise _explain(exc, f"{name} marginals", _KEY_ROLES) from None
+
+
+class IncrementalChassisSmoother:
+    """iSAM2 on the chassis graph, one update per 0.2 s state as the data arrives:
+    ``push(i)`` adds state interval i (states i -> i + 1) and returns the newest state's
+    :class:`~wmigraph.graph.smoother.Estimate` (reference point, heading, and its online position
+    covariance when asked). Each new state's guess is the previous estimate moved by the interval's
+    chord; nothing later is used. ``final()``: LM on the same factors from iSAM2's last estimate
+    (forcing iSAM2 to relinearise still only moves the variables past the thresholds, positions
+    past 1 m: it left the test sample's cost 47 % above LM's optimum)."""
+
+    def __init__(self, smoother: ChassisSmoother, covariance: bool = False):
+        self.sm, self.cfg, self.covariance = smoother, smoother.cfg, covariance
+        self.name = f"{smoother.rec.name}: graph_chassis iSAM2"
+        params = gtsam.ISAM2Params()
+        # Rotations (and biases) shape the factors' Jacobians; positions and velocities enter them
+        # almost linearly, and a heading correction moves every far position by metres.
+        th = self.cfg.isam2_relinearize_threshold
+        thresholds = gtsam.ISAM2ThresholdMap()
+        for ch, v in {"x": [th] * 3 + [ISAM2_TRANSLATION_THRESHOLD_M] * 3, "v": [ISAM2_VELOCITY_THRESHOLD_MPS] * 3,
+                      "b": [th] * 6}.items():
+            thresholds.insert((ch, np.array(v)))
+        params.setRelinearizeThreshold(thresholds)
+        params.relinearizeSkip = self.cfg.isam2_relinearize_skip
+        params.enablePartialRelinearizationCheck = self.cfg.isam2_partial_relinearization_check
+        params.setOptimizationParams(gtsam.ISAM2GaussNewtonParams(self.cfg.isam2_wildfire_threshold))
+        # QR: the gyro-stiff rotations beside the loose accelerometers are what Cholesky calls
+        # indeterminate here (see ChassisSmoother._position_covariances).
+        params.setFactorization("QR")
+        self.isam = gtsam.ISAM2(params)
+        poses, vel = smoother._initial_guess()
+        self._first = (smoother._prior_factors(poses[0], vel[0]), poses[0], vel[0])
+        self._intervals = smoother._interval_factors()
+        self.pose, self.bias = poses[0], gtsam.imuBias.ConstantBias()
+        self.i = -1
+        self.latency_s: list[float] = []
+        self.running_poses: list = [poses[0]]
+        self.running_knots: list[Estimate] = []
+
+    def push(self, i: int) -> Estimate:
+        if i != self.i + 1 or i >= len(self.sm.knots) - 1:
+            raise WmigraphError(f"IncrementalChassisSmoother.push: expected interval {self.i + 1} "
+                                f"(of {len(self.sm.knots) - 1}), got {i}")
+        sm, t = self.sm, self.sm.t_knot_s
+        t0 = time.perf_counter()  # the latency includes preintegrating the interval
+        g, pim, still = next(self._intervals)
+        vals = gtsam.Values()
+        if i == 0:
+            prior, pose0, vel0 = self._first
+            g.push_back(prior)
+            vals.insert(X(0), pose0)
+            vals.insert(V(0), vel0)
+            vals.insert(B(0), gtsam.imuBias.ConstantBias())
+        if still:
+            nxt, v_next = self.pose, np.zeros(3)
+        else:
+            nxt = self.pose.compose(sm._chord(i, pim))
+            v_next = (nxt.translation() - self.pose.translation()) / (t[i + 1] - t[i])
+        vals.insert(X(i + 1), nxt)
+        vals.insert(V(i + 1), v_next)
+        vals.insert(B(i + 1), self.bias)
+        try:
+            self.isam.update(g, vals)
+            self.pose = self.isam.calculateEstimatePose3(X(i + 1))
+            self.bias = self.isam.calculateEstimateConstantBias(B(i + 1))
+            self.latency_s.append(time.perf_counter() - t0)
+            # The newest state sits at the Bayes tree's root: its marginal is cheap.
+            for j in ([0, 1] if i == 0 else [i + 1]):
+                self.running_knots.append(self._estimate(j))
+        except RuntimeError as exc:
+            raise _explain(exc, f"{self.name} state {i + 1}", _KEY_ROLES) from None
+        self.running_poses.append(self.pose)
+        self.i = i
+        return self.running_knots[-1]
+
+    def _estimate(self, j: int) -> Estimate:
+        pose = self.isam.calculateEstimatePose3(X(j))
+        R = pose.rotation().matrix()
+        yaw = float(np.arctan2(R[1, 0], R[0, 0]))
+        cov = ((R @ self.isam.marginalCovariance(X(j))[3:, 3:] @ R.T)[:2, :2] if self.covariance
+               else np.full((2, 2), np.nan))
+        xy = point_to_reference(np.asarray(pose.translation())[None, :2], np.array([yaw]), self.sm.imu.mounting.lever_arm_m)[0]
+        return Estimate(j, float(self.sm.t_knot_s[j]), xy, yaw, cov)
+
+    def final(self) -> list:
+        """The smoothed state poses after the last push (LM from iSAM2's estimate)."""
+        try:
+            est = self.sm._lm(self.isam.getFactorsUnsafe(), self.isam.calculateBestEstimate())
+        except RuntimeError as exc:
+            raise _explain(exc, f"{self.name} final", _KEY_ROLES) from None
+        n = self.i + 2
+        self.sm.estimate = est
+        self.sm.gyro_bias_radps = np.array([est.atConstantBias(B(i)).gyroscope() for i in range(n)])
+        return [est.atPose3(X(i)) for i in range(n)]
 
 
 def graph_chassis(rec: Recording, proto: Protocol, models: dict) -> Trajectory:
