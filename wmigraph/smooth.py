@@ -9,7 +9,8 @@ For every recording in ``--data``, writes (the whole folder atomically)::
     OUT/summary.csv                    per recording: epochs, solve time, estimated radius scale / slip
 
 A recording without the front and rear wheel IMUs (chassis IMUs only, the MoRPINet car) is smoothed
-by the chassis-only graph (``graph_chassis``; batch only, ``dnet.pt`` in the models folder).
+by the chassis-only graph (``graph_chassis``, ``dnet.pt`` in the models folder; LM, or iSAM2 with
+``--incremental``; no fixed lag).
 
 Start: the ground truth's first position and yaw when the recording has one, else ``--x0/--y0/--yaw0``.
 """
