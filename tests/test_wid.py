@@ -98,8 +98,8 @@ def test_short_gap_and_garbage_values_are_bridged(tmp_path):
 
 def test_missing_file_and_column(tmp_path):
     trial = _copy_trial(tmp_path)
-    (trial / "IMU1.csv.gz").unlink()
-    with pytest.raises(DataError, match="IMU1.csv.gz: missing file"):
+    (trial / "CAR.csv.gz").unlink()  # required (clock B); a missing wheel DOT is not (test below)
+    with pytest.raises(DataError, match="CAR.csv.gz: missing file"):
         load_trial(trial)
     trial2 = _copy_trial(tmp_path / "b")
     _rewrite(trial2 / "GNSS.csv.gz", lambda lines: [lines[0].replace("Gyro_Z", "Gyro_Q")] + lines[1:])
@@ -131,6 +131,18 @@ def test_wheels_from_another_trial_are_refused(tmp_path):
         shutil.copy(ROOT / "trial02" / f"{stem}.csv.gz", trial / f"{stem}.csv.gz")
     with pytest.raises(DataError, match="clock A sync not established"):
         load_trial(trial)
+
+
+def test_an_incomplete_trial_loads_without_its_missing_wheel_dots(tmp_path):
+    trial = _copy_trial(tmp_path)
+    (trial / "IMU2.csv.gz").unlink()  # rear right: clock A still has the front right
+    rec = load_trial(trial)
+    assert rec.meta["missing_files"] == ["IMU2.csv.gz"] and "rear_right" not in rec.imus
+    assert abs(rec.meta["sync"]["offset_clock_a_s"] - README_OFFSETS["trial08"][1]) < 0.020
+    for stem in ("IMU1", "IMU1_radial", "IMU2_radial"):  # no clock-A DOT left: nothing to synchronise
+        (trial / f"{stem}.csv.gz").unlink(missing_ok=True)
+    rec = load_trial(trial)
+    assert rec.meta["sync"]["offset_clock_a_s"] is None and set(rec.wheel_imus) == {"front_left", "rear_left"}
 
 
 def test_dataset_spec_marks_test_trials():

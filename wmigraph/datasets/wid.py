@@ -26,6 +26,8 @@ unit's own ``Gyro_Z`` (its standstill bias removed) carries the heading from the
 which every method starts from, 3-11 deg off on the four trials.
 
 A trial whose sync is not established (correlation or agreement below the thresholds) is refused.
+A trial without some wheel DOT files (the source has incomplete trials) loads without them and lists
+them in ``meta["missing_files"]``; ``CAR`` and ``GNSS`` are required.
 Dropped or corrupt DOT samples (PacketCounter gaps, repeated timestamps, non-finite values) are
 detected and reported in ``meta["defects"]``; gaps up to ``MAX_GAP_SAMPLES`` are interpolated,
 longer ones refused.
@@ -266,11 +268,15 @@ def load_trial(folder: str | Path, use_radial: bool = False, test: bool = False)
     g = vehicle["geometry"]
     geometry = VehicleGeometry(float(g["wheel_radius_m"]), float(g["wheelbase_m"]), float(g["track_m"]))
     t_rows, t_fix, enu, gyro_z, origin = read_gnss(folder / "GNSS.csv.gz")
-    raw, defects = {}, {}
+    raw, defects, missing = {}, {}, []
     for stem, (name, wheel, clock) in FILES.items():
         if stem.endswith("_radial") and not use_radial:
             continue
-        t, acc, gyr, report = read_dot(folder / f"{stem}.csv.gz")
+        path = folder / f"{stem}.csv.gz"
+        if stem != "CAR" and not path.is_file():  # an incomplete trial: go on without that wheel DOT
+            missing.append(path.name)
+            continue
+        t, acc, gyr, report = read_dot(path)
         raw[stem] = (name, wheel, clock, t, acc, gyr)
         if report["bad_samples"] or report["interpolated_samples"] or report["packet_counter_jumps"]:
             defects[stem] = report
@@ -280,11 +286,17 @@ def load_trial(folder: str | Path, use_radial: bool = False, test: bool = False)
         raise DataError(folder / "CAR.csv.gz", "Gyr_Z", f"clock B sync not established (correlation {corr_b:.3f}, halves disagree by {halves_b * 1e3:.0f} ms)")
     roll = {c: {} for c in "AB"}
     for stem in ("IMU1", "IMU2", "IMU3", "IMU4"):
-        name, wheel, clock, t, acc, gyr = raw[stem]
-        roll[clock][wheel] = (t, np.abs(gyr[:, 2]))  # z is the spin axis; magnitude: sides differ in sign
-    offset_a, spread_a, corr_a, pair_offsets = estimate_group_difference(roll["A"], roll["B"], offset_b)
-    if spread_a > MAX_PAIR_SPREAD_S or corr_a < MIN_PAIR_CORRELATION:
-        raise DataError(folder, "IMU1/IMU2", f"clock A sync not established (pair estimates spread {spread_a * 1e3:.0f} ms, correlation {corr_a:.3f})")
+        if stem in raw:
+            name, wheel, clock, t, acc, gyr = raw[stem]
+            roll[clock][wheel] = (t, np.abs(gyr[:, 2]))  # z is the spin axis; magnitude: sides differ in sign
+    offset_a = spread_a = corr_a = None
+    pair_offsets = []
+    if any(raw[stem][2] == "A" for stem in raw):  # clock A's DOTs are there: synchronise them
+        if not roll["A"]:
+            raise DataError(folder, "IMU1/IMU2", "clock A sync needs a hub DOT (IMU1 or IMU2) on that clock")
+        offset_a, spread_a, corr_a, pair_offsets = estimate_group_difference(roll["A"], roll["B"], offset_b)
+        if spread_a > MAX_PAIR_SPREAD_S or corr_a < MIN_PAIR_CORRELATION:
+            raise DataError(folder, "IMU1/IMU2", f"clock A sync not established (pair estimates spread {spread_a * 1e3:.0f} ms, correlation {corr_a:.3f})")
     offsets = {"A": offset_a, "B": offset_b}
     imus = {}
     for stem, (name, wheel, clock, t, acc, gyr) in raw.items():
@@ -308,7 +320,7 @@ def load_trial(folder: str | Path, use_radial: bool = False, test: bool = False)
               "sync": {"offset_clock_b_s": offset_b, "offset_clock_a_s": offset_a, "clock_b_correlation": corr_b,
                        "clock_b_halves_disagreement_s": halves_b, "clock_a_pair_offsets_s": pair_offsets,
                        "clock_a_pair_spread_s": spread_a, "clock_a_min_correlation": corr_a},
-              "defects": defects, "gnss_fixes": int(len(t_fix)),
+              "defects": defects, "missing_files": missing, "gnss_fixes": int(len(t_fix)),
               "graph_config": dict(vehicle.get("graph_config", {}))},
     )
 
