@@ -139,6 +139,14 @@ def test_an_incomplete_trial_loads_without_its_missing_wheel_dots(tmp_path):
     rec = load_trial(trial)
     assert rec.meta["missing_files"] == ["IMU2.csv.gz"] and "rear_right" not in rec.imus
     assert abs(rec.meta["sync"]["offset_clock_a_s"] - README_OFFSETS["trial08"][1]) < 0.020
+    # Evaluation runs on it and says so (stderr, and config.yaml's data_quality).
+    import yaml
+
+    from wmigraph.pipeline import EvaluationPipeline
+
+    EvaluationPipeline(f"wid:{trial}", tmp_path / "res", None, ["wheel_odometry"], progress=False).run()
+    quality = yaml.safe_load((tmp_path / "res" / "config.yaml").read_text())["data_quality"]["wid_trial08"]
+    assert quality["missing_files"] == ["IMU2.csv.gz"] and quality["sync"]["clock_b_correlation"] > 0.99
     for stem in ("IMU1", "IMU1_radial", "IMU2_radial"):  # no clock-A DOT left: nothing to synchronise
         (trial / f"{stem}.csv.gz").unlink(missing_ok=True)
     rec = load_trial(trial)

@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -77,6 +78,33 @@ def load_models(models_dir: str | Path | None, kinds: set[str]) -> dict:
     return {kind: load_model(folder / f"{kind}.pt", expected_type=kind) for kind in sorted(kinds)}
 
 
+def data_quality(recs) -> dict:
+    """What each adapter reported of a recording: time synchronisation, repaired defects, missing
+    files (recorded in config.yaml; defects and missing files are also printed)."""
+    keys = ("sync", "defects", "missing_files")
+    return {r.name: _plain({k: r.meta[k] for k in keys if r.meta.get(k)}) for r in recs
+            if any(r.meta.get(k) for k in keys)}
+
+
+def _plain(x):
+    """numpy scalars and tuples -> YAML-safe Python values."""
+    if isinstance(x, dict):
+        return {str(k): _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_plain(v) for v in x]
+    return x.item() if hasattr(x, "item") else x
+
+
+def _quality_line(q: dict) -> str:
+    parts = []
+    if q.get("missing_files"):
+        parts.append(f"missing {', '.join(q['missing_files'])}")
+    for name, d in (q.get("defects") or {}).items():
+        parts.append(f"{name}: {d.get('bad_samples', 0)} bad samples, {d.get('interpolated_samples', 0)} interpolated, "
+                     f"largest gap {d.get('largest_gap_samples', 0)}")
+    return "; ".join(parts)
+
+
 @dataclass
 class EvaluationPipeline:
     data: str
@@ -113,6 +141,10 @@ class EvaluationPipeline:
 
     def run(self) -> pd.DataFrame:
         recs = self._recordings()
+        quality = data_quality(recs)
+        for name, q in quality.items():
+            if q.get("defects") or q.get("missing_files"):
+                tqdm.write(f"{name}: {_quality_line(q)}", file=sys.stderr)
         models = load_models(self.models_dir, {k for m in self.methods for k in METHODS[m][1]})
         rows, trajectories = [], {}
         jobs = [(r, m) for r in recs for m in self.methods]
@@ -151,6 +183,7 @@ class EvaluationPipeline:
                 "segment_m": self.segment_m,
                 "segment_preroll_s": self.segment_preroll_s if self.segment_m else None,
                 "recordings": [r.name for r in recs],
+                "data_quality": quality,
                 "graph_config_from_vehicle": {r.name: r.meta["graph_config"] for r in recs if r.meta.get("graph_config")},
                 "protocol": "initial position and yaw from the ground truth's first epoch; metrics on the reference point "
                             "(against the simulator's noise-free truth where a recording has one; prmse_rtk_m: gt.csv)",
