@@ -18,9 +18,9 @@ def standstill_mask(imu: ImuStream, seconds: float = STANDSTILL_S) -> np.ndarray
     return imu.t_s < imu.t_s[0] + seconds
 
 
-def gyro_bias_at_rest_radps(imu: ImuStream) -> np.ndarray:
-    """Gyro bias [rad/s, sensor frame]: the mean rate over the standstill at the start."""
-    return imu.gyr_radps[standstill_mask(imu)].mean(axis=0)
+def gyro_bias_at_rest_radps(imu: ImuStream, seconds: float = STANDSTILL_S) -> np.ndarray:
+    """Gyro bias [rad/s, sensor frame]: the mean rate over the first ``seconds`` (at rest)."""
+    return imu.gyr_radps[standstill_mask(imu, seconds)].mean(axis=0)
 
 
 def R_b_s(imu: ImuStream) -> np.ndarray:

@@ -14,7 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from wmigraph.errors import DataError
+from wmigraph.inertial import gyro_bias_at_rest_radps
 from wmigraph.recording import Recording
+from wmigraph.trajectory import point_to_reference
 
 
 @dataclass
@@ -57,15 +59,7 @@ def track_xy_n_m(rec: Recording, imu_name: str) -> np.ndarray:
     mount = rec.imu(imu_name).mounting
     if mount.location in gt.hub_xy_n_m:
         return gt.hub_xy_n_m[mount.location]
-    lx, ly = mount.lever_arm_m[0], mount.lever_arm_m[1]
-    c, s = np.cos(gt.yaw_rad), np.sin(gt.yaw_rad)
-    return gt.pos_n_m[:, :2] + np.column_stack([c * lx - s * ly, s * lx + c * ly])
-
-
-def standstill_gyro_bias_radps(t_s: np.ndarray, gyr_radps: np.ndarray, seconds: float) -> np.ndarray:
-    """Mean gyro over the first ``seconds`` of a recording that starts at rest."""
-    rest = t_s < t_s[0] + seconds
-    return gyr_radps[rest].mean(axis=0)
+    return point_to_reference(gt.pos_n_m[:, :2], gt.yaw_rad, -np.asarray(mount.lever_arm_m, float))
 
 
 def epoch_window_starts(imu, t_s: np.ndarray, window: int, steps: int, epoch_stride: int):
@@ -103,7 +97,7 @@ def make_windows(
     track = track_xy_n_m(rec, imu_name)
     gyr = imu.gyr_radps
     if bias_calibration_s:
-        gyr = gyr - standstill_gyro_bias_radps(imu.t_s, gyr, bias_calibration_s)
+        gyr = gyr - gyro_bias_at_rest_radps(imu, bias_calibration_s)
     steps = window // samples_per_epoch
     epoch_stride = stride // samples_per_epoch
     j, first = epoch_window_starts(imu, gt.t_s, window, steps, epoch_stride)
