@@ -32,15 +32,13 @@ import torch
 from wmigraph.baselines import Protocol
 from wmigraph.errors import WmigraphError
 from wmigraph.graph.preintegration import Preintegrator, imu_params
-from wmigraph.graph.smoother import Estimate, GraphSolveError, _check_constrained, _explain
+from wmigraph.graph.smoother import Estimate, GraphSolveError, _check_constrained, _explain, isam2_params
 from wmigraph.inertial import R_b_s, cumulative_trapezoid, level_body_attitude
 from wmigraph.recording import ImuStream, Mounting, Recording
 from wmigraph.trajectory import Trajectory, point_to_reference
 from wmigraph.windows import epoch_window_starts
 
 X, V, B = gtsam.symbol_shorthand.X, gtsam.symbol_shorthand.V, gtsam.symbol_shorthand.B
-ISAM2_TRANSLATION_THRESHOLD_M = 1.0
-ISAM2_VELOCITY_THRESHOLD_MPS = 0.1
 #: Key character -> (what it is, factor families that touch it), for error messages.
 _KEY_ROLES = {"x": ("chassis IMU pose", "priors/imu/dnet chords/standstill"),
               "v": ("chassis IMU velocity", "priors/imu/standstill"), "b": ("chassis IMU bias", "priors/imu")}
@@ -152,7 +150,8 @@ def _dnet_distances(rec, streams, model, window: int, t_s: np.ndarray):
 
 
 class ChassisSmoother:
-    """Batch (Levenberg-Marquardt) smoothing of one chassis-IMU chain with D-Net chords."""
+    """One chassis-IMU chain with D-Net chords: ``solve()`` by Levenberg-Marquardt,
+    ``solve_incremental()`` by iSAM2 (:class:`IncrementalChassisSmoother`)."""
 
     def __init__(self, rec: Recording, proto: Protocol, models: dict, cfg: ChassisGraphConfig | None = None):
         if "dnet" not in models:
@@ -242,8 +241,8 @@ class ChassisSmoother:
         return g
 
     def _interval_factors(self):
-        """Yields, per state interval i: (factors between states i and i + 1, its preintegration,
-        whether it is a standstill)."""
+        """Yields, per state interval i: (factors between states i and i + 1, the IMU point's
+        expected motion over it (:meth:`_chord`), or None at a standstill)."""
         cfg = self.cfg
         pre = Preintegrator(self.imu, imu_params(cfg.gyro_noise_inflate, cfg.acc_noise_inflate), upsample=1)
         huber = gtsam.noiseModel.mEstimator.Huber.Create(cfg.huber_k)
@@ -260,13 +259,15 @@ class ChassisSmoother:
             g.add(gtsam.ImuFactor(X(i), V(i), X(i + 1), V(i + 1), B(i), pim))
             g.add(gtsam.BetweenFactorConstantBias(B(i), B(i + 1), zero_bias, gtsam.noiseModel.Diagonal.Sigmas(
                 np.sqrt(t[i + 1] - t[i]) * np.array([cfg.bias_rw_acc] * 3 + [cfg.bias_rw_gyr] * 3))))
+            chord = None
             if still[i]:  # zero velocity and no rotation: the gyro's reading is its bias
                 g.add(gtsam.BetweenFactorPose3(X(i), X(i + 1), gtsam.Pose3(), still_noise))
                 for j in (i, i + 1):
                     g.add(gtsam.PriorFactorVector(V(j), np.zeros(3), zupt_noise))
             else:
-                g.add(gtsam.BetweenFactorPose3(X(i), X(i + 1), self._chord(i, pim), chord_noise))
-            yield g, pim, bool(still[i])
+                chord = self._chord(i, pim)
+                g.add(gtsam.BetweenFactorPose3(X(i), X(i + 1), chord, chord_noise))
+            yield g, chord
 
     def build(self):
         poses, vel = self._initial_guess()
@@ -275,7 +276,7 @@ class ChassisSmoother:
             values.insert(X(i), pose)
             values.insert(V(i), v)
             values.insert(B(i), gtsam.imuBias.ConstantBias())
-        for g, _, _ in self._interval_factors():
+        for g, _ in self._interval_factors():
             graph.push_back(g)
         return graph, values
 
@@ -364,22 +365,13 @@ class IncrementalChassisSmoother:
     def __init__(self, smoother: ChassisSmoother, covariance: bool = False):
         self.sm, self.cfg, self.covariance = smoother, smoother.cfg, covariance
         self.name = f"{smoother.rec.name}: graph_chassis iSAM2"
-        params = gtsam.ISAM2Params()
-        # Rotations (and biases) shape the factors' Jacobians; positions and velocities enter them
-        # almost linearly, and a heading correction moves every far position by metres.
-        th = self.cfg.isam2_relinearize_threshold
-        thresholds = gtsam.ISAM2ThresholdMap()
-        for ch, v in {"x": [th] * 3 + [ISAM2_TRANSLATION_THRESHOLD_M] * 3, "v": [ISAM2_VELOCITY_THRESHOLD_MPS] * 3,
-                      "b": [th] * 6}.items():
-            thresholds.insert((ch, np.array(v)))
-        params.setRelinearizeThreshold(thresholds)
-        params.relinearizeSkip = self.cfg.isam2_relinearize_skip
-        params.enablePartialRelinearizationCheck = self.cfg.isam2_partial_relinearization_check
-        params.setOptimizationParams(gtsam.ISAM2GaussNewtonParams(self.cfg.isam2_wildfire_threshold))
-        # QR: the gyro-stiff rotations beside the loose accelerometers are what Cholesky calls
-        # indeterminate here (see ChassisSmoother._position_covariances).
-        params.setFactorization("QR")
-        self.isam = gtsam.ISAM2(params)
+        # The two-chain graph's per-type thresholds (poses x, velocities v, biases b: positions
+        # relinearise past 1 m, a heading correction moving far positions by metres). QR: the
+        # gyro-stiff rotations beside the loose accelerometers are what Cholesky calls indeterminate
+        # here (see ChassisSmoother._position_covariances).
+        self.isam = gtsam.ISAM2(isam2_params(self.cfg.isam2_relinearize_threshold, self.cfg.isam2_relinearize_skip,
+                                             self.cfg.isam2_partial_relinearization_check,
+                                             self.cfg.isam2_wildfire_threshold, qr=True))
         poses, vel = smoother._initial_guess()
         self._first = (smoother._prior_factors(poses[0], vel[0]), poses[0], vel[0])
         self._intervals = smoother._interval_factors()
@@ -393,9 +385,9 @@ class IncrementalChassisSmoother:
         if i != self.i + 1 or i >= len(self.sm.knots) - 1:
             raise WmigraphError(f"IncrementalChassisSmoother.push: expected interval {self.i + 1} "
                                 f"(of {len(self.sm.knots) - 1}), got {i}")
-        sm, t = self.sm, self.sm.t_knot_s
+        t = self.sm.t_knot_s
         t0 = time.perf_counter()  # the latency includes preintegrating the interval
-        g, pim, still = next(self._intervals)
+        g, chord = next(self._intervals)
         vals = gtsam.Values()
         if i == 0:
             prior, pose0, vel0 = self._first
@@ -403,10 +395,10 @@ class IncrementalChassisSmoother:
             vals.insert(X(0), pose0)
             vals.insert(V(0), vel0)
             vals.insert(B(0), gtsam.imuBias.ConstantBias())
-        if still:
+        if chord is None:  # standstill
             nxt, v_next = self.pose, np.zeros(3)
         else:
-            nxt = self.pose.compose(sm._chord(i, pim))
+            nxt = self.pose.compose(chord)
             v_next = (nxt.translation() - self.pose.translation()) / (t[i + 1] - t[i])
         vals.insert(X(i + 1), nxt)
         vals.insert(V(i + 1), v_next)

@@ -190,6 +190,21 @@ def _threshold_map(rotation_rad: float):
     return m
 
 
+def isam2_params(rotation_threshold_rad: float, relinearize_skip: int, partial_check: bool,
+                 wildfire_threshold: float, qr: bool = False) -> gtsam.ISAM2Params:
+    """iSAM2 settings shared by the two-chain and the chassis smoothers: per-type relinearisation
+    thresholds (:func:`_threshold_map`), relinearisation every ``relinearize_skip`` updates, the
+    partial relinearisation check, back-substitution down to ``wildfire_threshold``, QR or Cholesky."""
+    params = gtsam.ISAM2Params()
+    params.setRelinearizeThreshold(_threshold_map(rotation_threshold_rad))
+    params.relinearizeSkip = relinearize_skip
+    if qr:
+        params.setFactorization("QR")
+    params.enablePartialRelinearizationCheck = partial_check
+    params.setOptimizationParams(gtsam.ISAM2GaussNewtonParams(wildfire_threshold))
+    return params
+
+
 class IncrementalSmoother:
     """iSAM2, one update per epoch: ``push(inputs.epoch(k))`` every 0.2 s as data arrives.
 
@@ -199,13 +214,9 @@ class IncrementalSmoother:
 
     def __init__(self, inputs: GraphInputs, covariance: bool = True):
         self.inputs, self.cfg, self.covariance = inputs, inputs.cfg, covariance
-        params = gtsam.ISAM2Params()
-        params.setRelinearizeThreshold(_threshold_map(self.cfg.isam2_relinearize_threshold))
-        params.relinearizeSkip = self.cfg.isam2_relinearize_skip
-        if self.cfg.isam2_qr:
-            params.setFactorization("QR")
-        params.enablePartialRelinearizationCheck = self.cfg.isam2_partial_relinearization_check
-        params.setOptimizationParams(gtsam.ISAM2GaussNewtonParams(self.cfg.isam2_wildfire_threshold))
+        params = isam2_params(self.cfg.isam2_relinearize_threshold, self.cfg.isam2_relinearize_skip,
+                              self.cfg.isam2_partial_relinearization_check, self.cfg.isam2_wildfire_threshold,
+                              self.cfg.isam2_qr)
         self.lag = self.cfg.fixed_lag_s
         if self.lag is not None:
             # Network steps arrive up to one window late and must still find their states.
