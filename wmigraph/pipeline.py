@@ -29,7 +29,6 @@ from wmigraph.baselines.odometry import wheel_odometry, wheel_odometry_diff
 from wmigraph.baselines.wmin import wmin_2d, wmin_3d
 from wmigraph.datasets import load_recordings
 from wmigraph.graph import methods as graph
-from wmigraph.graph.chassis import graph_chassis, graph_chassis_isam2, graph_chassis_isam2_final
 from wmigraph.errors import WmigraphError
 from wmigraph.metrics import distance_segments, prmse_m, trajectory_metrics
 from wmigraph.recording import slice_recording
@@ -54,9 +53,9 @@ METHODS = {
     "graph_no_nn": (graph.graph_no_nn, ()),
     "graph_no_physics": (graph.graph_no_physics, ("wminet_hi",)),
     "graph_no_heading": (graph.graph_no_heading, ("wminet_hi",)),
-    "graph_chassis": (graph_chassis, ("dnet",)),
-    "graph_chassis_isam2": (graph_chassis_isam2, ("dnet",)),
-    "graph_chassis_isam2_final": (graph_chassis_isam2_final, ("dnet",)),
+    "graph_chassis": (graph.graph_chassis, ("dnet",)),
+    "graph_chassis_isam2": (graph.graph_chassis_isam2, ("dnet",)),
+    "graph_chassis_isam2_final": (graph.graph_chassis_isam2_final, ("dnet",)),
 }
 #: The issue's columns in its order, then the RPE columns and the PRMSE against the (RTK-noisy)
 #: gt.csv. Every other column scores against the simulator's exact truth where a recording has one.

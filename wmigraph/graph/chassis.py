@@ -436,29 +436,3 @@ class IncrementalChassisSmoother:
         self.sm.estimate = est
         self.sm.gyro_bias_radps = np.array([est.atConstantBias(B(i)).gyroscope() for i in range(n)])
         return [est.atPose3(X(i)) for i in range(n)]
-
-
-def graph_chassis(rec: Recording, proto: Protocol, models: dict) -> Trajectory:
-    return ChassisSmoother(rec, proto, models).solve()
-
-
-#: iSAM2 runs once per recording for both of its methods.
-_isam2_memo: dict = {}
-
-
-def _isam2(rec, proto, models):
-    key = (id(rec), rec.name)
-    if key not in _isam2_memo:
-        _isam2_memo.clear()
-        _isam2_memo[key] = ChassisSmoother(rec, proto, models).solve_incremental()
-    return _isam2_memo[key]
-
-
-def graph_chassis_isam2(rec: Recording, proto: Protocol, models: dict) -> Trajectory:
-    """The chassis graph's iSAM2 estimate of each state as it arrived (online)."""
-    return _isam2(rec, proto, models)[0]
-
-
-def graph_chassis_isam2_final(rec: Recording, proto: Protocol, models: dict) -> Trajectory:
-    """The chassis graph's smoothed estimate after the last update (iSAM2's, polished by LM)."""
-    return _isam2(rec, proto, models)[1]
