@@ -12,7 +12,7 @@ import copy
 import hashlib
 import tempfile
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -314,8 +314,7 @@ def train_ensemble(cfg: TrainConfig, data: str | Path, out: str | Path, members:
     trained = []
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(members):
-            member_cfg = TrainConfig(**{**cfg.to_dict(), "seed": cfg.seed + i})
-            ck = train(member_cfg, data, Path(tmp) / f"member{i}.pt", progress=progress)
+            ck = train(replace(cfg, seed=cfg.seed + i), data, Path(tmp) / f"member{i}.pt", progress=progress)
             trained.append({k: ck[k] for k in ("train_config", "state_dict", "epoch", "recordings", "metrics", "data_fingerprint")})
     mean = lambda key: float(np.mean([m["metrics"][key] for m in trained]))  # noqa: E731
     ckpt = {

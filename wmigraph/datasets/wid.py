@@ -241,18 +241,19 @@ def estimate_group_difference(streams_a: dict, streams_b: dict, offset_b: float)
         if a_name not in streams_a or b_name not in streams_b:
             continue
         (ta, raw_a), (tb, raw_b) = streams_a[a_name], streams_b[b_name]
+        fast_a, fast_b = _smooth(raw_a, int(0.1 * DOT_RATE_HZ)), _smooth(raw_b, int(0.1 * DOT_RATE_HZ))
         # Coarse: band-passed rolling rates (0.1 s average minus 2 s average), the speed changes,
         # whose FFT correlation has a sharp peak to find within +-SEARCH_S.
-        ra, rb = (_smooth(r, int(0.1 * DOT_RATE_HZ)) - _smooth(r, int(2.0 * DOT_RATE_HZ)) for r in (raw_a, raw_b))
+        ra = fast_a - _smooth(raw_a, int(2.0 * DOT_RATE_HZ))
+        rb = fast_b - _smooth(raw_b, int(2.0 * DOT_RATE_HZ))
         tb_g = tb + offset_b
         coarse = tb_g[0] - ta[0]
         grid = np.arange(tb_g[0], tb_g[-1], dt)
         sig_a = _on_grid(ta + coarse, ra, grid)
         sig_b = _on_grid(tb_g, rb, grid)
         lag, _ = _xcorr_lag(sig_a, sig_b, dt, SEARCH_S)
-        # Fine: the raw rolling rates (0.1 s average), Pearson-correlated near the coarse lag.
-        ra_raw, rb_raw = _smooth(raw_a, int(0.1 * DOT_RATE_HZ)), _smooth(raw_b, int(0.1 * DOT_RATE_HZ))
-        estimates.append(_refine_lag_pearson(ta, ra_raw, tb_g, rb_raw, coarse + lag))
+        # Fine: the rolling rates themselves (0.1 s average), Pearson-correlated near the coarse lag.
+        estimates.append(_refine_lag_pearson(ta, fast_a, tb_g, fast_b, coarse + lag))
     if not estimates:
         raise DataError("wid", "imus", "no wheel pair across the two clocks to synchronise clock A")
     offsets = np.array([e[0] for e in estimates])
