@@ -22,14 +22,13 @@ from wmigraph.cache import cached_simulation
 from wmigraph.datasets import load_recordings
 from wmigraph.graph.builder import GraphConfig
 from wmigraph.graph.methods import batch
-from wmigraph.metrics import prmse_m
+from wmigraph.metrics import path_length_m, prmse_m
 from wmigraph.pipeline import load_models
 
 
 def true_distance_scale(rec, proto) -> float:
     """True path length of the reference point / the wheels' mean nominal rolled distance."""
-    xy = rec.ground_truth.exact_xy_n_m
-    true_m = float(np.sum(np.linalg.norm(np.diff(xy, axis=0), axis=1)))
+    true_m = path_length_m(rec.ground_truth.exact_xy_n_m)
     rolled_m = float(np.mean([wheel_distance_at(imu, proto.t_s, rec.geometry.wheel_radius_m)[-1]
                               for imu in rec.wheel_imus.values()]))
     return true_m / rolled_m
