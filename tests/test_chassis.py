@@ -28,8 +28,7 @@ def test_isam2_final_matches_batch_and_running_is_causal(sample, dnet):
     # As good a solution of the same graph (the tiny test D-Net leaves its cost flat to within
     # centimetres along the 41 m track), and close to LM's.
     assert lm.graph.error(inc.estimate) < lm.graph.error(lm.estimate) * 1.001
-    rms = lambda a, b: np.sqrt(np.mean(np.sum((a.xy_n_m - b.xy_n_m) ** 2, axis=1)))  # noqa: E731
-    assert rms(final, batch) < 0.02
+    assert prmse_m(batch.xy_n_m, final.xy_n_m) < 0.02  # RMS horizontal distance between the two
     assert len(latency_s) == len(inc.knots) - 1
     assert np.isfinite(running.cov_xy_m2).all() and (np.linalg.eigvalsh(running.cov_xy_m2) > 0).all()
     # Causal: the online estimate over the first half is the same when the second half is cut off.

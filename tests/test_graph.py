@@ -11,6 +11,7 @@ from gtsam.symbol_shorthand import P, Q, V
 from conftest import SAMPLE
 from wmigraph.graph.builder import FAMILIES, VEHICLE, EpochInputs, GraphConfig, GraphInputs, _add_linear
 from wmigraph.graph.smoother import BatchSmoother, IncrementalSmoother, run_incremental
+from wmigraph.metrics import path_length_m
 from wmigraph.pipeline import load_models
 
 
@@ -286,6 +287,6 @@ def test_a_calibrated_radius_scale_prior_scales_the_rolled_distance(sample, mode
     def length_m(**prior):
         cfg = GraphConfig(imu=False, nn=False, rho_sigma=1e-6, slip_sigma=1e-6, rho_rw=1e-9, slip_rw=1e-9, **prior)
         xy = BatchSmoother(rec, proto, models, cfg, covariance=False).solve().xy_n_m
-        return np.sum(np.linalg.norm(np.diff(xy, axis=0), axis=1))
+        return path_length_m(xy)
 
     assert length_m(rho_prior=1.02) / length_m() == pytest.approx(1.02, abs=2e-3)
