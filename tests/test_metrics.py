@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from wmigraph.metrics import ate_m, final_error_m, path_length_m, prmse_m, rpe_m, tde_pct, trajectory_metrics
+from wmigraph.metrics import ate_m, final_error_m, path_length_m, prmse_m, rpe_m, tde_pct, trajectory_metrics, travelled_m
 
 
 def test_prmse_and_tde_by_hand():
@@ -22,6 +22,15 @@ def test_path_length_by_hand_and_chords_ignore_jitter():
     jitter = line + np.random.default_rng(0).normal(0, 0.01, line.shape)
     assert path_length_m(jitter) > 11.0  # noise inflates a plain sum
     assert path_length_m(jitter, 0.25) == pytest.approx(10.0, abs=0.05)
+
+
+def test_travelled_counts_chords_and_leaves_out_the_last_partial_one():
+    xy = np.array([[0, 0], [0.1, 0], [0.3, 0], [0.5, 0], [0.6, 0]])
+    # chords of >= 0.25 m: 0 -> 0.3 (0.3 m), then 0.3 -> 0.6 (0.3 m); 0.5 is under the chord
+    assert travelled_m(xy, 0.25) == pytest.approx([0, 0, 0.3, 0.3, 0.6])
+    tail = np.vstack([xy, [[0.7, 0]]])  # 0.1 m past the last anchor: only path_length_m counts it
+    assert travelled_m(tail, 0.25)[-1] == pytest.approx(0.6)
+    assert path_length_m(tail, 0.25) == pytest.approx(0.7)
 
 
 def test_ate_unaligned_and_aligned():

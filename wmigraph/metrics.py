@@ -35,7 +35,8 @@ def path_length_m(xy: np.ndarray, min_chord_m: float = 0.0) -> float:
 
 def travelled_m(xy: np.ndarray, min_chord_m: float = DISTANCE_CHORD_M) -> np.ndarray:
     """(M,) distance travelled [m] up to each epoch, counted as :func:`path_length_m` counts it
-    (chords of at least ``min_chord_m``; held between them)."""
+    (chords of at least ``min_chord_m``; held between them), except that the last element leaves out
+    the final partial chord (under ``min_chord_m``) which :func:`path_length_m` adds."""
     xy = np.asarray(xy, dtype=float)[:, :2]
     out, total, anchor = np.zeros(len(xy)), 0.0, xy[0]
     for i, p in enumerate(xy[1:], start=1):
