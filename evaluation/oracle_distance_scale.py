@@ -3,7 +3,10 @@
 An experiment on simulated recordings, not a method: it reads the simulator's truth, which no
 method may. For each test recording it sets the graph's radius-scale prior to the run's true path
 length over the wheels' nominal rolled distance (over-spin 0, both held tight) and prints PRMSE
-against the truth beside graph_batch and wheel odometry as evaluated.
+against the truth beside graph_batch and wheel odometry as evaluated. It also prints what the
+chassis accelerometer alone says of the scale (its lateral specific force against the wheels'
+nominal speed x the gyro's yaw rate, 1 s averages, least squares with an offset; +- one sigma from
+the residual), to show how far the only other handle on the scale is from the 0.1 % needed.
 
     python evaluation/oracle_distance_scale.py [--data FOLDER] [--models data/checkpoints/paper]
 
@@ -17,11 +20,12 @@ import argparse
 import numpy as np
 
 from wmigraph.baselines import Protocol
-from wmigraph.baselines.odometry import wheel_distance_at, wheel_odometry
+from wmigraph.baselines.odometry import chassis_imu, wheel_distance_at, wheel_odometry
 from wmigraph.cache import cached_simulation
 from wmigraph.datasets import load_recordings
 from wmigraph.graph.builder import GraphConfig
 from wmigraph.graph.methods import batch
+from wmigraph.inertial import R_b_s, gyro_bias_at_rest_radps, standstill_mask
 from wmigraph.metrics import path_length_m, prmse_m
 from wmigraph.pipeline import load_models
 
@@ -34,6 +38,25 @@ def true_distance_scale(rec, proto) -> float:
     return true_m / rolled_m
 
 
+def accelerometer_distance_scale(rec) -> tuple[float, float]:
+    """Distance scale (and its 1-sigma) from centripetal acceleration: body-y specific force (its
+    standstill mean removed) = scale x nominal wheel speed x body-z yaw rate + offset, on 1 s averages."""
+    imu = chassis_imu(rec)
+    Rbs = R_b_s(imu)
+    rest = standstill_mask(imu)
+    f_y = ((imu.acc_mps2 - imu.acc_mps2[rest].mean(axis=0)) @ Rbs.T)[:, 1]
+    yaw_rate = ((imu.gyr_radps - gyro_bias_at_rest_radps(imu)) @ Rbs.T)[:, 2]
+    rolled = np.mean([wheel_distance_at(w, imu.t_s, rec.geometry.wheel_radius_m) for w in rec.wheel_imus.values()], axis=0)
+    n = int(imu.rate_hz) | 1
+    box = np.ones(n) / n
+    x = np.convolve(np.gradient(rolled, imu.t_s) * yaw_rate, box, "same")
+    y = np.convolve(f_y, box, "same")
+    A = np.column_stack([x, np.ones_like(x)])
+    coef = np.linalg.lstsq(A, y, rcond=None)[0]
+    resid_rms = np.sqrt(np.mean((y - A @ coef) ** 2))
+    return float(coef[0]), float(resid_rms / np.sqrt(np.sum((x - x.mean()) ** 2) / n))  # n samples per independent second
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", default=None, help="simulated recordings (default: the cached paper preset)")
@@ -44,18 +67,19 @@ def main() -> None:
         raise SystemExit("needs simulated test recordings (with truth.csv)")
     models = load_models(args.models, {"wminet_hi"})
     rows = []
-    print(f"{'recording':<16} {'scale':>8} {'odometry':>9} {'graph':>9} {'graph, true scale':>18}   PRMSE [m]")
+    print(f"{'recording':<16} {'scale':>8} {'acc. scale':>16} {'odometry':>9} {'graph':>9} {'graph, true scale':>18}   PRMSE [m]")
     for rec in recs:
         proto = Protocol.from_recording(rec)
         truth = rec.ground_truth.score_xy_n_m
         scale = true_distance_scale(rec, proto)
+        acc_scale, acc_sigma = accelerometer_distance_scale(rec)
         oracle = GraphConfig.for_recording(rec, rho_prior=scale, slip_prior=0.0, rho_sigma=1e-5, slip_sigma=1e-4)
         row = [prmse_m(truth, wheel_odometry(rec, proto).xy_n_m), prmse_m(truth, batch(rec, proto, models).xy_n_m),
                prmse_m(truth, batch(rec, proto, models, oracle).xy_n_m)]
         rows.append(row)
-        print(f"{rec.name:<16} {scale:8.4f} {row[0]:9.4f} {row[1]:9.4f} {row[2]:18.4f}")
+        print(f"{rec.name:<16} {scale:8.4f} {acc_scale:8.4f} +-{acc_sigma:.4f} {row[0]:9.4f} {row[1]:9.4f} {row[2]:18.4f}")
     mean = np.mean(rows, axis=0)
-    print(f"{'mean':<16} {'':>8} {mean[0]:9.4f} {mean[1]:9.4f} {mean[2]:18.4f}   "
+    print(f"{'mean':<16} {'':>8} {'':>16} {mean[0]:9.4f} {mean[1]:9.4f} {mean[2]:18.4f}   "
           f"(graph {mean[1] / mean[0]:.2f}x odometry; with the true scale {mean[2] / mean[0]:.2f}x)")
 
 
