@@ -20,7 +20,7 @@ import argparse
 import numpy as np
 
 from wmigraph.baselines import Protocol
-from wmigraph.baselines.odometry import chassis_imu, wheel_distance_at, wheel_odometry
+from wmigraph.baselines.odometry import chassis_imu, rolled_distance_m, wheel_odometry
 from wmigraph.cache import cached_simulation
 from wmigraph.datasets import load_recordings
 from wmigraph.graph.builder import GraphConfig
@@ -33,8 +33,7 @@ from wmigraph.pipeline import load_models
 def true_distance_scale(rec, proto) -> float:
     """True path length of the reference point / the wheels' mean nominal rolled distance."""
     true_m = path_length_m(rec.ground_truth.exact_xy_n_m)
-    rolled_m = float(np.mean([wheel_distance_at(imu, proto.t_s, rec.geometry.wheel_radius_m)[-1]
-                              for imu in rec.wheel_imus.values()]))
+    rolled_m = float(rolled_distance_m(rec, proto.t_s)[-1])
     return true_m / rolled_m
 
 
@@ -46,7 +45,7 @@ def accelerometer_distance_scale(rec) -> tuple[float, float]:
     rest = standstill_mask(imu)
     f_y = ((imu.acc_mps2 - imu.acc_mps2[rest].mean(axis=0)) @ Rbs.T)[:, 1]
     yaw_rate = ((imu.gyr_radps - gyro_bias_at_rest_radps(imu)) @ Rbs.T)[:, 2]
-    rolled = np.mean([wheel_distance_at(w, imu.t_s, rec.geometry.wheel_radius_m) for w in rec.wheel_imus.values()], axis=0)
+    rolled = rolled_distance_m(rec, imu.t_s)
     n = int(imu.rate_hz) | 1
     box = np.ones(n) / n
     x = np.convolve(np.gradient(rolled, imu.t_s) * yaw_rate, box, "same")

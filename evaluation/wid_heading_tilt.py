@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from wmigraph.baselines import Protocol
-from wmigraph.baselines.odometry import chassis_imu, chassis_yaw_at, wheel_distance_at
+from wmigraph.baselines.odometry import chassis_imu, chassis_yaw_at, rolled_distance_m
 from wmigraph.datasets.wid import list_trials, load_trial
 from wmigraph.errors import DataError
 from wmigraph.inertial import R_b_s, cumulative_trapezoid, gyro_bias_at_rest_radps, standstill_mask
@@ -53,7 +53,7 @@ def headings(rec, proto) -> dict[str, np.ndarray]:
     out = {"body_z": chassis_yaw_at(rec, proto.t_s, proto.yaw0_rad),
            "up_rest": integrate(w_s @ (up_rest / np.linalg.norm(up_rest)))}
     # Kinematic acceleration from the wheels (body frame), moved into the sensor frame.
-    rolled = np.mean([wheel_distance_at(w, imu.t_s, rec.geometry.wheel_radius_m) for w in rec.wheel_imus.values()], axis=0)
+    rolled = rolled_distance_m(rec, imu.t_s)
     speed = _average(np.gradient(rolled, imu.t_s)[:, None], int(0.2 * imu.rate_hz))[:, 0]
     Rbs = R_b_s(imu)
     yaw_rate = (w_s @ Rbs.T)[:, 2]
@@ -78,7 +78,7 @@ def main() -> None:
         rec = load_trial(folder)
         proto = Protocol.from_recording(rec)
         gt = rec.ground_truth
-        dist = np.mean([wheel_distance_at(w, proto.t_s, rec.geometry.wheel_radius_m) for w in rec.wheel_imus.values()], axis=0)
+        dist = rolled_distance_m(rec, proto.t_s)
         for label, yaw in headings(rec, proto).items():
             err_deg = np.degrees((yaw - gt.yaw_rad + np.pi) % (2 * np.pi) - np.pi)
             xy = dead_reckon(proto.xy0_n_m, np.diff(dist), 0.5 * (yaw[1:] + yaw[:-1]))

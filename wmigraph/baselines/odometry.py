@@ -24,6 +24,13 @@ def wheel_distance_at(imu, t_s: np.ndarray, radius_m: float) -> np.ndarray:
     return np.interp(t_s, imu.t_s, angle) * radius_m
 
 
+def rolled_distance_m(rec: Recording, t_s: np.ndarray) -> np.ndarray:
+    """Distance rolled up to each of ``t_s`` [m], mean over the wheel IMUs at the nominal radius (the
+    vehicle centre's, for a rigid body); a clear error when there are no wheel IMUs."""
+    r = rec.geometry.wheel_radius_m
+    return np.mean([wheel_distance_at(imu, t_s, r) for imu in _wheels(rec).values()], axis=0)
+
+
 def chassis_imu(rec: Recording):
     """The chassis IMU (``chassis``, else the first ``chassis_*``); a clear error when there is none."""
     return pick_imu(rec, ("chassis",) + tuple(n for n in rec.imus if n.startswith("chassis")))
@@ -49,8 +56,7 @@ def _wheels(rec):
 
 
 def wheel_odometry(rec: Recording, proto: Protocol, models=None) -> Trajectory:
-    r = rec.geometry.wheel_radius_m
-    dist = np.mean([wheel_distance_at(imu, proto.t_s, r) for imu in _wheels(rec).values()], axis=0)
+    dist = rolled_distance_m(rec, proto.t_s)
     yaw = chassis_yaw_at(rec, proto.t_s, proto.yaw0_rad)
     return Trajectory(proto.t_s, dead_reckon(proto.xy0_n_m, np.diff(dist), _mid(yaw)), yaw)
 
