@@ -32,7 +32,7 @@ import torch
 from wmigraph.baselines import Protocol
 from wmigraph.errors import WmigraphError
 from wmigraph.graph.preintegration import Preintegrator, imu_params
-from wmigraph.graph.smoother import Estimate, GraphSolveError, _check_constrained, _explain, isam2_params
+from wmigraph.graph.smoother import Estimate, GraphSolveError, _check_constrained, _explain, isam2_params, lm_params
 from wmigraph.inertial import R_b_s, cumulative_trapezoid, level_body_attitude
 from wmigraph.recording import ImuStream, Mounting, Recording
 from wmigraph.trajectory import Trajectory, point_to_reference
@@ -252,7 +252,6 @@ class ChassisSmoother:
         zupt_noise = gtsam.noiseModel.Isotropic.Sigma(3, cfg.zupt_sigma_mps)
         zero_bias = gtsam.imuBias.ConstantBias()
         t, still = self.t_knot_s, self.standstill()
-        self.still = still
         for i in range(len(self.knots) - 1):
             g = gtsam.NonlinearFactorGraph()
             pim = pre.between(t[i], t[i + 1])
@@ -292,20 +291,22 @@ class ChassisSmoother:
             est = self._lm(graph, values)
         except RuntimeError as exc:
             raise _explain(exc, name, _KEY_ROLES) from None
-        n = len(self.knots)
-        poses = [est.atPose3(X(i)) for i in range(n)]
-        self.estimate, self.graph = est, graph
-        self.gyro_bias_radps = np.array([est.atConstantBias(B(i)).gyroscope() for i in range(n)])
+        self.graph = graph
+        poses = self._take(est, len(self.knots))
         knot_cov = None
         if covariance:
             knot_cov = self._position_covariances(graph, est, [p.rotation().matrix() for p in poses], name)
         return self._trajectory(poses, knot_cov, name, time.perf_counter() - t_start)
 
     def _lm(self, graph, values) -> gtsam.Values:
-        params = gtsam.LevenbergMarquardtParams()
-        params.setMaxIterations(self.cfg.lm_max_iterations)
-        params.setRelativeErrorTol(self.cfg.lm_relative_error_tol)
+        params = lm_params(self.cfg.lm_max_iterations, self.cfg.lm_relative_error_tol)
         return gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
+
+    def _take(self, est: gtsam.Values, n: int) -> list:
+        """Keep a solved estimate of states 0..n-1 (``estimate``, ``gyro_bias_radps``); their poses."""
+        self.estimate = est
+        self.gyro_bias_radps = np.array([est.atConstantBias(B(i)).gyroscope() for i in range(n)])
+        return [est.atPose3(X(i)) for i in range(n)]
 
     def solve_incremental(self, covariance: bool = False, progress=None) -> tuple[Trajectory, Trajectory, np.ndarray]:
         """iSAM2 over the whole recording (:class:`IncrementalChassisSmoother`, one push per state):
@@ -432,7 +433,4 @@ class IncrementalChassisSmoother:
             est = self.sm._lm(self.isam.getFactorsUnsafe(), self.isam.calculateBestEstimate())
         except RuntimeError as exc:
             raise _explain(exc, f"{self.name} final", _KEY_ROLES) from None
-        n = self.i + 2
-        self.sm.estimate = est
-        self.sm.gyro_bias_radps = np.array([est.atConstantBias(B(i)).gyroscope() for i in range(n)])
-        return [est.atPose3(X(i)) for i in range(n)]
+        return self.sm._take(est, self.i + 2)

@@ -92,6 +92,14 @@ def _check_finite(arr, where):
         raise GraphSolveError(f"{where}: non-finite estimate from epoch {int(np.flatnonzero(bad)[0])}")
 
 
+def lm_params(max_iterations: int, relative_error_tol: float) -> gtsam.LevenbergMarquardtParams:
+    """Levenberg-Marquardt settings shared by the two-chain and the chassis smoothers."""
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(max_iterations)
+    params.setRelativeErrorTol(relative_error_tol)
+    return params
+
+
 class BatchSmoother:
     """Whole-recording graph, Levenberg-Marquardt."""
 
@@ -120,9 +128,7 @@ class BatchSmoother:
         name = self.inputs.rec.name
         t0 = time.perf_counter()
         _check_constrained(self.graph, self.initial, f"{name}: graph_batch")
-        params = gtsam.LevenbergMarquardtParams()
-        params.setMaxIterations(self.cfg.lm_max_iterations)
-        params.setRelativeErrorTol(self.cfg.lm_relative_error_tol)
+        params = lm_params(self.cfg.lm_max_iterations, self.cfg.lm_relative_error_tol)
         try:
             opt = gtsam.LevenbergMarquardtOptimizer(self.graph, self.initial, params)
             est = opt.optimize()
