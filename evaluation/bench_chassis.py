@@ -17,7 +17,6 @@ import json
 import time
 from pathlib import Path
 
-import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -25,6 +24,7 @@ REPO = Path(__file__).resolve().parents[1]
 def row(rec, models) -> dict:
     from wmigraph.baselines import Protocol
     from wmigraph.graph.chassis import ChassisSmoother
+    from wmigraph.graph.smoother import latency_percentiles_ms
     from wmigraph.metrics import prmse_m
 
     proto = Protocol.from_recording(rec)
@@ -33,11 +33,9 @@ def row(rec, models) -> dict:
     sm = ChassisSmoother(rec, proto, models)
     lm = sm.solve()
     lm_s = time.perf_counter() - t0
-    online, final, latency_s = ChassisSmoother(rec, proto, models).solve_incremental()
-    lat = latency_s * 1e3
+    online, final, latency_s = sm.solve_incremental()  # the same D-Net distances and factors
     return {"recording": rec.name, "duration_s": float(proto.t_s[-1] - proto.t_s[0]), "states": int(len(sm.knots)),
-            "lm_s": lm_s, "isam2_p50_ms": float(np.median(lat)), "isam2_p99_ms": float(np.percentile(lat, 99)),
-            "isam2_max_ms": float(lat.max()), "prmse_lm_m": prmse_m(truth, lm.xy_n_m),
+            "lm_s": lm_s, **latency_percentiles_ms(latency_s), "isam2_max_ms": float(latency_s.max() * 1e3), "prmse_lm_m": prmse_m(truth, lm.xy_n_m),
             "prmse_isam2_online_m": prmse_m(truth, online.xy_n_m), "prmse_isam2_final_m": prmse_m(truth, final.xy_n_m)}
 
 

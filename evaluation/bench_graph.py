@@ -41,7 +41,7 @@ def _recording(minutes: float):
 def one(minutes: float) -> dict:
     from wmigraph.baselines import Protocol
     from wmigraph.graph.builder import GraphConfig
-    from wmigraph.graph.smoother import BatchSmoother, run_incremental
+    from wmigraph.graph.smoother import BatchSmoother, latency_percentiles_ms, run_incremental
     from wmigraph.pipeline import load_models
 
     rec = _recording(minutes)
@@ -55,14 +55,13 @@ def one(minutes: float) -> dict:
     res = sm.solve_built()
     batch_s = time.perf_counter() - t0
     inc = run_incremental(rec, proto, models, GraphConfig())
-    lat = np.array(inc.latency_s) * 1e3
     final = inc.final()
-    lag = np.array(run_incremental(rec, proto, models, GraphConfig(fixed_lag_s=LAG_S)).latency_s) * 1e3
+    lag_s = run_incremental(rec, proto, models, GraphConfig(fixed_lag_s=LAG_S)).latency_s
     rms = float(np.sqrt(np.mean(np.sum((final.xy_n_m - res.xy_n_m) ** 2, axis=1))))
     return {"minutes": minutes, "epochs": len(proto.t_s), "build_s": build_s, "batch_solve_s": batch_s,
-            "isam2_p50_ms": float(np.percentile(lat, 50)), "isam2_p99_ms": float(np.percentile(lat, 99)),
+            **latency_percentiles_ms(inc.latency_s),
             "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
-            "lag_p50_ms": float(np.percentile(lag, 50)), "lag_p99_ms": float(np.percentile(lag, 99)),
+            **latency_percentiles_ms(lag_s, prefix="lag"),
             "lm_iterations": res.stats["iterations"], "isam2_final_vs_batch_rms_m": rms}
 
 

@@ -32,7 +32,7 @@ from wmigraph.datasets import load_recordings
 from wmigraph.errors import DataError, WmigraphError
 from wmigraph.graph.builder import GraphConfig
 from wmigraph.graph.chassis import ChassisSmoother
-from wmigraph.graph.smoother import BatchSmoother, SmootherResult, run_incremental
+from wmigraph.graph.smoother import BatchSmoother, SmootherResult, latency_percentiles_ms, run_incremental
 from wmigraph.trajectory import Trajectory, write_tum
 
 EPOCH_RATE_HZ = 5.0
@@ -74,6 +74,11 @@ def smooth(data: str, models_dir: Path, out: Path, incremental: bool = False, fi
     kinds = ({base.nn_model} if base.nn and len(chassis_only) < len(recs) else set()) | ({"dnet"} if chassis_only else set())
     models = load_models(models_dir, kinds)
     rows, configs = [], {}
+
+    def bar(rec, unit):
+        """iSAM2's progress bar over one recording's updates (None: no bar)."""
+        return (lambda it: tqdm(it, desc=f"iSAM2 {rec.name}", unit=unit, leave=False)) if progress else None
+
     with atomic_dir(out, overwrite=overwrite) as tmp:
         for rec in tqdm(recs, desc="smooth", unit="rec", disable=not progress or len(recs) < 2):
             proto = protocol_for(rec, xy0, yaw0_rad)
@@ -83,11 +88,9 @@ def smooth(data: str, models_dir: Path, out: Path, incremental: bool = False, fi
                 configs[rec.name] = {"chassis_graph": sm.cfg.to_dict()}
                 extra = {}
                 if incremental:
-                    bar = (lambda it: tqdm(it, desc=f"iSAM2 {rec.name}", unit="state", leave=False)) if progress else None
-                    online, traj, latency_s = sm.solve_incremental(covariance=True, progress=bar)
+                    online, traj, latency_s = sm.solve_incremental(covariance=True, progress=bar(rec, "state"))
                     traj.cov_xy_m2 = online.cov_xy_m2  # each state's online covariance
-                    extra = {"isam2_p50_ms": float(np.median(latency_s) * 1e3),
-                             "isam2_p99_ms": float(np.percentile(latency_s, 99) * 1e3)}
+                    extra = latency_percentiles_ms(latency_s)
                 else:
                     traj = sm.solve(covariance=True)
                 write_smoothed(tmp / rec.name, SmootherResult(traj.t_s, {}, traj.xy_n_m, traj.yaw_rad, traj.cov_xy_m2,
@@ -98,8 +101,7 @@ def smooth(data: str, models_dir: Path, out: Path, incremental: bool = False, fi
             cfg = GraphConfig.for_recording(rec, fixed_lag_s=fixed_lag_s)
             configs[rec.name] = cfg.to_dict()
             if incremental:
-                bar = (lambda it: tqdm(it, desc=f"iSAM2 {rec.name}", unit="epoch", leave=False)) if progress else None
-                sm = run_incremental(rec, proto, models, cfg, covariance=True, progress=bar)
+                sm = run_incremental(rec, proto, models, cfg, covariance=True, progress=bar(rec, "epoch"))
                 res = sm.final()
                 res.cov_xy_m2 = sm.running_result().cov_xy_m2  # each epoch's online covariance
                 extra = {"isam2_p50_ms": res.stats["isam2_p50_ms"], "isam2_p99_ms": res.stats["isam2_p99_ms"]}

@@ -92,6 +92,12 @@ def _check_finite(arr, where):
         raise GraphSolveError(f"{where}: non-finite estimate from epoch {int(np.flatnonzero(bad)[0])}")
 
 
+def latency_percentiles_ms(latency_s, prefix: str = "isam2") -> dict:
+    """``{prefix}_p50_ms`` and ``{prefix}_p99_ms`` of per-update latencies given in seconds."""
+    lat_ms = np.asarray(latency_s, float) * 1e3
+    return {f"{prefix}_p50_ms": float(np.percentile(lat_ms, 50)), f"{prefix}_p99_ms": float(np.percentile(lat_ms, 99))}
+
+
 def lm_params(max_iterations: int, relative_error_tol: float) -> gtsam.LevenbergMarquardtParams:
     """Levenberg-Marquardt settings shared by the two-chain and the chassis smoothers."""
     params = gtsam.LevenbergMarquardtParams()
@@ -320,8 +326,7 @@ class IncrementalSmoother:
         xy, yaw = _reference(inp, hubs["front"], hubs["rear"])
         nan = np.full((len(ks), 2, 2), np.nan)
         vehicle = np.asarray(est.atVector(VEHICLE(self.k))) if est.exists(VEHICLE(self.k)) else None
-        lat = np.array(self.latency_s) * 1e3
-        stats = {"isam2_p50_ms": float(np.percentile(lat, 50)), "isam2_p99_ms": float(np.percentile(lat, 99))}
+        stats = latency_percentiles_ms(self.latency_s)
         return SmootherResult(inp.t[ks], hubs, xy, yaw, nan, {r: nan.copy() for r in KEYS}, vehicle, stats)
 
     def running_result(self) -> SmootherResult:
