@@ -19,32 +19,32 @@ from evo.core.units import Unit
 DISTANCE_CHORD_M = 0.25
 
 
-def path_length_m(xy: np.ndarray, min_chord_m: float = 0.0) -> float:
-    """Length of a horizontal track [m], summed over chords of at least ``min_chord_m``."""
-    xy = np.asarray(xy, dtype=float)[:, :2]
-    if min_chord_m <= 0:
-        return float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum())
-    total, anchor = 0.0, xy[0]
-    for p in xy[1:]:
-        step = float(np.linalg.norm(p - anchor))
-        if step >= min_chord_m:
-            total += step
-            anchor = p
-    return total + float(np.linalg.norm(xy[-1] - anchor))
-
-
-def travelled_m(xy: np.ndarray, min_chord_m: float = DISTANCE_CHORD_M) -> np.ndarray:
-    """(M,) distance travelled [m] up to each epoch, counted as :func:`path_length_m` counts it
-    (chords of at least ``min_chord_m``; held between them), except that the last element leaves out
-    the final partial chord (under ``min_chord_m``) which :func:`path_length_m` adds."""
-    xy = np.asarray(xy, dtype=float)[:, :2]
+def _chord_walk(xy: np.ndarray, min_chord_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """(M,) length counted up to each epoch over chords of at least ``min_chord_m`` (held between
+    them), and the last chord's end point."""
     out, total, anchor = np.zeros(len(xy)), 0.0, xy[0]
     for i, p in enumerate(xy[1:], start=1):
         step = float(np.linalg.norm(p - anchor))
         if step >= min_chord_m:
             total, anchor = total + step, p
         out[i] = total
-    return out
+    return out, anchor
+
+
+def path_length_m(xy: np.ndarray, min_chord_m: float = 0.0) -> float:
+    """Length of a horizontal track [m], summed over chords of at least ``min_chord_m``."""
+    xy = np.asarray(xy, dtype=float)[:, :2]
+    if min_chord_m <= 0:
+        return float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum())
+    counted, anchor = _chord_walk(xy, min_chord_m)
+    return float(counted[-1]) + float(np.linalg.norm(xy[-1] - anchor))
+
+
+def travelled_m(xy: np.ndarray, min_chord_m: float = DISTANCE_CHORD_M) -> np.ndarray:
+    """(M,) distance travelled [m] up to each epoch, counted as :func:`path_length_m` counts it
+    (chords of at least ``min_chord_m``; held between them), except that the last element leaves out
+    the final partial chord (under ``min_chord_m``) which :func:`path_length_m` adds."""
+    return _chord_walk(np.asarray(xy, dtype=float)[:, :2], min_chord_m)[0]
 
 
 def distance_segments(xy: np.ndarray, length_m: float, min_fraction: float = 0.8) -> list[tuple[int, int]]:
