@@ -264,9 +264,9 @@ class IncrementalSmoother:
             hubs = {role: np.asarray(self.isam.calculateEstimatePoint3(self._hub_key(role, inp.k))) for role in KEYS}
         except RuntimeError as exc:
             raise _explain(exc, f"{self.inputs.rec.name}: graph_isam2 epoch {inp.k}") from None
-        self.latency_s.append(time.perf_counter() - t0)
         if self.lag is not None:
             self._remember_window(inp.k)
+        self.latency_s.append(time.perf_counter() - t0)  # all of an update, the lag's bookkeeping included
         for role, hub in hubs.items():
             if not np.isfinite(hub).all():
                 raise GraphSolveError(f"{self.inputs.rec.name}: graph_isam2: non-finite estimate at epoch {inp.k}")
