@@ -25,7 +25,8 @@ from wmigraph.cache import cached_simulation
 from wmigraph.datasets import load_recordings
 from wmigraph.graph.builder import GraphConfig
 from wmigraph.graph.methods import batch
-from wmigraph.inertial import R_b_s, gyro_bias_at_rest_radps, standstill_mask
+from wmigraph.inertial import R_b_s
+from wmigraph.rest import gyro_bias_radps, rest_specific_force_mps2
 from wmigraph.metrics import path_length_m, prmse_m
 from wmigraph.pipeline import load_models
 
@@ -42,9 +43,8 @@ def accelerometer_distance_scale(rec) -> tuple[float, float]:
     standstill mean removed) = scale x nominal wheel speed x body-z yaw rate + offset, on 1 s averages."""
     imu = chassis_imu(rec)
     Rbs = R_b_s(imu)
-    rest = standstill_mask(imu)
-    f_y = ((imu.acc_mps2 - imu.acc_mps2[rest].mean(axis=0)) @ Rbs.T)[:, 1]
-    yaw_rate = ((imu.gyr_radps - gyro_bias_at_rest_radps(imu)) @ Rbs.T)[:, 2]
+    f_y = ((imu.acc_mps2 - rest_specific_force_mps2(rec, imu, imu.t_s[0])) @ Rbs.T)[:, 1]
+    yaw_rate = ((imu.gyr_radps - gyro_bias_radps(rec, imu)) @ Rbs.T)[:, 2]
     rolled = rolled_distance_m(rec, imu.t_s)
     n = int(imu.rate_hz) | 1
     box = np.ones(n) / n

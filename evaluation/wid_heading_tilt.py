@@ -27,7 +27,8 @@ from wmigraph.baselines import Protocol
 from wmigraph.baselines.odometry import chassis_imu, chassis_yaw_at, rolled_distance_m
 from wmigraph.datasets.wid import list_trials, load_trial
 from wmigraph.errors import DataError
-from wmigraph.inertial import R_b_s, cumulative_trapezoid, gyro_bias_at_rest_radps, standstill_mask
+from wmigraph.inertial import R_b_s, cumulative_trapezoid
+from wmigraph.rest import gyro_bias_radps, rest_specific_force_mps2
 from wmigraph.metrics import trajectory_metrics
 from wmigraph.trajectory import dead_reckon
 
@@ -43,13 +44,13 @@ def _average(x: np.ndarray, n: int) -> np.ndarray:
 def headings(rec, proto) -> dict[str, np.ndarray]:
     """Heading [rad] at the protocol's epochs from each way of using the chassis gyro."""
     imu = chassis_imu(rec)
-    w_s = imu.gyr_radps - gyro_bias_at_rest_radps(imu)
+    w_s = imu.gyr_radps - gyro_bias_radps(rec, imu)
 
     def integrate(rate_radps):
         yaw = cumulative_trapezoid(imu.t_s, rate_radps)
         return proto.yaw0_rad + np.interp(proto.t_s, imu.t_s, yaw) - np.interp(proto.t_s[0], imu.t_s, yaw)
 
-    up_rest = imu.acc_mps2[standstill_mask(imu)].mean(axis=0)
+    up_rest = rest_specific_force_mps2(rec, imu, imu.t_s[0])
     out = {"body_z": chassis_yaw_at(rec, proto.t_s, proto.yaw0_rad),
            "up_rest": integrate(w_s @ (up_rest / np.linalg.norm(up_rest)))}
     # Kinematic acceleration from the wheels (body frame), moved into the sensor frame.

@@ -13,6 +13,7 @@ from wmigraph.graph.builder import FAMILIES, VEHICLE, EpochInputs, GraphConfig, 
 from wmigraph.graph.smoother import BatchSmoother, IncrementalSmoother, run_incremental
 from wmigraph.metrics import path_length_m
 from wmigraph.pipeline import load_models
+from wmigraph.rest import rests_of
 
 
 @pytest.fixture(scope="module")
@@ -169,8 +170,13 @@ def test_ablation_flags_remove_their_factors(sample, models):
     assert full["ImuFactor"] == 2 * (K - 1) * full["substeps"] and full["RangeFactor3"] == K and full["AttitudeFactorPose3"] == 2 * K
     assert full["BetweenFactorPoint3"] > K and full["LinearContainerFactor"] == 2 * (K - 1) + 2 * K
     gone = {"wc": {"RangeFactor3"}, "nn": {"BetweenFactorPoint3"}, "heading": {"AttitudeFactorPose3"},
-            "imu": {"ImuFactor", "BetweenFactorConstantBias", "ReferenceFrameFactorPoint3Pose3", "AttitudeFactorPose3"},
-            "physics": {"LinearContainerFactor", "BetweenFactorVector"}}
+            "imu": {"ImuFactor", "BetweenFactorConstantBias", "ReferenceFrameFactorPoint3Pose3", "AttitudeFactorPose3",
+                    "BetweenFactorPose3"},
+            "physics": {"LinearContainerFactor", "BetweenFactorVector", "BetweenFactorPose3"}}
+    # No rotation between consecutive epochs of one detected rest, on both chains.
+    rests = rests_of(rec).intervals_s
+    pairs = sum(int(np.sum((proto.t_s[1:] <= b) & (proto.t_s[:-1] >= a))) for a, b in rests)
+    assert len(rests) == 2 and full["BetweenFactorPose3"] == 2 * pairs > 0
     for family in FAMILIES:
         if family == "priors":
             continue

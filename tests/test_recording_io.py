@@ -63,9 +63,16 @@ def test_missing_meta(sample_copy):
     _expect(sample_copy, "meta.json", None, "missing file")
 
 
-def test_missing_imu_file(sample_copy):
+def test_missing_imu_file_loads_without_it(sample_copy):
     (sample_copy / "imu_rear_left.csv").unlink()
-    _expect(sample_copy, "imu_rear_left.csv", None, "missing file")
+    rec = read_recording(sample_copy)
+    assert "rear_left" not in rec.imus and len(rec.imus) == 4 and rec.meta["missing_files"] == ["imu_rear_left.csv"]
+
+
+def test_no_usable_imu_is_refused(sample_copy):
+    for path in sample_copy.glob("imu_*.csv"):
+        path.unlink()
+    _expect(sample_copy, "rec", "imus", "no usable IMU")
 
 
 def test_missing_column(sample_copy):
@@ -99,14 +106,25 @@ def test_missing_geometry_field(sample_copy):
     _expect(sample_copy, "meta.json", "geometry.wheelbase_m", "missing")
 
 
-def test_nan(sample_copy):
+def test_nan_and_inf_samples_are_repaired_and_marked(sample_copy):
+    clean = read_recording(SAMPLE)
     _edit_csv(sample_copy / "imu_chassis.csv", lambda df: df.loc.__setitem__((100, "acc_z_mps2"), np.nan))
-    _expect(sample_copy, "imu_chassis.csv", "acc_z_mps2", "non-finite value nan in data row 101")
-
-
-def test_inf(sample_copy):
     _edit_csv(sample_copy / "imu_front_right.csv", lambda df: df.loc.__setitem__((7, "gyr_x_radps"), np.inf))
-    _expect(sample_copy, "imu_front_right.csv", "gyr_x_radps", "non-finite value inf in data row 8")
+    rec = read_recording(sample_copy)
+    for name, row in (("chassis", 100), ("front_right", 7)):
+        d = rec.meta["defects"][name]
+        assert d["bad_samples"] == 1 and d["non_finite"] == 1 and d["interpolated_samples"] == 1 and d["gaps"] == 0
+        s, c = rec.imus[name], clean.imus[name]
+        assert len(s) == len(c) and np.isfinite(s.gyr_radps).all() and np.isfinite(s.acc_mps2).all()
+        np.testing.assert_allclose(s.t_s, c.t_s, atol=3e-4)  # back at its time (within the 100 us jitter)
+        np.testing.assert_allclose(s.gyr_radps[row], 0.5 * (c.gyr_radps[row - 1] + c.gyr_radps[row + 1]), atol=1e-9)
+
+
+def test_long_hole_is_kept_as_a_gap(sample_copy):
+    _edit_csv(sample_copy / "imu_rear_left.csv", lambda df: df.drop(index=range(1200, 1440), inplace=True))
+    rec = read_recording(sample_copy)
+    d = rec.meta["defects"]["rear_left"]
+    assert d["gaps"] == 1 and 1.99 < d["largest_gap_s"] < 2.02 and len(rec.imus["rear_left"]) == 3601 - 240
 
 
 def test_text_value(sample_copy):
@@ -119,12 +137,15 @@ def test_text_value(sample_copy):
     _expect(sample_copy, "gt.csv", "x_m", "non-numeric value 'abc' in data row 5")
 
 
-def test_non_increasing_time(sample_copy):
+def test_duplicated_and_backwards_times_are_dropped(sample_copy):
     def edit(df):
         df.loc[50, "t_s"] = df.loc[49, "t_s"]
+        df.loc[900, "t_s"] = df.loc[800, "t_s"]
 
     _edit_csv(sample_copy / "imu_rear_right.csv", edit)
-    _expect(sample_copy, "imu_rear_right.csv", "t_s", "not strictly increasing at data row 51")
+    rec = read_recording(sample_copy)
+    d = rec.meta["defects"]["rear_right"]
+    assert d["time_not_increasing"] == 2 and d["interpolated_samples"] == 2 and np.all(np.diff(rec.imus["rear_right"].t_s) > 0)
 
 
 def test_sample_rate_far_from_declared(sample_copy):
@@ -159,9 +180,9 @@ def test_invalid_json(sample_copy):
 
 
 def test_cli_reports_one_line_and_exit_2(sample_copy):
-    (sample_copy / "imu_rear_left.csv").unlink()
+    _edit_csv(sample_copy / "imu_rear_left.csv", lambda df: df.pop("gyr_y_radps"))
     proc = subprocess.run([sys.executable, "-m", "wmigraph.cli", "check", str(sample_copy)], capture_output=True, text=True)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and "imu_rear_left.csv: missing file" in lines[0], proc.stderr
+    assert len(lines) == 1 and "imu_rear_left.csv: gyr_y_radps: missing column" in lines[0], proc.stderr
     assert "Traceback" not in proc.stderr and proc.stdout == ""

@@ -11,6 +11,7 @@ from conftest import SHARED_DATA
 from wmigraph.datasets import load_recordings
 from wmigraph.datasets.wid import load_trial, read_dot
 from wmigraph.errors import DataError
+from wmigraph.gaps import gaps_of
 
 ROOT = SHARED_DATA / "wid-car"
 pytestmark = pytest.mark.skipif(not ROOT.is_dir(), reason=f"real WID data not found at {ROOT}")
@@ -73,11 +74,14 @@ def _rewrite(path, edit):
         fh.write("\n".join(lines) + "\n")
 
 
-def test_long_gap_is_refused(tmp_path):
+def test_long_gap_is_kept_as_a_gap(tmp_path):
     trial = _copy_trial(tmp_path)
     _rewrite(trial / "IMU4.csv.gz", lambda lines: lines[:2000] + lines[2050:])
-    with pytest.raises(DataError, match=r"IMU4.csv.gz: PacketCounter: gap of 50 samples"):
-        load_trial(trial)
+    rec = load_trial(trial)
+    d = rec.meta["defects"]["IMU4"]
+    assert d["largest_gap_samples"] == 50 and d["gaps"] == 1 and abs(d["gap_total_s"] - 50 / 120) < 1e-3
+    gaps = gaps_of(rec.imus["rear_left"])
+    assert len(gaps) == 1 and abs(gaps[0, 1] - gaps[0, 0] - 51 / 120) < 2e-3
 
 
 def test_short_gap_and_garbage_values_are_bridged(tmp_path):

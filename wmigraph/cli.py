@@ -1,6 +1,8 @@
 """The ``wmigraph`` command line: a thin typer layer over the library.
 
 Every command reports bad input as one line on stderr and exits with code 2 (no traceback).
+``evaluate`` exits with code 3 when it finished but some recording was refused or some method failed
+(each listed, with its reason, in ``report.md`` and ``metrics.csv``).
 """
 
 from __future__ import annotations
@@ -12,6 +14,8 @@ from typing import Optional
 import typer
 
 from wmigraph.errors import WmigraphError
+
+EXIT_PARTIAL = 3
 
 app = typer.Typer(
     add_completion=False,
@@ -129,10 +133,15 @@ def evaluate(
 
     chosen = [m.strip() for m in methods.split(",")] if methods else list(METHODS)
     data = _wid_trials(data, trials, train=False)
-    table = EvaluationPipeline(data, out, models, chosen, overwrite, segment_m=segment_m).run()
+    pipeline = EvaluationPipeline(data, out, models, chosen, overwrite, segment_m=segment_m)
+    table = pipeline.run()
     summary = table.groupby("method", sort=False)[["prmse_m", "tde_pct", "final_err_pct"]].mean()
     typer.echo(summary.to_string(float_format=summary_number))
     typer.echo(f"report: {out / 'report.md'}")
+    if pipeline.refused or pipeline.failed:
+        typer.echo(f"error: {len(pipeline.refused)} recording(s) refused, {len(pipeline.failed)} method run(s) failed "
+                   f"(listed in {out / 'report.md'})", err=True)
+        raise typer.Exit(EXIT_PARTIAL)
 
 
 @app.command()

@@ -10,18 +10,6 @@ import numpy as np
 from wmigraph.frames import GRAVITY_N_MPS2, rodrigues, rot_x, rot_y, rot_z
 from wmigraph.recording import ImuStream
 
-#: Seconds at the start of a recording taken as standstill for levelling and gyro bias.
-STANDSTILL_S = 5.0
-
-
-def standstill_mask(imu: ImuStream, seconds: float = STANDSTILL_S) -> np.ndarray:
-    return imu.t_s < imu.t_s[0] + seconds
-
-
-def gyro_bias_at_rest_radps(imu: ImuStream, seconds: float = STANDSTILL_S) -> np.ndarray:
-    """Gyro bias [rad/s, sensor frame]: the mean rate over the first ``seconds`` (at rest)."""
-    return imu.gyr_radps[standstill_mask(imu, seconds)].mean(axis=0)
-
 
 def R_b_s(imu: ImuStream) -> np.ndarray:
     """Nominal sensor-to-body rotation (for a wheel IMU: at spin angle 0)."""
@@ -60,10 +48,9 @@ def wheel_spin_angle0_rad(imu: ImuStream, f_s_rest_mps2: np.ndarray) -> float:
     return float(np.arctan2(up_w0[1], up_w0[0]) - np.arctan2(f_w[1], f_w[0]))
 
 
-def initial_sensor_attitude(imu: ImuStream, yaw_rad: float, seconds: float = STANDSTILL_S) -> np.ndarray:
-    """R_n_s at the start: levelled from the standstill, heading from the evaluation protocol."""
-    rest = standstill_mask(imu, seconds)
-    f_s = imu.acc_mps2[rest].mean(axis=0)
+def initial_sensor_attitude(imu: ImuStream, yaw_rad: float, f_s: np.ndarray) -> np.ndarray:
+    """R_n_s at the start: levelled from the sensor-frame specific force ``f_s`` [m/s^2] (at rest:
+    :func:`wmigraph.rest.rest_specific_force_mps2`), heading from the evaluation protocol."""
     if imu.mounting.is_wheel:
         alpha0 = wheel_spin_angle0_rad(imu, f_s)
         return rot_z(yaw_rad) @ imu.mounting.R_b_w() @ rot_z(alpha0) @ imu.mounting.R_w_s()

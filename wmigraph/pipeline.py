@@ -16,6 +16,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import yaml
 from tqdm import tqdm
@@ -33,6 +34,7 @@ from wmigraph.errors import WmigraphError
 from wmigraph.metrics import distance_segments, prmse_m, trajectory_metrics
 from wmigraph.recording import slice_recording
 from wmigraph.report import write_figures, write_report
+from wmigraph.rest import rests_of
 from wmigraph.trajectory import Trajectory, write_tum
 
 #: method name -> (function, checkpoint types it needs)
@@ -60,7 +62,7 @@ METHODS = {
 #: The issue's columns in its order, then the RPE columns and the PRMSE against the (RTK-noisy)
 #: gt.csv. Every other column scores against the simulator's exact truth where a recording has one.
 METRIC_COLUMNS = ["recording", "method", "distance_m", "prmse_m", "tde_pct", "ate_m", "ate_aligned_m", "final_err_m",
-                  "final_err_pct", "runtime_s", "rpe_1m_m", "rpe_10m_m", "prmse_rtk_m"]
+                  "final_err_pct", "runtime_s", "rpe_1m_m", "rpe_10m_m", "prmse_rtk_m", "status", "reason", "notes"]
 
 
 def load_models(models_dir: str | Path | None, kinds: set[str]) -> dict:
@@ -80,9 +82,13 @@ def load_models(models_dir: str | Path | None, kinds: set[str]) -> dict:
 def data_quality(recs) -> dict:
     """What each adapter reported of a recording: time synchronisation, repaired defects, missing
     files (recorded in config.yaml; defects and missing files are also printed)."""
-    keys = ("sync", "defects", "missing_files")
-    return {r.name: _plain({k: r.meta[k] for k in keys if r.meta.get(k)}) for r in recs
-            if any(r.meta.get(k) for k in keys)}
+    keys = ("sync", "defects", "missing_files", "dropped_imus")
+    out = {}
+    for r in recs:
+        q = {k: r.meta[k] for k in keys if r.meta.get(k)}
+        q["rests"] = rests_of(r).summary()
+        out[r.name] = _plain(q)
+    return out
 
 
 def _plain(x):
@@ -98,9 +104,11 @@ def _quality_line(q: dict) -> str:
     parts = []
     if q.get("missing_files"):
         parts.append(f"missing {', '.join(q['missing_files'])}")
+    for name, why in (q.get("dropped_imus") or {}).items():
+        parts.append(f"dropped {name} ({why})")
     for name, d in (q.get("defects") or {}).items():
         parts.append(f"{name}: {d.get('bad_samples', 0)} bad samples, {d.get('interpolated_samples', 0)} interpolated, "
-                     f"largest gap {d.get('largest_gap_samples', 0)}")
+                     f"{d.get('gaps', 0)} gap(s) kept ({d.get('gap_total_s', 0)} s)")
     return "; ".join(parts)
 
 
@@ -119,16 +127,30 @@ class EvaluationPipeline:
     segment_preroll_s: float = 5.0
 
     def __post_init__(self):
+        self.refused: list[tuple[str, str]] = []  # (recording, reason): not evaluated
+        self.failed: list[tuple[str, str, str]] = []  # (recording, method, reason)
         unknown = [m for m in self.methods if m not in METHODS]
         if unknown:
             raise WmigraphError(f"unknown method(s) {unknown}; known: {', '.join(METHODS)}")
 
     def _recordings(self):
-        recs = load_recordings(self.data)
+        """The recordings to evaluate; those that cannot be used go to ``self.refused`` as (name,
+        reason), and the run goes on without them (an error only when none is left)."""
+        self.refused = []
+        recs = load_recordings(self.data, refused=self.refused)
         tests = [r for r in recs if r.split == "test"]
         chosen = tests if tests else recs  # unlabelled data: evaluate everything
+        usable = []
         for r in chosen:
-            Protocol.from_recording(r)  # refuse a recording without ground truth before any work
+            try:
+                Protocol.from_recording(r)  # refuse a recording without ground truth before any work
+                usable.append(r)
+            except WmigraphError as exc:
+                self.refused.append((r.name, str(exc)))
+        chosen = usable
+        if not chosen:
+            why = "; ".join(f"{n}: {reason}" for n, reason in self.refused) or "no recordings"
+            raise WmigraphError(f"{self.data}: nothing usable to evaluate ({why})")
         if self.segment_m:
             if self.segment_m <= 0:
                 raise WmigraphError(f"--segment-m must be positive, got {self.segment_m}")
@@ -140,24 +162,24 @@ class EvaluationPipeline:
 
     def run(self) -> pd.DataFrame:
         recs = self._recordings()
+        for name, reason in self.refused:
+            tqdm.write(f"refused {name}: {reason}", file=sys.stderr)
         quality = data_quality(recs)
         for name, q in quality.items():
-            if q.get("defects") or q.get("missing_files"):
+            if q.get("defects") or q.get("missing_files") or q.get("dropped_imus"):
                 tqdm.write(f"{name}: {_quality_line(q)}", file=sys.stderr)
         models = load_models(self.models_dir, {k for m in self.methods for k in METHODS[m][1]})
         rows, trajectories = [], {}
         jobs = [(r, m) for r in recs for m in self.methods]
         for rec, method in tqdm(jobs, desc="evaluate", unit="run", disable=not self.progress):
-            proto = Protocol.from_recording(rec)
-            t0 = time.perf_counter()
-            traj = METHODS[method][0](rec, proto, models)
-            runtime = time.perf_counter() - t0 if traj.runtime_s is None else traj.runtime_s
-            gt = rec.ground_truth
-            rows.append({"recording": rec.name, "method": method,
-                         **trajectory_metrics(proto.t_s, gt.score_xy_n_m, traj.xy_n_m), "runtime_s": runtime,
-                         "prmse_rtk_m": prmse_m(gt.pos_n_m[:, :2], traj.xy_n_m)})
-            trajectories[(rec.name, method)] = traj
+            row, traj = self._run_one(rec, method, models)
+            rows.append(row)
+            if traj is not None:
+                trajectories[(rec.name, method)] = traj
+            else:
+                tqdm.write(f"{rec.name}: {method} failed: {row['reason']}", file=sys.stderr)
         table = pd.DataFrame(rows, columns=METRIC_COLUMNS)
+        self.failed = [(r["recording"], r["method"], r["reason"]) for r in rows if r["status"] == "failed"]
         with atomic_dir(self.out, overwrite=self.overwrite) as tmp:
             table.to_csv(tmp / "metrics.csv", index=False, float_format="%.6g")
             for rec in recs:
@@ -167,8 +189,9 @@ class EvaluationPipeline:
                 exact = gt.exact_xy_n_m is not None
                 write_tum(folder / "gt.tum", Trajectory(gt.t_s, gt.score_xy_n_m, gt.exact_yaw_rad if exact else gt.yaw_rad))
                 for method in self.methods:
-                    write_tum(folder / f"{method}.tum", trajectories[(rec.name, method)])
-            write_report(tmp / "report.md", table, self.methods)
+                    if (rec.name, method) in trajectories:
+                        write_tum(folder / f"{method}.tum", trajectories[(rec.name, method)])
+            write_report(tmp / "report.md", table, self.methods, self.refused)
             write_figures(tmp / "figures", recs, trajectories, table, self.methods)
             (tmp / "config.yaml").write_text(yaml.safe_dump({
                 "wmigraph_version": wmigraph.__version__,
@@ -182,9 +205,42 @@ class EvaluationPipeline:
                 "segment_m": self.segment_m,
                 "segment_preroll_s": self.segment_preroll_s if self.segment_m else None,
                 "recordings": [r.name for r in recs],
+                "refused": {name: reason for name, reason in self.refused},
+                "failed": [{"recording": r, "method": m, "reason": why} for r, m, why in self.failed],
                 "data_quality": quality,
                 "graph_config_from_vehicle": {r.name: r.meta["graph_config"] for r in recs if r.meta.get("graph_config")},
                 "protocol": "initial position and yaw from the ground truth's first epoch; metrics on the reference point "
                             "(against the simulator's noise-free truth where a recording has one; prmse_rtk_m: gt.csv)",
             }, sort_keys=False))
         return table
+
+    def _run_one(self, rec, method: str, models: dict):
+        """One method on one recording: (metrics row, trajectory), or a row marked failed with its
+        reason and no trajectory when the method raises or gives a non-finite trajectory (one
+        failing method never stops the run)."""
+        proto = Protocol.from_recording(rec)
+        gt = rec.ground_truth
+        t0 = time.perf_counter()
+        row = {"recording": rec.name, "method": method}
+        try:
+            traj = METHODS[method][0](rec, proto, models)
+            runtime = time.perf_counter() - t0 if traj.runtime_s is None else traj.runtime_s
+            bad = int(np.sum(~np.isfinite(traj.xy_n_m).all(axis=1)))
+            if bad:
+                raise ValueError(f"non-finite position at {bad} of {len(traj.xy_n_m)} epochs")
+            row.update(trajectory_metrics(proto.t_s, gt.score_xy_n_m, traj.xy_n_m), runtime_s=runtime,
+                       prmse_rtk_m=prmse_m(gt.pos_n_m[:, :2], traj.xy_n_m), status="ok", reason="",
+                       notes=method_notes(rec, METHODS[method][1]))
+            return row, traj
+        except Exception as exc:  # noqa: BLE001 -- any method's failure is recorded, never a traceback
+            reason = " ".join(f"{type(exc).__name__}: {exc}".split())[:300]
+            row.update(runtime_s=time.perf_counter() - t0, status="failed", reason=reason, notes="")
+            return row, None
+
+
+def method_notes(rec, kinds) -> str:
+    """What a method's inputs needed repairing: network windows whose predicted variance was
+    clamped (``wmigraph.baselines.networks.clamp_variance_m2``)."""
+    clamped = rec.derived.get("clamped_windows", {})
+    n = sum(v for (imu, kind), v in clamped.items() if kind in kinds)
+    return f"variance clamped on {n} windows" if n else ""

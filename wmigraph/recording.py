@@ -163,6 +163,8 @@ class Recording:
     ground_truth: GroundTruth | None = None
     split: str | None = None
     meta: dict[str, Any] = field(default_factory=dict)
+    #: What is computed from the data once per recording (rests, biases: :mod:`wmigraph.rest`).
+    derived: dict[Any, Any] = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def wheel_imus(self) -> dict[str, ImuStream]:

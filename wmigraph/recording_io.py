@@ -20,6 +20,7 @@ import pandas as pd
 
 from wmigraph.atomic import atomic_dir
 from wmigraph.errors import DataError
+from wmigraph.gaps import MIN_USABLE_S, bad_sample_mask, fill_short_holes, gap_summary, gaps_of, slots_from_times
 from wmigraph.recording import (
     LOCATIONS,
     WHEEL_NAMES,
@@ -131,7 +132,9 @@ def _parse_mounting(entry: dict, path: Path, name: str) -> tuple[Mounting, float
     return Mounting(location, lever, spin, radial, rpy, radial_axis), rate
 
 
-def _read_numeric_csv(path: Path, columns: tuple[str, ...], optional_prefix_pairs: bool = False) -> pd.DataFrame:
+def _read_numeric_csv(path: Path, columns: tuple[str, ...], strict: bool = True) -> pd.DataFrame:
+    """The CSV as floats. ``strict``: a non-numeric or non-finite value is refused (ground truth);
+    otherwise it becomes NaN for the caller to mark (IMU samples)."""
     if not path.is_file():
         raise DataError(path, None, "missing file")
     try:
@@ -148,6 +151,9 @@ def _read_numeric_csv(path: Path, columns: tuple[str, ...], optional_prefix_pair
         raise DataError(path, None, f"needs at least 2 data rows, has {len(df)}")
     for col in df.columns:
         series = df[col]
+        if not strict:
+            df[col] = pd.to_numeric(series, errors="coerce")
+            continue
         if not pd.api.types.is_numeric_dtype(series):
             numeric = pd.to_numeric(series, errors="coerce")
             bad = numeric.isna() & series.notna()
@@ -170,18 +176,47 @@ def _check_time(path: Path, t: np.ndarray) -> None:
         raise DataError(path, "t_s", f"time not strictly increasing at data row {row + 1} ({float(t[row - 1])!r} -> {float(t[row])!r})")
 
 
-def _read_imu(path: Path, name: str, mounting: Mounting, rate_hz: float) -> ImuStream:
-    df = _read_numeric_csv(path, IMU_COLUMNS)
-    t = df["t_s"].to_numpy(float)
-    _check_time(path, t)
-    median_dt = float(np.median(np.diff(t)))
+def _read_imu(path: Path, name: str, mounting: Mounting, rate_hz: float) -> tuple[ImuStream, dict]:
+    """One IMU file -> (stream, defects report). Bad samples (non-finite, duplicated or backwards
+    time, clipped, stuck) are dropped; holes of a few samples interpolated, longer ones kept as
+    gaps (:mod:`wmigraph.gaps`). Units and rate are checked on the good samples."""
+    df = _read_numeric_csv(path, IMU_COLUMNS, strict=False)
+    t_raw = df["t_s"].to_numpy(float)
+    acc_raw = df[list(IMU_COLUMNS[1:4])].to_numpy(float)
+    gyr_raw = df[list(IMU_COLUMNS[4:7])].to_numpy(float)
+    bad, causes = bad_sample_mask(t_raw, acc_raw, gyr_raw)
+    good = ~bad
+    if good.sum() < 2:
+        raise DataError(path, None, f"no usable samples ({len(df)} rows, {int(bad.sum())} bad)")
+    # Units first, on the finite samples: a file in deg/s would otherwise look clipped, not wrong.
+    # Clipped samples are left out of that check only when they are few (a clipping sensor), not
+    # when most moving samples are (a file in other units).
+    finite = np.isfinite(acc_raw).all(axis=1) & np.isfinite(gyr_raw).all(axis=1)
+    unit_rows = finite & ~bad if causes["clipped"] < 0.05 * len(df) else finite
+    _check_units(path, acc_raw[unit_rows], gyr_raw[unit_rows], mounting)
+    t_good = t_raw[good]
+    median_dt = float(np.median(np.diff(t_good)))
     declared_dt = 1.0 / rate_hz
     if abs(median_dt - declared_dt) > RATE_TOLERANCE * declared_dt:
         raise DataError(
             path, "t_s", f"sample rate {1.0 / median_dt:.2f} Hz differs from the declared {rate_hz:g} Hz in meta.json"
         )
-    acc = df[list(IMU_COLUMNS[1:4])].to_numpy(float)
-    gyr = df[list(IMU_COLUMNS[4:7])].to_numpy(float)
+    t, (acc, gyr), filled, _ = fill_short_holes(slots_from_times(t_good, rate_hz), t_good, [acc_raw[good], gyr_raw[good]])
+    for col, x in zip(IMU_COLUMNS[1:], np.column_stack([acc, gyr]).T):
+        if np.ptp(x) == 0.0:
+            raise DataError(path, col, f"constant ({x[0]:g}) over the whole file: a dead axis")
+    stream = ImuStream(name=name, t_s=t, acc_mps2=acc, gyr_radps=gyr, mounting=mounting, rate_hz=rate_hz)
+    usable = float(len(t)) / rate_hz
+    if usable < MIN_USABLE_S:
+        raise DataError(path, None, f"only {usable:.1f} s of usable samples")
+    report = {}
+    if bad.any() or filled or len(gaps_of(stream)):
+        report = {"bad_samples": int(bad.sum()), **{k: v for k, v in causes.items() if v},
+                  "interpolated_samples": filled, **gap_summary(stream)}
+    return stream, report
+
+
+def _check_units(path: Path, acc: np.ndarray, gyr: np.ndarray, mounting: Mounting) -> None:
     acc_norm = float(np.median(np.linalg.norm(acc, axis=1)))
     if 0.3 < acc_norm < 3.0:
         raise DataError(path, "acc_*_mps2", f"median |acc| is {acc_norm:.3f}: values look like g, expected m/s^2 (~9.81 at rest)")
@@ -193,7 +228,6 @@ def _read_imu(path: Path, name: str, mounting: Mounting, rate_hz: float) -> ImuS
         raise DataError(
             path, "gyr_*_radps", f"99.9th percentile |gyr| is {gyr_p999:.1f}, above the plausible {limit:.1f} rad/s: values look like deg/s"
         )
-    return ImuStream(name=name, t_s=t, acc_mps2=acc, gyr_radps=gyr, mounting=mounting, rate_hz=rate_hz)
 
 
 def _read_gt(path: Path) -> GroundTruth:
@@ -238,10 +272,25 @@ def read_recording(folder: str | Path) -> Recording:
     imus_meta = _require(meta, "imus", meta_path, "")
     if not isinstance(imus_meta, dict) or not imus_meta:
         raise DataError(meta_path, "imus", "must be a non-empty object of IMU name -> mounting")
-    imus = {}
+    imus, defects, missing, dropped = {}, {}, [], {}
     for name, entry in imus_meta.items():
         mounting, rate = _parse_mounting(entry, meta_path, name)
-        imus[name] = _read_imu(folder / f"imu_{name}.csv", name, mounting, rate)
+        path = folder / f"imu_{name}.csv"
+        if not path.is_file():  # go on without it (marked): the others may be enough
+            missing.append(path.name)
+            continue
+        try:
+            imus[name], report = _read_imu(path, name, mounting, rate)
+        except DataError as exc:
+            # Unit, rate and column errors are the converter's: refuse. Unusable data: drop the IMU.
+            if exc.field in ("t_s", "acc_*_mps2", "gyr_*_radps") or "missing column" in exc.problem:
+                raise
+            dropped[name] = str(exc)
+            continue
+        if report:
+            defects[name] = report
+    if not imus:
+        raise DataError(folder, "imus", "no usable IMU: " + "; ".join(missing + list(dropped.values())))
     split = meta.get("split")
     if split not in (None, "train", "test"):
         raise DataError(meta_path, "split", f"must be 'train' or 'test', got {split!r}")
@@ -259,7 +308,8 @@ def read_recording(folder: str | Path) -> Recording:
         geometry=geometry,
         ground_truth=gt,
         split=split,
-        meta={k: v for k, v in meta.items() if k not in known},
+        meta={**{k: v for k, v in meta.items() if k not in known},
+              "defects": defects, "missing_files": missing, "dropped_imus": dropped},
     )
 
 
@@ -270,7 +320,7 @@ def _write_csv(path: Path, header: tuple[str, ...], data: np.ndarray, fmt: list[
 
 def write_recording_into(rec: Recording, folder: Path) -> None:
     """Write ``rec`` into an existing empty ``folder`` (no atomicity; see :func:`write_recording`)."""
-    meta = dict(rec.meta)
+    meta = {k: v for k, v in rec.meta.items() if k not in ("defects", "missing_files", "dropped_imus")}
     meta.update(
         {
             "name": rec.name,

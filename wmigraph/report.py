@@ -42,7 +42,7 @@ def _paper_ref(values, i, rec, n_recs):
     return (_fmt(v[0]), _fmt(v[1])) if isinstance(v, tuple) else _fmt(v)
 
 
-def write_report(path: Path, table: pd.DataFrame, methods: list[str]) -> None:
+def write_report(path: Path, table: pd.DataFrame, methods: list[str], refused=()) -> None:
     recs = list(dict.fromkeys(table["recording"]))
     by = table.set_index(["method", "recording"])
     lines = ["# wmigraph evaluation report", "",
@@ -88,6 +88,17 @@ def write_report(path: Path, table: pd.DataFrame, methods: list[str]) -> None:
                      f"{_fmt(r.rpe_1m_m, 3)} | {_fmt(r.rpe_10m_m, 3)} | {_fmt(r.final_err_m, 3)} | {_fmt(r.final_err_pct)} | "
                      f"{_fmt(r.runtime_s)} | {_fmt(r.prmse_rtk_m, 3)} |")
     lines += _ablation_lines(table, methods, mean)
+    failed = table[table.status == "failed"] if "status" in table else table.iloc[:0]
+    if len(failed) or len(refused):
+        lines += ["", "## What failed", "",
+                  "Averages above leave these out (a failed method's mean is over the recordings it finished).", "",
+                  "| recording | method | reason |", "|---|---|---|"]
+        lines += [f"| {name} | (not evaluated) | {reason} |" for name, reason in refused]
+        lines += [f"| {r.recording} | {r.method} | {r.reason} |" for r in failed.itertuples()]
+    notes = table[table.notes.fillna("") != ""] if "notes" in table else table.iloc[:0]
+    if len(notes):
+        lines += ["", "## Inputs repaired", "", "| recording | method | note |", "|---|---|---|"]
+        lines += [f"| {r.recording} | {r.method} | {r.notes} |" for r in notes.itertuples()]
     lines += ["", "Per-recording values: `metrics.csv`. Trajectories (TUM): `trajectories/`. Figures: `figures/`.", ""]
     path.write_text("\n".join(lines))
 
@@ -124,6 +135,8 @@ def write_figures(folder: Path, recs, trajectories: dict, table: pd.DataFrame, m
         left_off = []
         colors = plt.get_cmap("tab10")
         for i, m in enumerate(methods):
+            if (rec.name, m) not in trajectories:  # failed: listed in the report
+                continue
             xy = trajectories[(rec.name, m)].xy_n_m
             err = np.linalg.norm(xy - gt.score_xy_n_m, axis=1)
             ax_err.semilogy(gt.t_s, np.maximum(err, 1e-4), lw=1, label=m, color=colors(i % 10))

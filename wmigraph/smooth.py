@@ -30,7 +30,7 @@ from wmigraph.atomic import atomic_dir
 from wmigraph.baselines import Protocol
 from wmigraph.datasets import load_recordings
 from wmigraph.errors import DataError, WmigraphError
-from wmigraph.graph.builder import GraphConfig
+from wmigraph.graph.builder import GraphConfig, wheel_pair
 from wmigraph.graph.chassis import ChassisSmoother
 from wmigraph.graph.smoother import BatchSmoother, SmootherResult, latency_percentiles_ms, run_incremental
 from wmigraph.trajectory import Trajectory, write_tum
@@ -67,9 +67,9 @@ def smooth(data: str, models_dir: Path, out: Path, incremental: bool = False, fi
 
     base = GraphConfig(fixed_lag_s=fixed_lag_s)
     recs = load_recordings(data)
-    chassis_only = {r.name for r in recs if not all(w in r.imus for w in base.wheels)}
+    chassis_only = {r.name for r in recs if not _has_pair(r, base.wheels)}
     if chassis_only and fixed_lag_s is not None:
-        raise WmigraphError(f"{sorted(chassis_only)[0]}: has no wheel IMUs {list(base.wheels)}; its chassis-only "
+        raise WmigraphError(f"{sorted(chassis_only)[0]}: has no front and rear wheel IMU on one side; its chassis-only "
                             "smoother has no fixed-lag mode: leave out --lag")
     kinds = ({base.nn_model} if base.nn and len(chassis_only) < len(recs) else set()) | ({"dnet"} if chassis_only else set())
     models = load_models(models_dir, kinds)
@@ -121,3 +121,11 @@ def smooth(data: str, models_dir: Path, out: Path, incremental: bool = False, fi
             "graph": configs,
         }, sort_keys=False))
     return table
+
+
+def _has_pair(rec, wanted) -> bool:
+    try:
+        wheel_pair(rec, wanted)
+        return True
+    except DataError:
+        return False

@@ -44,6 +44,8 @@ class TrainConfig:
     seed: int = 0
     val_fraction: float = 0.15
     early_stopping_patience: int | None = None
+    # Set (any positive number, the old 'first seconds' length): windows get their gyro biases from
+    # the recording's detected rests (wmigraph.rest); unset: raw gyro. Kept by name for old checkpoints.
     bias_calibration_s: float | None = None
     wc_weights: tuple[float, float, float] = (0.5, 0.4, 0.1)
     wc_in_nll: bool = False  # heading-invariant net: add the wheelbase term (needs a front/rear pair)

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from wmigraph.errors import DataError
-from wmigraph.inertial import gyro_bias_at_rest_radps
 from wmigraph.recording import Recording
+from wmigraph.rest import gyro_bias_radps
 from wmigraph.trajectory import point_to_reference
 
 
@@ -65,10 +65,13 @@ def track_xy_n_m(rec: Recording, imu_name: str) -> np.ndarray:
 def epoch_window_starts(imu, t_s: np.ndarray, window: int, steps: int, epoch_stride: int):
     """Windows of ``window`` samples starting at every ``epoch_stride``-th of the epochs ``t_s`` (each
     covering ``steps`` intervals): (epoch indices, first sample indices) of those that fit in the
-    stream and start within one sample of their epoch (the sample at or just after it)."""
+    stream, start within one sample of their epoch (the sample at or just after it) and hold no gap."""
     first = np.searchsorted(imu.t_s, t_s - 0.5 / imu.rate_hz)
     j = np.arange(0, len(t_s) - steps, epoch_stride)
     ok = (first[j] + window <= len(imu)) & (np.abs(imu.t_s[np.minimum(first[j], len(imu) - 1)] - t_s[j]) < 1.0 / imu.rate_hz)
+    # A window across a gap in the stream (wmigraph.gaps) would span more time than its samples: dropped.
+    last = np.minimum(first[j] + window - 1, len(imu) - 1)
+    ok &= imu.t_s[last] - imu.t_s[np.minimum(first[j], len(imu) - 1)] < (window - 0.5) / imu.rate_hz
     return j[ok], first[j[ok]]
 
 
@@ -96,8 +99,8 @@ def make_windows(
         )
     track = track_xy_n_m(rec, imu_name)
     gyr = imu.gyr_radps
-    if bias_calibration_s:
-        gyr = gyr - gyro_bias_at_rest_radps(imu, bias_calibration_s)
+    if bias_calibration_s:  # a truthy setting: calibrate (biases from the recording's detected rests)
+        gyr = gyr - gyro_bias_radps(rec, imu)
     steps = window // samples_per_epoch
     epoch_stride = stride // samples_per_epoch
     j, first = epoch_window_starts(imu, gt.t_s, window, steps, epoch_stride)

@@ -24,6 +24,21 @@ def _model(models: dict, kind: str):
     return models[kind]
 
 
+#: Predicted per-step variances are kept within these [m^2]: a net that says 0 (or NaN, or inf)
+#: about a 0.2 s step must not become an infinitely stiff (or a NaN) factor. 1 mm is finer than any
+#: network here has been on held-out data; 1 m is more than any step moves.
+VAR_FLOOR_M2 = 1e-6
+VAR_CAP_M2 = 1.0
+
+
+def clamp_variance_m2(var_m2: np.ndarray) -> tuple[np.ndarray, int]:
+    """(windows, steps, 2) variances clamped to [VAR_FLOOR_M2, VAR_CAP_M2] (NaN -> the cap), and how
+    many windows needed it."""
+    bad = ~np.isfinite(var_m2) | (var_m2 < VAR_FLOOR_M2) | (var_m2 > VAR_CAP_M2)
+    out = np.clip(np.nan_to_num(var_m2, nan=VAR_CAP_M2, posinf=VAR_CAP_M2), VAR_FLOOR_M2, VAR_CAP_M2)
+    return out, int(bad.reshape(len(var_m2), -1).any(axis=1).sum())
+
+
 def step_predictions(rec: Recording, imu_name: str, model, ckpt, n_epochs: int, with_arrival: bool = False):
     """Per-epoch-interval predictions (n_epochs - 1, 2) from non-overlapping windows (0 elsewhere),
     and for the heading-invariant net the per-interval variances [m^2] (else None). With
@@ -41,7 +56,9 @@ def step_predictions(rec: Recording, imu_name: str, model, ckpt, n_epochs: int, 
     idx = ws.epoch[:, None] + np.arange(steps)
     disp[idx] = mean
     if var is not None:
-        var[idx] = np.exp(log_var)
+        v, clamped = clamp_variance_m2(np.exp(log_var.astype(np.float64)))
+        var[idx] = v
+        rec.derived.setdefault("clamped_windows", {})[(imu_name, ckpt["model_type"])] = clamped
     if with_arrival:
         arrival = np.full(n_epochs - 1, -1)
         arrival[idx] = (ws.epoch + steps)[:, None]
@@ -82,7 +99,7 @@ def wminet_hi(rec: Recording, proto: Protocol, models: dict) -> Trajectory:
     names = ckpt["train_config"]["imus"]
     preds = [step_predictions(rec, n, model, ckpt, len(proto.t_s)) for n in names]
     lever = np.mean([rec.imu(n).mounting.lever_arm_m for n in names], axis=0)
-    w = np.stack([1.0 / np.nan_to_num(v, nan=1.0) for _, v in preds])
+    w = np.stack([1.0 / np.nan_to_num(v, nan=1.0) for _, v in preds])  # NaN: no window covers the step
     disp_w = np.sum(w * np.stack([d for d, _ in preds]), axis=0) / np.sum(w, axis=0)
     yaw = chassis_yaw_at(rec, proto.t_s, proto.yaw0_rad)
     c, s = np.cos(yaw[:-1]), np.sin(yaw[:-1])

@@ -1,6 +1,6 @@
 """Wheel odometry from wheel-mounted gyros: the simplest physical baseline.
 
-Distance per epoch: the spin angle the axle gyros turned (standstill bias removed) times the
+Distance per epoch: the spin angle the axle gyros turned (bias from the detected rests removed) times the
 nominal wheel radius, averaged over the wheel IMUs present (the vehicle centre's speed for a rigid
 body). Heading: ``wheel_odometry`` integrates the chassis gyro's body-z rate (bias removed);
 ``wheel_odometry_diff`` takes differential wheel speeds over the nominal track (biased for a
@@ -13,22 +13,37 @@ import numpy as np
 
 from wmigraph.baselines import Protocol, pick_imu
 from wmigraph.errors import DataError
-from wmigraph.inertial import R_b_s, cumulative_trapezoid, gyro_bias_at_rest_radps, spin_rate_radps
+from wmigraph.gaps import covered
+from wmigraph.inertial import R_b_s, cumulative_trapezoid, spin_rate_radps
 from wmigraph.recording import Recording
+from wmigraph.rest import gyro_bias_radps
 from wmigraph.trajectory import Trajectory, dead_reckon
 
 
-def wheel_distance_at(imu, t_s: np.ndarray, radius_m: float) -> np.ndarray:
-    """Distance rolled by one wheel from its first sample up to each of ``t_s`` [m]."""
-    angle = cumulative_trapezoid(imu.t_s, spin_rate_radps(imu, gyro_bias_at_rest_radps(imu)))
+def wheel_distance_at(rec: Recording, imu, t_s: np.ndarray, radius_m: float) -> np.ndarray:
+    """Distance rolled by one wheel from its first sample up to each of ``t_s`` [m] (gyro bias from
+    the recording's rests)."""
+    angle = cumulative_trapezoid(imu.t_s, spin_rate_radps(imu, gyro_bias_radps(rec, imu)))
     return np.interp(t_s, imu.t_s, angle) * radius_m
 
 
 def rolled_distance_m(rec: Recording, t_s: np.ndarray) -> np.ndarray:
-    """Distance rolled up to each of ``t_s`` [m], mean over the wheel IMUs at the nominal radius (the
-    vehicle centre's, for a rigid body); a clear error when there are no wheel IMUs."""
+    """Distance the vehicle centre rolled up to each of ``t_s`` [m]: per interval, the mean over the
+    wheel IMUs that have data there (a wheel in a gap is left out), each at the nominal radius and
+    moved to the centre by its lateral lever arm x the chassis heading change (rigid body; exact
+    for any subset of wheels). Where no wheel has data, the streams are bridged linearly. A clear
+    error when there are no wheel IMUs."""
     r = rec.geometry.wheel_radius_m
-    return np.mean([wheel_distance_at(imu, t_s, r) for imu in _wheels(rec).values()], axis=0)
+    wheels = list(_wheels(rec).values())
+    try:
+        dyaw = np.diff(chassis_yaw_at(rec, t_s, 0.0))
+    except DataError:  # no chassis IMU: no lever-arm correction (cancels for a symmetric wheel set)
+        dyaw = np.zeros(len(t_s) - 1)
+    steps = np.array([np.diff(wheel_distance_at(rec, imu, t_s, r)) + dyaw * imu.mounting.lever_arm_m[1] for imu in wheels])
+    has = np.array([covered(imu, t_s[:-1], t_s[1:]) for imu in wheels])
+    n = has.sum(axis=0)
+    mean = np.where(n > 0, np.sum(np.where(has, steps, 0.0), axis=0) / np.maximum(n, 1), steps.mean(axis=0))
+    return np.concatenate([[0.0], np.cumsum(mean)])
 
 
 def chassis_imu(rec: Recording):
@@ -39,7 +54,7 @@ def chassis_imu(rec: Recording):
 def chassis_yaw_at(rec: Recording, t_s: np.ndarray, yaw0_rad: float) -> np.ndarray:
     """Heading at ``t_s`` from the chassis gyro's body-frame z rate, starting at ``yaw0_rad``."""
     imu = chassis_imu(rec)
-    rate_b = (imu.gyr_radps - gyro_bias_at_rest_radps(imu)) @ R_b_s(imu).T
+    rate_b = (imu.gyr_radps - gyro_bias_radps(rec, imu)) @ R_b_s(imu).T
     yaw = cumulative_trapezoid(imu.t_s, rate_b[:, 2])
     return yaw0_rad + np.interp(t_s, imu.t_s, yaw) - np.interp(t_s[0], imu.t_s, yaw)
 
@@ -64,8 +79,8 @@ def wheel_odometry(rec: Recording, proto: Protocol, models=None) -> Trajectory:
 def wheel_odometry_diff(rec: Recording, proto: Protocol, models=None) -> Trajectory:
     r, track = rec.geometry.wheel_radius_m, rec.geometry.track_m
     wheels = _wheels(rec)
-    left = [wheel_distance_at(i, proto.t_s, r) for i in wheels.values() if i.mounting.side > 0]
-    right = [wheel_distance_at(i, proto.t_s, r) for i in wheels.values() if i.mounting.side < 0]
+    left = [wheel_distance_at(rec, i, proto.t_s, r) for i in wheels.values() if i.mounting.side > 0]
+    right = [wheel_distance_at(rec, i, proto.t_s, r) for i in wheels.values() if i.mounting.side < 0]
     if not left or not right:
         raise DataError(rec.name, "imus", "differential odometry needs left and right wheel IMUs")
     dl, dr = np.mean(left, axis=0), np.mean(right, axis=0)

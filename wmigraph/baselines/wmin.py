@@ -2,7 +2,8 @@
 
 The wheel's phase angle is the integral of the spin-axis gyro (eq. 4); rotating the samples by it
 (eqs. 5-8) gives body-aligned specific force and rate; a strapdown in the navigation frame follows,
-levelled from the initial standstill (its mean also gives the gyro bias). ``wmin_3d`` integrates the
+levelled from the specific force at the start (a rest's mean when it starts at rest); gyro
+biases from the recording's detected rests (:mod:`wmigraph.rest`). ``wmin_3d`` integrates the
 full attitude of the spinning sensor; ``wmin_2d`` is the paper's planar variant (f_z = w_x = w_y = 0
 in the de-spun body-aligned frame: only yaw, no gravity).
 """
@@ -15,13 +16,12 @@ from wmigraph.baselines import Protocol, pick_imu
 from wmigraph.frames import rot_z
 from wmigraph.inertial import (
     cumulative_trapezoid,
-    gyro_bias_at_rest_radps,
     initial_sensor_attitude,
     spin_rate_radps,
-    standstill_mask,
     strapdown,
     wheel_spin_angle0_rad,
 )
+from wmigraph.rest import gyro_bias_radps, rest_specific_force_mps2
 from wmigraph.recording import Recording
 from wmigraph.trajectory import Trajectory, point_to_reference
 
@@ -30,15 +30,15 @@ WHEELS = ("front_left", "rear_left", "front_right", "rear_right")
 
 def run_wmin(rec: Recording, proto: Protocol, planar: bool) -> Trajectory:
     imu = pick_imu(rec, WHEELS)
-    bias = gyro_bias_at_rest_radps(imu)
+    bias = gyro_bias_radps(rec, imu)
     gyr = imu.gyr_radps - bias
-    R0 = initial_sensor_attitude(imu, proto.yaw0_rad)
+    f0 = rest_specific_force_mps2(rec, imu, imu.t_s[0])
+    R0 = initial_sensor_attitude(imu, proto.yaw0_rad, f0)
     m = imu.mounting
     if planar:
         # Eqs. 4-8: de-spin with the integrated phase angle into the body-aligned frame.
         # d(alpha)/dt is the rate about the outward axle: side * rolling rate.
-        rest = standstill_mask(imu)
-        alpha0 = wheel_spin_angle0_rad(imu, imu.acc_mps2[rest].mean(axis=0))
+        alpha0 = wheel_spin_angle0_rad(imu, f0)
         alpha = alpha0 + cumulative_trapezoid(imu.t_s, m.side * spin_rate_radps(imu, bias))
         R_b_s = np.einsum("ij,njk,kl->nil", m.R_b_w(), rot_z(alpha), m.R_w_s())
         f_b = np.einsum("nij,nj->ni", R_b_s, imu.acc_mps2)

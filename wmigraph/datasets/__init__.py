@@ -7,26 +7,46 @@ of trials; ``wid:PATH@02,08`` marks those trials as test recordings).
 
 from __future__ import annotations
 
+from functools import partial
 from pathlib import Path
+from typing import Callable
 
-from wmigraph.errors import WmigraphError
+from wmigraph.errors import DataError, WmigraphError
 from wmigraph.recording import Recording
 from wmigraph.recording_io import list_recordings, read_recording
 
 
-def load_recordings(spec: str | Path) -> list[Recording]:
-    """All recordings named by ``spec`` (see module docstring), validated."""
+def recording_loaders(spec: str | Path) -> list[tuple[str, Callable[[], Recording]]]:
+    """(name, loader) for every recording named by ``spec`` (see module docstring); a loader
+    raises :class:`wmigraph.errors.DataError` for a recording it must refuse."""
     text = str(spec)
     if ":" in text and not Path(text).exists():
         kind, path = text.split(":", 1)
         if kind == "morpinet":
-            from wmigraph.datasets.morpinet import load_missions
+            from wmigraph.datasets.morpinet import list_missions, load_mission
 
-            return load_missions(path)
+            return [(f"morpinet_{m}", partial(load_mission, path, m)) for m in list_missions(path)]
         if kind == "wid":
-            from wmigraph.datasets.wid import load_trials
+            from wmigraph.datasets.wid import list_trials, load_trial
 
             path, _, tests = path.partition("@")
-            return load_trials(path, tuple(t for t in tests.split(",") if t))
+            tests = tuple(t for t in tests.split(",") if t)
+            return [(f"wid_{p.name}", partial(load_trial, p, test=p.name in tests or p.name.replace("trial", "") in tests))
+                    for p in list_trials(path)]
         raise WmigraphError(f"unknown dataset {kind!r} in {text!r}; known: morpinet, wid")
-    return [read_recording(p) for p in list_recordings(text)]
+    return [(p.name, partial(read_recording, p)) for p in list_recordings(text)]
+
+
+def load_recordings(spec: str | Path, refused: list | None = None) -> list[Recording]:
+    """All recordings named by ``spec``, validated. With ``refused`` (a list), a recording that
+    cannot be used is appended to it as (name, one-line reason) and the others still load;
+    without it, the first refusal raises."""
+    recs = []
+    for name, load in recording_loaders(spec):
+        try:
+            recs.append(load())
+        except DataError as exc:
+            if refused is None:
+                raise
+            refused.append((name, str(exc)))
+    return recs

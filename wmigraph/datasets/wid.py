@@ -30,7 +30,7 @@ A trial without some wheel DOT files (the source has incomplete trials) loads wi
 them in ``meta["missing_files"]``; ``CAR`` and ``GNSS`` are required.
 Dropped or corrupt DOT samples (PacketCounter gaps, repeated timestamps, non-finite values) are
 detected and reported in ``meta["defects"]``; gaps up to ``MAX_GAP_SAMPLES`` are interpolated,
-longer ones refused.
+longer ones kept as gaps in the stream (a jump in its time; the methods leave that IMU out there).
 """
 
 from __future__ import annotations
@@ -42,6 +42,7 @@ import pandas as pd
 import pymap3d
 
 from wmigraph.errors import DataError
+from wmigraph.gaps import MAX_INTERPOLATED_SAMPLES, fill_short_holes
 from wmigraph.inertial import cumulative_trapezoid
 from wmigraph.presets import load_preset
 from wmigraph.recording import GroundTruth, ImuStream, Mounting, Recording, VehicleGeometry
@@ -51,7 +52,7 @@ DOT_RATE_HZ = 120.0
 DOT_DT_US = 1e6 / DOT_RATE_HZ
 GNSS_ROW_HZ = 100.0
 GT_RATE_HZ = 5.0
-MAX_GAP_SAMPLES = 6  # 50 ms: interpolate; longer: refuse
+MAX_GAP_SAMPLES = MAX_INTERPOLATED_SAMPLES  # 50 ms: interpolate; longer: kept as a gap
 MIN_SYNC_CORRELATION = 0.9
 MAX_HALF_DISAGREEMENT_S = 0.03
 MAX_PAIR_SPREAD_S = 0.1
@@ -118,18 +119,17 @@ def read_dot(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
     slot_k, acc_k, gyr_k = slot[keep], acc[keep], gyr[keep]
     if np.any(np.diff(slot_k) <= 0):
         raise DataError(path, "SampleTimeFine", "timestamps go backwards")
+    if len(slot_k) < 10 * DOT_RATE_HZ:
+        raise DataError(path, None, f"only {len(slot_k)} usable samples")
     gaps = np.diff(slot_k) - 1
     worst = int(gaps.max()) if gaps.size else 0
-    if worst > MAX_GAP_SAMPLES:
-        at = int(np.argmax(gaps))
-        raise DataError(path, "PacketCounter", f"gap of {worst} samples after packet {int(counter[keep][at])}; refusing to bridge more than {MAX_GAP_SAMPLES}")
-    full = np.arange(slot_k[0], slot_k[-1] + 1)
-    acc_f = np.column_stack([np.interp(full, slot_k, acc_k[:, i]) for i in range(3)])
-    gyr_f = np.column_stack([np.interp(full, slot_k, gyr_k[:, i]) for i in range(3)])
-    t = (stf[0] + full * dt_us) / 1e6
+    # Holes of a few samples are interpolated; longer ones stay gaps in the stream (wmigraph.gaps).
+    t, (acc_f, gyr_f), filled, long_gaps = fill_short_holes(slot_k, (stf[0] + slot_k * dt_us) / 1e6, [acc_k, gyr_k],
+                                                            MAX_GAP_SAMPLES)
     counter_jumps = int(np.sum(np.diff(counter) != 1))
-    report = {"bad_samples": int(bad.sum()), "interpolated_samples": int(len(full) - keep.sum()),
-              "largest_gap_samples": worst, "packet_counter_jumps": counter_jumps}
+    report = {"bad_samples": int(bad.sum()), "interpolated_samples": filled,
+              "largest_gap_samples": worst, "packet_counter_jumps": counter_jumps,
+              "gaps": len(long_gaps), "gap_total_s": round(sum(n for _, n in long_gaps) / DOT_RATE_HZ, 3)}
     return t, acc_f, gyr_f, report
 
 

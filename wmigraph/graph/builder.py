@@ -21,8 +21,9 @@ Factor families (each a :class:`GraphConfig` flag, so an ablation is one flag):
 - ``physics``: the hub rolls: its displacement per interval is the vehicle centre's rolled distance
   (all wheel IMUs' spin x nominal radius, rigid-body corrected), scaled by ``rho`` and reduced by
   ``slip`` x |yaw rate|, along the chassis heading, plus the lever arm's turn; the wheel IMU's velocity
-  has no component along the axle, and its forward/vertical components follow from rolling; zero
-  velocity at a detected standstill (the wheels' mean rolling speed and the yaw rate near zero);
+  has no component along the axle, and its forward/vertical components follow from rolling; at
+  every rest :mod:`wmigraph.rest` detects, zero velocity and no rotation between rest epochs
+  (where the gyro biases become observable; their random walk follows a warm-up drift);
 - ``heading``: the axle of each wheel points left of the chassis-gyro heading (``AttitudeFactorPose3``:
   yaw and camber, not the spin angle).
 
@@ -45,10 +46,11 @@ from wmigraph.baselines.networks import step_predictions
 from wmigraph.baselines.odometry import chassis_imu, chassis_yaw_at
 from wmigraph.errors import DataError, WmigraphError
 from wmigraph.frames import rot_z
+from wmigraph.gaps import covered
 from wmigraph.graph.preintegration import Preintegrator, imu_params
-from wmigraph.inertial import (cumulative_trapezoid, gyro_bias_at_rest_radps, spin_rate_radps, standstill_mask,
-                               wheel_spin_angle0_rad)
+from wmigraph.inertial import cumulative_trapezoid, spin_rate_radps, wheel_spin_angle0_rad
 from wmigraph.recording import Recording
+from wmigraph.rest import gyro_bias_radps, rest_specific_force_mps2, rests_of
 from wmigraph.trajectory import point_to_reference
 
 #: (pose, velocity, bias, hub, hub-in-sensor) key builders per chain role.
@@ -63,11 +65,11 @@ FAMILIES = ("priors", "imu", "nn", "wc", "physics", "heading")
 SUB_KEYS = {"front": (gtsam.symbol_shorthand.J, gtsam.symbol_shorthand.L),
             "rear": (gtsam.symbol_shorthand.E, gtsam.symbol_shorthand.F)}
 MAX_SUBSTEPS = 16
-#: Standstill (zero-velocity update): every wheel's rolling speed and the chassis yaw rate below these.
-STANDSTILL_SPEED_MPS = 0.005
-STANDSTILL_YAW_RATE_RADPS = 0.005
 #: The sensor-to-hub tie: stiff, but not so stiff that iSAM2's Cholesky sees a singular system.
 HUB_TIE_SIGMA_M = 1e-3
+#: A wheel IMU state in a gap of its stream: a loose prior at the guess instead of the ImuFactor.
+GAP_ROTATION_SIGMA_RAD = 3.0
+GAP_POSITION_SIGMA_M = 10.0
 
 
 @dataclass
@@ -104,7 +106,10 @@ class GraphConfig:
     slip_rw: float = 1e-3  # per sqrt(s)
     lateral_sigma_mps: float = 0.02
     velocity_sigma_mps: float = 0.05
-    zupt_sigma_mps: float = 0.003  # the wheel IMU's velocity at a detected standstill
+    zupt_sigma_mps: float = 0.003  # the wheel IMU's velocity at a detected rest
+    zaru_sigma_rad: float = 1e-3  # rotation between two epochs of one rest
+    zaru_sigma_m: float = 0.003  # translation between two epochs of one rest
+    gyro_bias_uncalibrated_sigma_radps: float = 0.07  # first bias prior without any rest (DOT: up to 4 deg/s)
     bias_rw_acc: float = 2e-3
     bias_rw_gyr: float = 1e-3  # absorbs the spin-proportional cross-axis error as speed changes
     gyro_noise_inflate: float = 10.0  # x datasheet density: scale/misalignment errors on a spinning IMU
@@ -164,6 +169,7 @@ class ChainEpoch:
     gyr_s_radps: np.ndarray  # bias-corrected sensor rate at the epoch
     nn: list  # NNSteps that became available at this epoch
     sub_alpha_rad: list = field(default_factory=list)  # spin-angle guesses at the intermediate states
+    gap: bool = False  # the wheel IMU has no data over k-1 -> k: no ImuFactor there (wmigraph.gaps)
 
 
 @dataclass
@@ -180,23 +186,28 @@ class EpochInputs:
     chains: list  # ChainEpoch per chain (front, rear)
     sub_t_s: list = field(default_factory=list)  # times of the intermediate IMU states inside k-1 -> k
     sub_yaw_rad: list = field(default_factory=list)
+    at_rest: bool = False  # epoch k lies in a detected rest (wmigraph.rest)
+    rest_since_prev: bool = False  # ... and so does k - 1, in the same rest
 
 
 class Chain:
     """Per-wheel constants of one chain."""
 
-    def __init__(self, role: str, imu, cfg: GraphConfig):
+    def __init__(self, role: str, rec: Recording, imu, cfg: GraphConfig, t0_s: float):
         m = imu.mounting
         self.role, self.imu, self.keys = role, imu, KEYS[role]
-        self.bias0 = gyro_bias_at_rest_radps(imu)
-        self.acc_rest = imu.acc_mps2[standstill_mask(imu)].mean(axis=0)
+        self.bias_s = gyro_bias_radps(rec, imu)  # (N, 3) at the IMU's samples, from the rests
+        self.acc_rest = rest_specific_force_mps2(rec, imu, t0_s)
         self.hub_s = -m.radial_offset_m * m.radial_direction_s()
         self.lever = np.asarray(m.lever_arm_m, float)
         self.left_s = m.side * np.asarray(m.spin_axis_sensor, float)  # body-left axis seen by the sensor
         self.pre = Preintegrator(imu, imu_params(cfg.gyro_noise_inflate, cfg.acc_noise_inflate), cfg.upsample)
 
-    def bias_guess(self):
-        return gtsam.imuBias.ConstantBias(np.zeros(3), self.bias0)
+    def bias_at(self, t: float) -> np.ndarray:
+        return np.array([np.interp(t, self.imu.t_s, self.bias_s[:, i]) for i in range(3)])
+
+    def bias_guess(self, t: float):
+        return gtsam.imuBias.ConstantBias(np.zeros(3), self.bias_at(t))
 
     def attitude(self, yaw: float, alpha: float) -> np.ndarray:
         m = self.imu.mounting
@@ -219,10 +230,8 @@ class GraphInputs:
         cfg = self.cfg
         self.t = proto.t_s
         self.K = len(self.t)
-        missing = [w for w in cfg.wheels if w not in rec.imus]
-        if missing:
-            raise DataError(rec.name, "imus", f"graph needs wheel IMUs {list(cfg.wheels)}; missing {missing}")
-        self.chains = [Chain(role, rec.imu(name), cfg) for role, name in zip(("front", "rear"), cfg.wheels)]
+        self.wheels = wheel_pair(rec, cfg.wheels)
+        self.chains = [Chain(role, rec, rec.imu(name), cfg, float(self.t[0])) for role, name in zip(("front", "rear"), self.wheels)]
         for ch in self.chains:  # the IMU splines must interpolate, never extrapolate
             slack = 1.5 / ch.imu.rate_hz
             if self.t[0] < ch.imu.t_s[0] - slack or self.t[-1] > ch.imu.t_s[-1] + slack:
@@ -233,6 +242,13 @@ class GraphInputs:
         self.yaw = chassis_yaw_at(rec, self.t, proto.yaw0_rad)
         self.yaw_rate = np.gradient(self.yaw, self.t)
         self.geometry = rec.geometry
+        rests = rests_of(rec)
+        self.at_rest = rests.mask(self.t)
+        # Two consecutive rest epochs of the same rest (not a stop, a move and another stop between).
+        inside = [(self.t >= a) & (self.t <= b) for a, b in rests.intervals_s]
+        self.same_rest = np.zeros(self.K, bool)
+        for m in inside:
+            self.same_rest[1:] |= m[1:] & m[:-1]
         self._centre_rolling()
         self.n_sub = self._substeps()
         self._nn = self._network_steps(models) if cfg.nn else [dict() for _ in self.chains]
@@ -245,17 +261,21 @@ class GraphInputs:
         r = self.geometry.wheel_radius_m
         t_imu = self.chassis.t_s
         yaw_rate_imu = np.interp(t_imu, self.t, self.yaw_rate)
-        speeds = []
+        speeds, has = [], []
         for imu in self.rec.wheel_imus.values():
-            rate = np.interp(t_imu, imu.t_s, spin_rate_radps(imu, gyro_bias_at_rest_radps(imu)))
+            rate = np.interp(t_imu, imu.t_s, spin_rate_radps(imu, gyro_bias_radps(self.rec, imu)))
             speeds.append(rate * r + yaw_rate_imu * imu.mounting.lever_arm_m[1])
-        speed = np.mean(speeds, axis=0)
+            has.append(covered(imu, t_imu, t_imu))
+        speeds, has = np.array(speeds), np.array(has)
+        # The wheels with data at each instant (a wheel in a gap is left out); none: bridged by all.
+        n = has.sum(axis=0)
+        speed = np.where(n > 0, np.sum(np.where(has, speeds, 0.0), axis=0) / np.maximum(n, 1), speeds.mean(axis=0))
         dist = cumulative_trapezoid(t_imu, speed)
         slip_dist = cumulative_trapezoid(t_imu, speed * np.abs(yaw_rate_imu))
         self.speed = np.interp(self.t, t_imu, speed)
         self.dist = np.interp(self.t, t_imu, dist)
         self.slip_dist = np.interp(self.t, t_imu, slip_dist)
-        self.spin = [np.interp(self.t, ch.imu.t_s, spin_rate_radps(ch.imu, ch.bias0)) for ch in self.chains]
+        self.spin = [np.interp(self.t, ch.imu.t_s, spin_rate_radps(ch.imu, ch.bias_s)) for ch in self.chains]
 
     def _network_steps(self, models) -> list[dict]:
         """Per chain: {epoch at which it becomes available: [NNStep, ...]}. A window's displacements
@@ -268,7 +288,8 @@ class GraphInputs:
         for ch in self.chains:
             disp, var, arrival = step_predictions(self.rec, ch.imu.name, model, ckpt, self.K, with_arrival=True)
             by_epoch: dict[int, list] = {}
-            for j in np.flatnonzero(arrival >= 0):
+            # A step whose predicted mean is not finite never becomes a factor.
+            for j in np.flatnonzero((arrival >= 0) & np.isfinite(disp).all(axis=1)):
                 if var is not None:
                     Rz = rot_z(self.yaw[j])[:2, :2]
                     mean = Rz @ disp[j]
@@ -298,16 +319,19 @@ class GraphInputs:
         edges = np.linspace(self.t[k - 1], t, n + 1) if k > 0 else np.array([t])
         chains = []
         for i, ch in enumerate(self.chains):
-            pims = [ch.pre.between(a, b, ch.bias_guess()) for a, b in zip(edges[:-1], edges[1:])] if (k > 0 and self.cfg.imu) else []
+            gap = bool(k > 0 and not covered(ch.imu, self.t[k - 1], t))
+            pims = ([ch.pre.between(a, b, ch.bias_guess(self.t[k - 1])) for a, b in zip(edges[:-1], edges[1:])]
+                    if (k > 0 and self.cfg.imu and not gap) else [])
             alpha = (wheel_spin_angle0_rad(ch.imu, ch.acc_rest) if k == 0 else ch.alpha_at(t, self.spin[i][k]))
             sub_alpha = [ch.alpha_at(ts, abs(ch.pre.gyr_at(ts) @ ch.imu.mounting.spin_axis_sensor)) for ts in edges[1:-1]]
-            gyr = ch.pre.gyr_at(t) - ch.bias0
-            chains.append(ChainEpoch(pims, alpha, gyr, self._nn[i].get(k, []), sub_alpha))
+            gyr = ch.pre.gyr_at(t) - ch.bias_at(t)
+            chains.append(ChainEpoch(pims, alpha, gyr, self._nn[i].get(k, []), sub_alpha, gap))
         dist = self.dist[k] - self.dist[k - 1] if k > 0 else 0.0
         slip = self.slip_dist[k] - self.slip_dist[k - 1] if k > 0 else 0.0
         sub_t = [float(x) for x in edges[1:-1]]
         return EpochInputs(k, float(t), float(self.yaw[k]), float(self.yaw_rate[k]), float(self.speed[k]),
-                           float(dist), float(slip), chains, sub_t, [float(np.interp(x, self.t, self.yaw)) for x in sub_t])
+                           float(dist), float(slip), chains, sub_t, [float(np.interp(x, self.t, self.yaw)) for x in sub_t],
+                           bool(self.at_rest[k]), bool(self.same_rest[k]))
 
     def hub0(self, ch: Chain) -> np.ndarray:
         xy = point_to_reference(self.proto.xy0_n_m[None], np.array([self.proto.yaw0_rad]), -ch.lever)[0]
@@ -348,7 +372,7 @@ class GraphInputs:
                 lever_v = R @ np.cross(ce.gyr_s_radps, -ch.hub_s)  # sensor = hub - R hub_s
                 vals.insert(kx(k), gtsam.Pose3(gtsam.Rot3(R), hub - R @ ch.hub_s))
                 vals.insert(kv(k), v_roll + lever_v)
-                vals.insert(kb(k), ch.bias_guess())
+                vals.insert(kb(k), ch.bias_guess(inp.t_s))
                 vals.insert(kh(k), ch.hub_s)
                 tight = gtsam.noiseModel.Isotropic.Sigma(3, HUB_TIE_SIGMA_M)
                 g.add(gtsam.PriorFactorPoint3(kh(k), ch.hub_s, tight))
@@ -359,7 +383,13 @@ class GraphInputs:
                 dt = self.t[k] - self.t[k - 1]
                 rw = gtsam.noiseModel.Diagonal.Sigmas(np.sqrt(dt) * np.array([cfg.bias_rw_acc] * 3 + [cfg.bias_rw_gyr] * 3))
                 g.add(gtsam.BetweenFactorConstantBias(kb(k - 1), kb(k), gtsam.imuBias.ConstantBias(), rw))
-                self._imu_factors(g, vals, ch, ce, inp, prev[ch.role][0], hub, v_roll + lever_v)
+                if ce.gap:
+                    # No IMU data: the hub tie, heading and rolling factors hold this state; only the
+                    # spin angle is left free, which a loose prior at the guess pins.
+                    g.add(gtsam.PriorFactorPose3(kx(k), vals.atPose3(kx(k)), gtsam.noiseModel.Diagonal.Sigmas(
+                        np.array([GAP_ROTATION_SIGMA_RAD] * 3 + [GAP_POSITION_SIGMA_M] * 3))))
+                else:
+                    self._imu_factors(g, vals, ch, ce, inp, prev[ch.role][0], hub, v_roll + lever_v)
             if cfg.heading and cfg.imu:
                 self._heading_factor(g, ch, k, inp.yaw_rad)
             if cfg.physics:
@@ -367,8 +397,11 @@ class GraphInputs:
                     self._rolling_displacement(g, ch, inp, prev[ch.role][1])
                 if cfg.imu:
                     self._rolling_velocity(g, ch, inp, F, lever_v, abs(ce.gyr_s_radps @ ch.imu.mounting.spin_axis_sensor))
-                    if abs(inp.speed_mps) < STANDSTILL_SPEED_MPS and abs(inp.yaw_rate_radps) < STANDSTILL_YAW_RATE_RADPS:
+                    if inp.at_rest:
                         g.add(gtsam.PriorFactorVector(kv(k), np.zeros(3), gtsam.noiseModel.Isotropic.Sigma(3, cfg.zupt_sigma_mps)))
+                    if inp.rest_since_prev:
+                        still = gtsam.noiseModel.Diagonal.Sigmas(np.array([cfg.zaru_sigma_rad] * 3 + [cfg.zaru_sigma_m] * 3))
+                        g.add(gtsam.BetweenFactorPose3(kx(k - 1), kx(k), gtsam.Pose3(), still))
             if cfg.nn:
                 for step in ce.nn:
                     cov = np.zeros((3, 3))
@@ -409,11 +442,14 @@ class GraphInputs:
             g.add(gtsam.PriorFactorPose3(kx(0), vals.atPose3(kx(0)), gtsam.noiseModel.Diagonal.Sigmas(np.array(sig))))
             if self.cfg.priors:
                 g.add(gtsam.PriorFactorVector(kv(0), vals.atVector(kv(0)), gtsam.noiseModel.Isotropic.Sigma(3, 0.01)))
-                g.add(gtsam.PriorFactorConstantBias(kb(0), ch.bias_guess(), gtsam.noiseModel.Diagonal.Sigmas(
-                    np.array([0.1, 0.1, 0.1, 0.005, 0.005, 0.005]))))
+                # Gyro bias: known to the rests' noise where the recording has a rest, else only to
+                # the turn-on spread (the guess is zero then).
+                gyr_sig = 0.005 if len(rests_of(self.rec).intervals_s) else self.cfg.gyro_bias_uncalibrated_sigma_radps
+                g.add(gtsam.PriorFactorConstantBias(kb(0), ch.bias_guess(self.t[0]), gtsam.noiseModel.Diagonal.Sigmas(
+                    np.array([0.1, 0.1, 0.1] + [gyr_sig] * 3))))
             else:  # the first velocity and bias still need an anchor (the notes: never leave them free)
                 g.add(gtsam.PriorFactorVector(kv(0), vals.atVector(kv(0)), gtsam.noiseModel.Isotropic.Sigma(3, 1.0)))
-                g.add(gtsam.PriorFactorConstantBias(kb(0), ch.bias_guess(), gtsam.noiseModel.Isotropic.Sigma(6, 1.0)))
+                g.add(gtsam.PriorFactorConstantBias(kb(0), ch.bias_guess(self.t[0]), gtsam.noiseModel.Isotropic.Sigma(6, 1.0)))
         else:
             sig = 0.01 if self.cfg.priors else 1.0
             g.add(gtsam.PriorFactorPoint3(kp(0), hub, gtsam.noiseModel.Isotropic.Sigma(3, sig)))
@@ -460,3 +496,16 @@ def _add_linear(g, terms, b, cov):
     for key, A in terms:
         lin.insert(key, np.zeros(A.shape[1]))
     g.add(gtsam.LinearContainerFactor(jf, lin))
+
+
+def wheel_pair(rec: Recording, wanted: tuple[str, str]) -> tuple[str, str]:
+    """The (front, rear) wheel IMUs the two chains run on: ``wanted`` when the recording has both,
+    else the first side that has its front and rear (a trial without the left wheels' DOTs runs
+    on the right pair); a clear error when no side has both."""
+    if all(w in rec.imus for w in wanted):
+        return tuple(wanted)
+    for side in ("left", "right"):
+        pair = (f"front_{side}", f"rear_{side}")
+        if all(w in rec.imus for w in pair):
+            return pair
+    raise DataError(rec.name, "imus", f"graph needs a front and a rear wheel IMU on one side; has {sorted(rec.imus)}")

@@ -1,0 +1,246 @@
+"""Rest (standstill) intervals found in the IMU data itself, and the gyro biases they give.
+
+A recording need not start at rest, and a rest can come anywhere (a parked car idling for a
+minute, a stop at a junction). Every method takes its gyro biases from here: one implementation.
+
+Detection, for a vehicle with wheel IMUs (times on the recording's common clock):
+
+1. **Candidates, bias-free.** Each wheel IMU's accelerometer sees gravity in the wheel plane; while
+   the wheel turns, that direction turns with it (at the spin rate), whatever the gyro bias. A
+   moment is a candidate rest when, for every wheel IMU, the direction (0.25 s average, which
+   also suppresses engine vibration) turns by less than ``GRAVITY_TURN_MAX_RADPS`` over a centred
+   ``WINDOW_S`` window. A creeping car (0.07 m/s on a 0.29 m wheel: 14 deg/s) is far above it.
+2. **Edges from the gyros.** In each candidate's core, each wheel's spin-axis gyro gives its bias
+   and its noise; the rest is the run of samples around the core where every wheel's bias-free,
+   0.1 s-averaged spin rate stays below 6 noise sigmas (at least ``SPIN_FLOOR_RADPS``), which moves
+   the edges to within a few samples of the true start and stop of rolling.
+
+A wheel IMU in a gap of its stream (:mod:`wmigraph.gaps`) is left out there; the others decide.
+Without wheel IMUs the chassis IMU alone decides: every axis's spread over ``WINDOW_S`` below
+``CHASSIS_GYR_STD_RADPS`` / ``CHASSIS_ACC_STD_MPS2``.
+
+Biases: every IMU's gyro is averaged over ``BIAS_BIN_S`` bins of each rest (less ``BIAS_EDGE_S`` at
+each end); the bias at any time is
+the linear interpolation between those nodes (held before the first and after the last), so a
+warm-up drift between two stops is followed and, inside a rest, the rate integrates to about zero.
+With no rest in a recording the biases are zero and ``Rests.note`` says so.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from wmigraph.gaps import covered
+from wmigraph.recording import ImuStream, Recording
+
+WINDOW_S = 1.0
+GRAVITY_AVERAGE_S = 0.25
+GRAVITY_TURN_MAX_RADPS = np.deg2rad(2.0)
+SPIN_AVERAGE_S = 0.1
+SPIN_SIGMAS = 6.0
+SPIN_FLOOR_RADPS = 0.003
+HOLE_S = 0.2  # quiet runs interrupted for less than this are one rest (a vibration spike)
+REST_MIN_S = 1.0
+BIAS_BIN_S = 4.0
+BIAS_EDGE_S = 0.25
+CHASSIS_GYR_STD_RADPS = 0.005
+CHASSIS_ACC_STD_MPS2 = 0.05
+GRID_HZ = 100.0
+
+
+@dataclass(frozen=True)
+class Rests:
+    """Rest intervals of one recording: ``intervals_s`` (R, 2) start and end times [s]; ``source``:
+    what decided (``wheels``, ``chassis``, ``none``); ``note``: why there are none, when so."""
+
+    intervals_s: np.ndarray
+    source: str
+    note: str = ""
+
+    def mask(self, t_s: np.ndarray) -> np.ndarray:
+        """True where ``t_s`` lies inside a rest."""
+        t = np.asarray(t_s, float)
+        out = np.zeros(t.shape, bool)
+        for a, b in self.intervals_s:
+            out |= (t >= a) & (t <= b)
+        return out
+
+    @property
+    def total_s(self) -> float:
+        return float(np.sum(self.intervals_s[:, 1] - self.intervals_s[:, 0])) if len(self.intervals_s) else 0.0
+
+    def summary(self) -> dict:
+        return {"count": int(len(self.intervals_s)), "total_s": round(self.total_s, 2), "source": self.source,
+                **({"note": self.note} if self.note else {}),
+                "intervals_s": [[round(float(a), 2), round(float(b), 2)] for a, b in self.intervals_s]}
+
+
+def _moving_average(x: np.ndarray, n: int) -> np.ndarray:
+    """Centred moving average over an odd number of samples (edges: shorter windows)."""
+    n = max(1, int(n) | 1)
+    if x.ndim == 1:
+        x = x[:, None]
+        squeeze = True
+    else:
+        squeeze = False
+    c = np.cumsum(np.vstack([np.zeros((1, x.shape[1])), x]), axis=0)
+    h = n // 2
+    i = np.arange(len(x))
+    lo, hi = np.maximum(i - h, 0), np.minimum(i + h + 1, len(x))
+    out = (c[hi] - c[lo]) / (hi - lo)[:, None]
+    return out[:, 0] if squeeze else out
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """Inclusive index runs where ``mask`` is True."""
+    d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1) - 1))
+
+
+def _close_holes(mask: np.ndarray, n: int) -> np.ndarray:
+    out = mask.copy()
+    for a, b in _runs(~mask):
+        if b - a + 1 < n and a > 0 and b < len(mask) - 1:
+            out[a:b + 1] = True
+    return out
+
+
+def _plane_basis(axis: np.ndarray) -> np.ndarray:
+    axis = axis / np.linalg.norm(axis)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(axis[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(axis, helper)
+    e1 /= np.linalg.norm(e1)
+    return np.stack([e1, np.cross(axis, e1)])
+
+
+def gravity_turn_radps(imu: ImuStream, grid_s: np.ndarray) -> np.ndarray:
+    """How fast gravity's direction turns in a wheel IMU's plane [rad/s], over a centred window, on
+    ``grid_s`` (bias-free: the accelerometer only)."""
+    f = imu.acc_mps2 @ _plane_basis(np.asarray(imu.mounting.spin_axis_sensor, float)).T
+    f = _moving_average(f, round(GRAVITY_AVERAGE_S * imu.rate_hz))
+    angle = np.unwrap(np.arctan2(f[:, 1], f[:, 0]))
+    half = 0.5 * WINDOW_S
+    ahead = np.interp(grid_s + half, imu.t_s, angle)
+    behind = np.interp(grid_s - half, imu.t_s, angle)
+    return np.abs(ahead - behind) / WINDOW_S
+
+
+def _spin_radps(imu: ImuStream) -> np.ndarray:
+    raw = imu.gyr_radps @ np.asarray(imu.mounting.spin_axis_sensor, float)
+    return _moving_average(raw, round(SPIN_AVERAGE_S * imu.rate_hz))
+
+
+def _span(rec: Recording) -> tuple[float, float]:
+    return max(s.t_s[0] for s in rec.imus.values()), min(s.t_s[-1] for s in rec.imus.values())
+
+
+def detect_rests(rec: Recording) -> Rests:
+    """Every rest of ``rec`` (see the module docstring)."""
+    t0, t1 = _span(rec)
+    if t1 - t0 < REST_MIN_S:
+        return Rests(np.zeros((0, 2)), "none", "the IMU streams overlap for less than a second")
+    grid = np.arange(t0, t1, 1.0 / GRID_HZ)
+    wheels = list(rec.wheel_imus.values())
+    if wheels:
+        # A wheel in a gap of its stream has no say there; where no wheel has data, no rest.
+        half = 0.5 * WINDOW_S
+        has = [covered(imu, grid - half, grid + half) for imu in wheels]
+        candidate = np.any(has, axis=0)
+        for imu, h in zip(wheels, has):
+            candidate &= (gravity_turn_radps(imu, grid) < GRAVITY_TURN_MAX_RADPS) | ~h
+        spins = [np.interp(grid, imu.t_s, _spin_radps(imu)) for imu in wheels]
+        intervals = []
+        edge = round(0.5 * WINDOW_S * GRID_HZ)
+        for a, b in _runs(candidate):
+            # The core: the candidate without the window's half-width at each end (where the
+            # window may already see the motion begin), when the candidate is long enough.
+            ca, cb = (a + edge, b - edge) if b - a > 4 * edge else (a, b)
+            quiet = np.any([h[ca:cb + 1].any() for h in has]) & np.any(has, axis=0)
+            for s, h in zip(spins, has):
+                if not h[ca:cb + 1].any():
+                    continue
+                core = s[ca:cb + 1][h[ca:cb + 1]]
+                bias = np.median(core)
+                sigma = 1.4826 * np.median(np.abs(core - bias))
+                quiet &= (np.abs(s - bias) < max(SPIN_SIGMAS * sigma, SPIN_FLOOR_RADPS)) | ~h
+            quiet = _close_holes(quiet, round(HOLE_S * GRID_HZ))
+            quiet[ca:cb + 1] = True
+            mid = (ca + cb) // 2
+            for ra, rb in _runs(quiet):
+                if ra <= mid <= rb:
+                    intervals.append((grid[ra], grid[rb]))
+                    break
+        source = "wheels"
+    else:
+        chassis = [s for s in rec.imus.values() if not s.mounting.is_wheel]
+        if not chassis:
+            return Rests(np.zeros((0, 2)), "none", "no IMU to detect rests from")
+        imu = chassis[0]
+        n = round(WINDOW_S * imu.rate_hz)
+        quiet_s = np.ones(len(imu), bool)
+        for x, lim in ((imu.gyr_radps, CHASSIS_GYR_STD_RADPS), (imu.acc_mps2, CHASSIS_ACC_STD_MPS2)):
+            var = _moving_average(x**2, n) - _moving_average(x, n) ** 2
+            quiet_s &= np.sqrt(np.maximum(var, 0.0)).max(axis=1) < lim
+        quiet = np.interp(grid, imu.t_s, quiet_s.astype(float)) > 0.5
+        intervals = [(grid[a], grid[b]) for a, b in _runs(quiet)]
+        source = "chassis"
+    merged: list[list[float]] = []
+    for a, b in sorted(intervals):
+        if merged and a <= merged[-1][1] + 1.0 / GRID_HZ:
+            merged[-1][1] = max(merged[-1][1], b)
+        else:
+            merged.append([a, b])
+    keep = np.array([iv for iv in merged if iv[1] - iv[0] >= REST_MIN_S], float).reshape(-1, 2)
+    note = "" if len(keep) else "no rest found: gyro biases left uncalibrated (zero)"
+    return Rests(keep, source if len(keep) else "none", note)
+
+
+def rests_of(rec: Recording) -> Rests:
+    """:func:`detect_rests`, once per recording (kept in ``rec.derived``)."""
+    if "rests" not in rec.derived:
+        rec.derived["rests"] = detect_rests(rec)
+    return rec.derived["rests"]
+
+
+def bias_nodes(imu: ImuStream, rests: Rests) -> tuple[np.ndarray, np.ndarray]:
+    """(times [s], gyro biases [rad/s, sensor frame]) at the centres of each rest's bins."""
+    times, values = [], []
+    for a, b in rests.intervals_s:
+        # Not the edges: where rolling starts or ends, the detector is least sure (a few samples of
+        # slow rolling in a bin bias its mean; a strapdown's de-spin angle is that sensitive).
+        a, b = a + BIAS_EDGE_S, b - BIAS_EDGE_S
+        n = max(1, int((b - a) // BIAS_BIN_S))
+        edges = np.linspace(a, b, n + 1)
+        for lo, hi in zip(edges[:-1], edges[1:]):
+            inside = (imu.t_s >= lo) & (imu.t_s <= hi)
+            if inside.sum() >= 3:
+                times.append(0.5 * (lo + hi))
+                values.append(imu.gyr_radps[inside].mean(axis=0))
+    return np.array(times, float), np.array(values, float).reshape(-1, 3)
+
+
+def gyro_bias_radps(rec: Recording, imu: ImuStream) -> np.ndarray:
+    """(N, 3) gyro bias [rad/s, sensor frame] at each of ``imu``'s samples, from the rests."""
+    key = ("gyro_bias", imu.name)
+    if key not in rec.derived:
+        t, b = bias_nodes(imu, rests_of(rec))
+        if not len(t):
+            rec.derived[key] = np.zeros((len(imu), 3))
+        else:
+            rec.derived[key] = np.column_stack([np.interp(imu.t_s, t, b[:, i]) for i in range(3)])
+    return rec.derived[key]
+
+
+def rest_specific_force_mps2(rec: Recording, imu: ImuStream, t_s: float) -> np.ndarray:
+    """Mean sensor-frame specific force [m/s^2] for levelling at ``t_s``: over the rest that holds
+    ``t_s`` (the first ``BIAS_BIN_S`` from there on), else over the 5 samples nearest it (a moving
+    start: gravity plus whatever acceleration there is)."""
+    for a, b in rests_of(rec).intervals_s:
+        if a <= t_s <= b:
+            inside = (imu.t_s >= t_s) & (imu.t_s <= min(b, t_s + BIAS_BIN_S))
+            if inside.sum() >= 3:
+                return imu.acc_mps2[inside].mean(axis=0)
+    i = int(np.clip(np.searchsorted(imu.t_s, t_s), 2, max(len(imu) - 3, 2)))
+    return imu.acc_mps2[i - 2:i + 3].mean(axis=0)
