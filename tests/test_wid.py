@@ -128,13 +128,41 @@ def test_unsynchronisable_trial_is_refused(tmp_path):
         load_trial(trial)
 
 
-def test_wheels_from_another_trial_are_refused(tmp_path):
+def test_wheels_from_another_trial_are_left_out(tmp_path):
     # Clock A's wheels (IMU1, IMU2) taken from trial 02: their rolling rates match no left wheel.
     trial = _copy_trial(tmp_path)
     for stem in ("IMU1", "IMU2"):
         shutil.copy(ROOT / "trial02" / f"{stem}.csv.gz", trial / f"{stem}.csv.gz")
-    with pytest.raises(DataError, match="clock A sync not established"):
-        load_trial(trial)
+    rec = load_trial(trial)
+    assert sorted(rec.imus) == ["chassis", "front_left", "rear_left"] and rec.meta["sync"]["offset_clock_a_s"] is None
+    dropped = rec.meta["dropped_imus"]
+    assert sorted(dropped) == ["front_right", "rear_right"]
+    assert "IMU1.csv.gz: clock A sync not established" in dropped["front_right"]
+
+
+@pytest.mark.parametrize("trial", ["trial02", "trial08"])
+def test_right_wheels_only_sync_from_gnss_speed(tmp_path, trial):
+    """Without the left wheels' DOTs no wheel spans the clocks: clock A comes from the rear hub's
+    rolling speed against the GNSS speed, within the README's 20 ms."""
+    dst = tmp_path / trial
+    dst.mkdir()
+    for f in (ROOT / trial).iterdir():
+        if not f.name.startswith(("IMU3", "IMU4")):
+            (dst / f.name).symlink_to(f)
+    rec = load_trial(dst)
+    sync = rec.meta["sync"]
+    assert sorted(rec.imus) == ["chassis", "front_right", "rear_right"] and "GNSS speed" in sync["clock_a_from"]
+    assert abs(sync["offset_clock_a_s"] - README_OFFSETS[trial][1]) < 0.020
+    assert abs(sync["offset_clock_b_s"] - README_OFFSETS[trial][0]) < 0.010
+
+
+def test_every_dot_cut_two_seconds_still_synchronises(tmp_path):
+    trial = _copy_trial(tmp_path)
+    for stem in ("CAR", "IMU1", "IMU2", "IMU3", "IMU4"):
+        _rewrite(trial / f"{stem}.csv.gz", lambda lines: lines[:2 + 70 * 120] + lines[2 + 72 * 120:])
+    rec = load_trial(trial)
+    assert all(len(gaps_of(s)) == 1 for s in rec.imus.values())
+    assert abs(rec.meta["sync"]["offset_clock_a_s"] - README_OFFSETS["trial08"][1]) < 0.020
 
 
 def test_an_incomplete_trial_loads_without_its_missing_wheel_dots(tmp_path):

@@ -32,11 +32,12 @@ def simulate(
     config: Optional[Path] = typer.Option(None, "--config", help="A simulator YAML file (overrides --preset)."),
     seed: Optional[int] = typer.Option(None, "--seed", help="Override the preset's seed."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it exists."),
+    defects: bool = typer.Option(True, "--defects/--no-defects", help="Apply the preset's sensor defects (robust preset); --no-defects: the same runs without them."),
 ):
     """Simulate a preset's recordings (wheel IMUs, chassis IMU, 5 Hz RTK ground truth)."""
     from wmigraph.sim.simulator import simulate_preset
 
-    written = simulate_preset(config if config is not None else preset, out, seed=seed, overwrite=overwrite)
+    written = simulate_preset(config if config is not None else preset, out, seed=seed, overwrite=overwrite, defects=defects)
     typer.echo(f"wrote {len(written)} recordings to {out}")
 
 

@@ -45,7 +45,8 @@ def bad_sample_mask(t_s: np.ndarray, acc_mps2: np.ndarray, gyr_radps: np.ndarray
         if b - a >= 2:
             clipped[a:b] = True
     x = np.column_stack([acc_mps2, gyr_radps])
-    same = np.concatenate([[False], (np.diff(x, axis=0) == 0).all(axis=1)])
+    with np.errstate(invalid="ignore"):  # inf - inf: those rows are non-finite already
+        same = np.concatenate([[False], (np.diff(x, axis=0) == 0).all(axis=1)])
     stuck = np.zeros(len(t_s), bool)
     for a, b in _runs(same):
         if b - a + 1 >= STUCK_RUN_SAMPLES:

@@ -146,7 +146,8 @@ def detect_rests(rec: Recording) -> Rests:
     if wheels:
         # A wheel in a gap of its stream has no say there; where no wheel has data, no rest.
         half = 0.5 * WINDOW_S
-        has = [covered(imu, grid - half, grid + half) for imu in wheels]
+        lo, hi = np.maximum(grid - half, t0), np.minimum(grid + half, t1)  # the window, inside the span
+        has = [covered(imu, lo, hi) for imu in wheels]
         candidate = np.any(has, axis=0)
         for imu, h in zip(wheels, has):
             candidate &= (gravity_turn_radps(imu, grid) < GRAVITY_TURN_MAX_RADPS) | ~h

@@ -5,6 +5,7 @@ its targets are the wheel's displacements over the ``window // samples_per_epoch
 covers (five 0.2 s steps). Targets are given in the navigation frame (ENU, what WMINet regresses)
 and in the wheel's own frame at the start of each interval (forward along the rolling direction,
 lateral along the axle, positive left), which is what the heading-invariant network regresses.
+Right wheels' samples are turned to read as a left wheel's (:func:`as_left_wheel`).
 """
 
 from __future__ import annotations
@@ -48,6 +49,15 @@ class WindowSet:
 
     def subset(self, mask) -> "WindowSet":
         return WindowSet(*(getattr(self, f)[mask] for f in WindowSet.__dataclass_fields__))
+
+
+def as_left_wheel(imu) -> np.ndarray:
+    """Sensor-frame rotation that makes a right wheel's IMU read as a left wheel's: pi about an
+    axis across the spin axis, so the spin axis points to the body's left and forward rolling is
+    positive about it (a proper rotation: the gyro turns with it). Windows of right wheels are
+    given to the networks so; a network trained on left wheels then serves both sides."""
+    u = imu.mounting.radial_direction_s()
+    return 2.0 * np.outer(u, u) - np.eye(3)
 
 
 def track_xy_n_m(rec: Recording, imu_name: str) -> np.ndarray:
@@ -101,6 +111,10 @@ def make_windows(
     gyr = imu.gyr_radps
     if bias_calibration_s:  # a truthy setting: calibrate (biases from the recording's detected rests)
         gyr = gyr - gyro_bias_radps(rec, imu)
+    acc = imu.acc_mps2
+    if imu.mounting.is_wheel and imu.mounting.side < 0:
+        R = as_left_wheel(imu)
+        acc, gyr = acc @ R.T, gyr @ R.T
     steps = window // samples_per_epoch
     epoch_stride = stride // samples_per_epoch
     j, first = epoch_window_starts(imu, gt.t_s, window, steps, epoch_stride)
@@ -115,7 +129,7 @@ def make_windows(
     disp_w = np.stack([c * disp_n[..., 0] + s * disp_n[..., 1], -s * disp_n[..., 0] + c * disp_n[..., 1]], -1)
     n = len(j)
     return WindowSet(
-        acc_mps2=imu.acc_mps2[idx].astype(np.float32),
+        acc_mps2=acc[idx].astype(np.float32),
         gyr_radps=gyr[idx].astype(np.float32),
         disp_n_m=disp_n.astype(np.float32),
         disp_w_m=disp_w.astype(np.float32),

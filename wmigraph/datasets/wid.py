@@ -17,7 +17,8 @@ used by the tests, to check the method):
 - clock A (IMU1*, IMU2*): clock B plus the group difference, from cross-correlating wheel rolling
   rates across the groups (front/front, rear/rear, and the crossed pairs; band-passed FFT
   correlation for the coarse lag, the Pearson correlation on the overlap for the fine one);
-  quality = the pairs' spread and their lowest correlation.
+  quality = the pairs' spread and their lowest correlation. A trial with no wheel DOT on clock B
+  (only the right wheels) uses a hub's rolling speed against the GNSS speed instead.
 
 Ground-truth heading: the RTK track's direction where the car moves at ``HEADING_SPEED_MPS`` or more;
 at rest and at low speed (the start, stops) the track has no reliable direction, so the reference
@@ -25,7 +26,9 @@ unit's own ``Gyro_Z`` (its standstill bias removed) carries the heading from the
 (backwards for the start). Back-filling the first moving direction instead put the initial heading,
 which every method starts from, 3-11 deg off on the four trials.
 
-A trial whose sync is not established (correlation or agreement below the thresholds) is refused.
+A trial whose clock B is not established (correlation or agreement below the thresholds) is refused;
+clock-A DOTs whose offset is not established are left out (``meta["dropped_imus"]``, with the reason),
+and so is a wheel DOT file that cannot be read.
 A trial without some wheel DOT files (the source has incomplete trials) loads without them and lists
 them in ``meta["missing_files"]``; ``CAR`` and ``GNSS`` are required.
 Dropped or corrupt DOT samples (PacketCounter gaps, repeated timestamps, non-finite values) are
@@ -57,7 +60,14 @@ MIN_SYNC_CORRELATION = 0.9
 MAX_HALF_DISAGREEMENT_S = 0.03
 MAX_PAIR_SPREAD_S = 0.1
 MIN_PAIR_CORRELATION = 0.99  # of the rolling rates across the clocks (measured 0.9990-0.9999)
+#: Rolling speed against GNSS speed: 0.9996-0.9997 on the clean-GNSS trials (02, 08; offsets within
+#: 7 / 18 ms of the README's), 0.988 on 04 (85 ms off: its GNSS is noisy), 0.75 on 06.
+MIN_SPEED_CORRELATION = 0.995
 SEARCH_S = 20.0
+#: The fine (Pearson) search around the coarse lag: dropouts bridged in both streams can pull the
+#: coarse FFT peak by >0.1 s (trial 08 with 2 s cut from every DOT: 127 ms); Pearson on the overlap,
+#: with the gaps left out, has no such pull.
+FINE_SEARCH_S = 0.3
 HEADING_SPEED_MPS = 2.0  # the RTK track's direction is the heading above this
 
 #: DOT file -> (IMU name, wheel, clock). Hub DOTs are the wheel IMUs; radial DOTs keep their own names.
@@ -199,6 +209,11 @@ def _refine_lag_pearson(t_a, a, t_b, b, lag0_s: float, half_width_s: float = 0.1
     """
     lags = lag0_s + np.arange(-half_width_s, half_width_s + step_s / 2, step_s)
     inside = (t_b >= t_a[0] + lags[-1]) & (t_b <= t_a[-1] + lags[0])
+    # Not where either stream has a gap (a dropout): interpolating across one is no data.
+    for t, shift in ((t_a, lags), (t_b, np.zeros(1))):
+        at = np.flatnonzero(np.diff(t) > (MAX_GAP_SAMPLES + 1.5) * np.median(np.diff(t)))
+        for g0, g1 in zip(t[at], t[at + 1]):
+            inside &= (t_b < g0 + shift.min()) | (t_b > g1 + shift.max())
     tb, bb = t_b[inside], b[inside]
     corr = np.array([np.corrcoef(np.interp(tb - lag, t_a, a), bb)[0, 1] for lag in lags])
     k = int(np.argmax(corr))
@@ -253,11 +268,35 @@ def estimate_group_difference(streams_a: dict, streams_b: dict, offset_b: float)
         sig_b = _on_grid(tb_g, rb, grid)
         lag, _ = _xcorr_lag(sig_a, sig_b, dt, SEARCH_S)
         # Fine: the rolling rates themselves (0.1 s average), Pearson-correlated near the coarse lag.
-        estimates.append(_refine_lag_pearson(ta, fast_a, tb_g, fast_b, coarse + lag))
+        estimates.append(_refine_lag_pearson(ta, fast_a, tb_g, fast_b, coarse + lag, half_width_s=FINE_SEARCH_S))
     if not estimates:
         raise DataError("wid", "imus", "no wheel pair across the two clocks to synchronise clock A")
     offsets = np.array([e[0] for e in estimates])
     return float(np.median(offsets)), float(np.ptp(offsets)), float(min(e[1] for e in estimates)), offsets.tolist()
+
+
+def estimate_clock_a_from_speed(hubs_a: dict, t_fix, enu_m, radius_m: float):
+    """OFFSET_A [s] for a trial without wheel DOTs on clock B: a clock-A hub DOT's rolling speed
+    against the GNSS speed (central differences of the fixes, on GNSS time). The rear hub's when
+    there is one: the car is front-wheel drive, and the README measures the front wheels' spin
+    leading the rear's by 11-32 ms (drive slip). Coarse: band-passed FFT correlation (+-SEARCH_S);
+    fine: Pearson on the overlap. Returns (offset, spread of the DOTs' estimates, correlation of
+    the one used, per-DOT offsets)."""
+    dt = 1.0 / DOT_RATE_HZ
+    speed = np.linalg.norm(np.gradient(enu_m[:, :2], t_fix, axis=0), axis=1)
+    grid = np.arange(t_fix[0], t_fix[-1], dt)
+    v = np.interp(grid, t_fix, speed)
+    band_v = v - _smooth(v, int(4.0 * DOT_RATE_HZ))
+    estimates = {}
+    for stem, (t, gyr) in hubs_a.items():
+        roll = _smooth(np.abs(gyr[:, 2]) * radius_m, int(0.2 * DOT_RATE_HZ))
+        band = roll - _smooth(roll, int(4.0 * DOT_RATE_HZ))
+        coarse = grid[0] - t[0]
+        lag, _ = _xcorr_lag(_on_grid(t + coarse, band, grid), band_v, dt, SEARCH_S)
+        estimates[stem] = _refine_lag_pearson(t, roll, t_fix, speed, coarse + lag, half_width_s=0.3)
+    use = "IMU2" if "IMU2" in estimates else next(iter(estimates))
+    offsets = np.array([e[0] for e in estimates.values()])
+    return estimates[use][0], float(np.ptp(offsets)), estimates[use][1], offsets.tolist()
 
 
 def load_trial(folder: str | Path, use_radial: bool = False, test: bool = False) -> Recording:
@@ -269,7 +308,7 @@ def load_trial(folder: str | Path, use_radial: bool = False, test: bool = False)
     g = vehicle["geometry"]
     geometry = VehicleGeometry(float(g["wheel_radius_m"]), float(g["wheelbase_m"]), float(g["track_m"]))
     t_rows, t_fix, enu, gyro_z, origin = read_gnss(folder / "GNSS.csv.gz")
-    raw, defects, missing = {}, {}, []
+    raw, defects, missing, dropped = {}, {}, [], {}
     for stem, (name, wheel, clock) in FILES.items():
         if stem.endswith("_radial") and not use_radial:
             continue
@@ -277,7 +316,13 @@ def load_trial(folder: str | Path, use_radial: bool = False, test: bool = False)
         if stem != "CAR" and not path.is_file():  # an incomplete trial: go on without that wheel DOT
             missing.append(path.name)
             continue
-        t, acc, gyr, report = read_dot(path)
+        try:
+            t, acc, gyr, report = read_dot(path)
+        except DataError as exc:
+            if stem == "CAR":  # the chassis DOT carries clock B: nothing is usable without it
+                raise
+            dropped[name] = str(exc)  # a wheel DOT that cannot be used: go on without it (marked)
+            continue
         raw[stem] = (name, wheel, clock, t, acc, gyr)
         if report["bad_samples"] or report["interpolated_samples"] or report["packet_counter_jumps"]:
             defects[stem] = report
@@ -290,14 +335,27 @@ def load_trial(folder: str | Path, use_radial: bool = False, test: bool = False)
         if stem in raw:
             name, wheel, clock, t, acc, gyr = raw[stem]
             roll[clock][wheel] = (t, np.abs(gyr[:, 2]))  # z is the spin axis; magnitude: sides differ in sign
-    offset_a = spread_a = corr_a = None
+    offset_a = spread_a = corr_a = sync_a = None
     pair_offsets = []
-    if any(raw[stem][2] == "A" for stem in raw):  # clock A's DOTs are there: synchronise them
-        if not roll["A"]:
-            raise DataError(folder, "IMU1/IMU2", "clock A sync needs a hub DOT (IMU1 or IMU2) on that clock")
-        offset_a, spread_a, corr_a, pair_offsets = estimate_group_difference(roll["A"], roll["B"], offset_b)
-        if spread_a > MAX_PAIR_SPREAD_S or corr_a < MIN_PAIR_CORRELATION:
-            raise DataError(folder, "IMU1/IMU2", f"clock A sync not established (pair estimates spread {spread_a * 1e3:.0f} ms, correlation {corr_a:.3f})")
+    clock_a = [stem for stem in raw if raw[stem][2] == "A"]
+    problem = None
+    if clock_a and not roll["A"]:
+        problem = "clock A sync needs a hub DOT (IMU1 or IMU2) on that clock"
+    elif clock_a:  # clock A's DOTs are there: synchronise them
+        if roll["B"]:
+            offset_a, spread_a, corr_a, pair_offsets = estimate_group_difference(roll["A"], roll["B"], offset_b)
+            min_corr, sync_a = MIN_PAIR_CORRELATION, "wheel pairs across the clocks"
+        else:  # no wheel DOT on clock B: the hubs' rolling speed against the GNSS speed
+            hubs = {s: (raw[s][3], raw[s][5]) for s in ("IMU1", "IMU2") if s in raw}
+            offset_a, spread_a, corr_a, pair_offsets = estimate_clock_a_from_speed(hubs, t_fix, enu, geometry.wheel_radius_m)
+            min_corr, sync_a = MIN_SPEED_CORRELATION, "rolling speed against the GNSS speed"
+        if spread_a > MAX_PAIR_SPREAD_S or corr_a < min_corr:
+            problem = (f"clock A sync not established from {sync_a} (estimates spread {spread_a * 1e3:.0f} ms, "
+                       f"correlation {corr_a:.3f})")
+    if problem:  # the clock-A DOTs cannot be placed in time: go on without them (marked)
+        for stem in clock_a:
+            dropped[raw.pop(stem)[0]] = f"{folder / (stem + '.csv.gz')}: {problem}"
+        offset_a = None
     offsets = {"A": offset_a, "B": offset_b}
     imus = {}
     for stem, (name, wheel, clock, t, acc, gyr) in raw.items():
@@ -320,8 +378,8 @@ def load_trial(folder: str | Path, use_radial: bool = False, test: bool = False)
         meta={"source": "WID (ansfl/WID Datasets)", "trial": folder.name, "geodetic_origin": origin,
               "sync": {"offset_clock_b_s": offset_b, "offset_clock_a_s": offset_a, "clock_b_correlation": corr_b,
                        "clock_b_halves_disagreement_s": halves_b, "clock_a_pair_offsets_s": pair_offsets,
-                       "clock_a_pair_spread_s": spread_a, "clock_a_min_correlation": corr_a},
-              "defects": defects, "missing_files": missing, "gnss_fixes": int(len(t_fix)),
+                       "clock_a_pair_spread_s": spread_a, "clock_a_min_correlation": corr_a, "clock_a_from": sync_a},
+              "defects": defects, "missing_files": missing, "dropped_imus": dropped, "gnss_fixes": int(len(t_fix)),
               "graph_config": dict(vehicle.get("graph_config", {}))},
     )
 

@@ -51,16 +51,45 @@ def _uniform(rng, spec, key, default=None):
 
 
 def _speed_profile(group, standstill_s, rng) -> SpeedProfile:
+    """Standstill, ``speed_changes + 1`` cruise levels, standstill. Optional (the ``robust``
+    preset): ``start_standstill_s`` (a long first rest), ``creep`` (``at_s``, ``distance_m``,
+    ``hold_s``: a slow roll inside the first rest, as a car creeping while parked) and ``stops``
+    (a count of mid-run rests of ``stop_s`` each, between cruise levels)."""
     duration = _uniform(rng, group, "duration_s")
     transition = _uniform(rng, group, "speed_transition_s", 2.0)
     n_levels = int(group.get("speed_changes", 0)) + 1
     speeds = [_uniform(rng, group, "speed_mps") for _ in range(n_levels)]
-    hold_total = duration - 2.0 * standstill_s - (n_levels + 1) * transition
+    first = _uniform(rng, group, "start_standstill_s", standstill_s)
+    start = [(first, 0.0)]
+    if "creep" in group:
+        creep = group["creep"]
+        at, hold = _uniform(rng, creep, "at_s"), _uniform(rng, creep, "hold_s")
+        # Distance of (ramp up, hold, ramp down) at speed v is v * (hold + transition).
+        v = _uniform(rng, creep, "distance_m") / (hold + transition)
+        start = [(at, 0.0), (hold, v), (first - at - hold - 2.0 * transition, 0.0)]
+        if start[-1][0] <= 0:
+            raise ConfigError(f"simulator group {group.get('name', '?')!r}: creep does not fit in start_standstill_s")
+    n_stops = int(round(_uniform(rng, group, "stops", 0)))
+    stops = [_uniform(rng, group, "stop_s") for _ in range(n_stops)]
+    hold_total = (duration - sum(d for d, _ in start) - standstill_s - sum(stops)
+                  - (len(start) + n_levels + 2 * n_stops) * transition)
     if hold_total <= 0:
         raise ConfigError(f"simulator group {group.get('name', '?')!r}: duration_s too short for the standstills")
-    fractions = rng.dirichlet(np.full(n_levels, 4.0))
-    levels = [(standstill_s, 0.0)] + [(hold_total * f, v) for f, v in zip(fractions, speeds)] + [(standstill_s, 0.0)]
-    return SpeedProfile(levels, transition)
+    fractions = rng.dirichlet(np.full(n_levels + n_stops, 4.0))
+    cruise = [(hold_total * f, speeds[i % n_levels]) for i, f in enumerate(fractions)]
+    # Stops go between cruise levels (never first or last).
+    middle = []
+    after = set(rng.choice(np.arange(1, len(cruise)), size=n_stops, replace=False).tolist()) if n_stops else set()
+    for i, level in enumerate(cruise):
+        if i in after:
+            middle.append((stops.pop(), 0.0))
+        middle.append(level)
+    return SpeedProfile(start + middle + [(standstill_s, 0.0)], transition)
+
+
+def rest_intervals_s(speed: SpeedProfile) -> list[list[float]]:
+    """The intervals [s] where the profile holds speed 0 (the vehicle at rest, for checks)."""
+    return [[float(t0), float(t1)] for t0, t1, v0, v1, _ in speed.segments if v0 == 0.0 and v1 == 0.0 and t1 > t0]
 
 
 def _leg(group, shape, length, heading, rng):
@@ -165,6 +194,7 @@ def draw_run(group: dict, name: str, standstill_s: float, rng: np.random.Generat
         "duration_s": speed.t_end_s,
         "distance_m": speed.distance_m,
         "speed_levels_mps": [lv for _, _, lv, lv2, _ in speed.segments if lv == lv2 and lv > 0],
+        "rests_s": rest_intervals_s(speed),
         "pieces": [
             {"type": type(p).__name__, **{k: float(v) for k, v in vars(p).items()}} for p in pieces
         ],

@@ -21,6 +21,7 @@ from wmigraph.frames import rot_x, rot_y, rot_z
 from wmigraph.presets import load_preset
 from wmigraph.recording import CHASSIS_NAME, WHEEL_NAMES, GroundTruth, ImuStream, Mounting, Recording, VehicleGeometry
 from wmigraph.recording_io import write_recording_into
+from wmigraph.sim.defects import apply_defects
 from wmigraph.sim.kinematics import ChassisKinematics, ChassisSpec, WheelKinematics, WheelSpec
 from wmigraph.sim.motion import Motion, Roughness
 from wmigraph.sim.scenario import RunSpec, draw_run
@@ -49,9 +50,10 @@ class SimConfig:
     imus: list[str]
     groups: list[dict]
     raw: dict
+    defects: bool = True  # apply the preset's ``defects:`` section (False: the same runs without them)
 
     @classmethod
-    def load(cls, preset: str | Path, seed: int | None = None) -> "SimConfig":
+    def load(cls, preset: str | Path, seed: int | None = None, defects: bool = True) -> "SimConfig":
         raw = load_preset("sim", preset)
         try:
             vehicle = raw["vehicle"] if isinstance(raw["vehicle"], dict) else load_preset("vehicles", raw["vehicle"])
@@ -74,6 +76,7 @@ class SimConfig:
                 imus=imus,
                 groups=list(raw["groups"]),
                 raw={**raw, "seed": int(raw.get("seed", 0) if seed is None else seed)},
+                defects=defects,
             )
         except KeyError as exc:
             raise ConfigError(f"simulator preset {preset!r}: missing field {exc}") from None
@@ -194,6 +197,17 @@ def simulate_run(cfg: SimConfig, spec: RunSpec, seed_seq: np.random.SeedSequence
         imus[name] = ImuStream(name, t_nominal.copy(), acc, gyr, mounting, cfg.imu_rate_hz)
         truth["imus"][name].update(err.to_dict())
 
+    defects = cfg.raw.get("defects") if cfg.defects else None
+    if defects:
+        rests = np.array(spec.description.get("rests_s", []), float).reshape(-1, 2)
+
+        def at_rest(t):
+            return np.any((t[:, None] >= rests[:, 0]) & (t[:, None] <= rests[:, 1]), axis=1) if len(rests) else np.zeros(len(t), bool)
+
+        # Its own child of the run's seed: presets without defects draw exactly as before.
+        truth["defects"] = apply_defects(imus, at_rest, defects, np.random.default_rng(seed_seq.spawn(1)[0]))
+    truth["rests_s"] = spec.description.get("rests_s", [])
+
     # Ground truth: the RTK fix transferred to the reference point; noise is time-correlated.
     grng = np.random.default_rng(gt_ss)
     n_gt = int(np.floor(duration * cfg.gt_rate_hz + 1e-9)) + 1
@@ -236,10 +250,12 @@ def _rpy_of(R: np.ndarray) -> tuple[float, float, float]:
 
 
 def simulate_preset(
-    preset: str | Path, out_dir: str | Path, seed: int | None = None, overwrite: bool = False, progress: bool = True
+    preset: str | Path, out_dir: str | Path, seed: int | None = None, overwrite: bool = False, progress: bool = True,
+    defects: bool = True,
 ) -> list[Path]:
-    """Simulate every recording of ``preset`` into ``out_dir`` (atomically); return the folders."""
-    cfg = SimConfig.load(preset, seed)
+    """Simulate every recording of ``preset`` into ``out_dir`` (atomically); return the folders.
+    ``defects=False``: the same runs (same seed, same motion) without the preset's sensor defects."""
+    cfg = SimConfig.load(preset, seed, defects)
     runs = cfg.runs()
     written = []
     with atomic_dir(out_dir, overwrite=overwrite) as tmp:
@@ -249,5 +265,6 @@ def simulate_preset(
             folder.mkdir()
             write_recording_into(run.recording, folder)
             written.append(Path(out_dir) / spec.name)
-        (tmp / "simulation.yaml").write_text(yaml.safe_dump(cfg.raw, sort_keys=False))
+        raw = cfg.raw if defects else {k: v for k, v in cfg.raw.items() if k != "defects"}
+        (tmp / "simulation.yaml").write_text(yaml.safe_dump(raw, sort_keys=False))
     return written
