@@ -1,5 +1,7 @@
 """The chassis-only smoother (graph_chassis) and evaluation by distance segments."""
 
+import dataclasses
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -12,6 +14,7 @@ from wmigraph.graph.chassis import ChassisGraphConfig, ChassisSmoother, Incremen
 from wmigraph.metrics import distance_segments, path_length_m, prmse_m
 from wmigraph.pipeline import EvaluationPipeline, load_models
 from wmigraph.recording import slice_recording
+from wmigraph.rest import Rests
 
 
 @pytest.fixture(scope="module")
@@ -75,8 +78,8 @@ def test_standstill_gives_the_gyro_bias_and_a_better_heading_than_the_ahrs(sampl
 
 def test_without_a_standstill_the_bias_stays_at_its_prior(sample, dnet):
     rec, proto = sample
-    moving = ChassisGraphConfig(still_gyr_std_radps=0.0)  # detector off
-    sm = ChassisSmoother(rec, proto, dnet, moving)
+    rec = dataclasses.replace(rec, derived={"rests": Rests(np.zeros((0, 2)), "none", "detector off")})
+    sm = ChassisSmoother(rec, proto, dnet)
     sm.solve()
     assert not sm.standstill().any()
     assert abs(sm.gyro_bias_radps[0, 2]) < np.deg2rad(0.5)

@@ -13,7 +13,7 @@ from typing import Optional
 
 import typer
 
-from wmigraph.errors import WmigraphError
+from wmigraph.errors import PartialRun, WmigraphError
 
 EXIT_PARTIAL = 3
 
@@ -140,9 +140,7 @@ def evaluate(
     typer.echo(summary.to_string(float_format=summary_number))
     typer.echo(f"report: {out / 'report.md'}")
     if pipeline.refused or pipeline.failed:
-        typer.echo(f"error: {len(pipeline.refused)} recording(s) refused, {len(pipeline.failed)} method run(s) failed "
-                   f"(listed in {out / 'report.md'})", err=True)
-        raise typer.Exit(EXIT_PARTIAL)
+        raise PartialRun(len(pipeline.refused), len(pipeline.failed), out / "report.md")
 
 
 @app.command()
@@ -169,11 +167,12 @@ def smooth(
 def demo(
     out: Path = typer.Option(Path("results/demo"), "--out", help="Results folder."),
     overwrite: bool = typer.Option(True, "--overwrite/--no-overwrite", help="Replace OUT if it exists."),
+    preset: str = typer.Option("paper", "--preset", help="paper (the main job) or robust (real logs' defects, beside it)."),
 ):
     """The main job on the built-in simulator: simulate the paper preset (cached), evaluate every method."""
     from wmigraph.demo import run_demo
 
-    run_demo(out, overwrite=overwrite)
+    run_demo(out, overwrite=overwrite, preset=preset)
 
 
 def main() -> None:
@@ -181,7 +180,7 @@ def main() -> None:
         app()
     except WmigraphError as exc:
         typer.echo(f"error: {exc}", err=True)
-        sys.exit(2)
+        sys.exit(EXIT_PARTIAL if isinstance(exc, PartialRun) else 2)
 
 
 if __name__ == "__main__":

@@ -22,3 +22,10 @@ class DataError(WmigraphError):
 
 class ConfigError(WmigraphError):
     """Bad configuration (YAML preset, CLI option)."""
+
+
+class PartialRun(WmigraphError):
+    """A run that finished, but with recordings refused or methods failed (exit code 3)."""
+
+    def __init__(self, refused: int, failed: int, report: Path):
+        super().__init__(f"{refused} recording(s) refused, {failed} method run(s) failed (listed in {report})")

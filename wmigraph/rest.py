@@ -20,9 +20,9 @@ Without wheel IMUs the chassis IMU alone decides: every axis's spread over ``WIN
 ``CHASSIS_GYR_STD_RADPS`` / ``CHASSIS_ACC_STD_MPS2``.
 
 Biases: every IMU's gyro is averaged over ``BIAS_BIN_S`` bins of each rest (less ``BIAS_EDGE_S`` at
-each end); the bias at any time is
-the linear interpolation between those nodes (held before the first and after the last), so a
-warm-up drift between two stops is followed and, inside a rest, the rate integrates to about zero.
+each end); between those nodes the bias follows a first-order warm-up curve fitted to all of
+them, corrected to pass through each (held before the first and after the last), so a warm-up
+drift between two stops is followed and, inside a rest, the rate integrates to about zero.
 With no rest in a recording the biases are zero and ``Rests.note`` says so.
 """
 
@@ -45,6 +45,8 @@ HOLE_S = 0.2  # quiet runs interrupted for less than this are one rest (a vibrat
 REST_MIN_S = 1.0
 BIAS_BIN_S = 4.0
 BIAS_EDGE_S = 0.25
+#: Time constants [s] tried for a gyro's warm-up (first-order) between the rests' bias bins.
+WARMUP_TAU_S = (30.0, 60.0, 120.0, 240.0, 480.0, 960.0)
 CHASSIS_GYR_STD_RADPS = 0.005
 CHASSIS_ACC_STD_MPS2 = 0.05
 GRID_HZ = 100.0
@@ -65,6 +67,15 @@ class Rests:
         out = np.zeros(t.shape, bool)
         for a, b in self.intervals_s:
             out |= (t >= a) & (t <= b)
+        return out
+
+    def interval_mask(self, t_s: np.ndarray) -> np.ndarray:
+        """(len(t_s) - 1,) True where consecutive times ``t_s[j], t_s[j + 1]`` lie in one rest."""
+        t = np.asarray(t_s, float)
+        out = np.zeros(max(len(t) - 1, 0), bool)
+        for a, b in self.intervals_s:
+            inside = (t >= a) & (t <= b)
+            out |= inside[:-1] & inside[1:]
         return out
 
     @property
@@ -222,15 +233,36 @@ def bias_nodes(imu: ImuStream, rests: Rests) -> tuple[np.ndarray, np.ndarray]:
     return np.array(times, float), np.array(values, float).reshape(-1, 3)
 
 
+def warmup_curve(t_nodes: np.ndarray, b_nodes: np.ndarray, t0_s: float):
+    """Per axis, the least-squares ``a + c exp(-(t - t0) / tau)`` through the bias nodes, ``tau`` the
+    best of ``WARMUP_TAU_S`` (a first-order thermal warm-up); returns a function of time. With
+    nodes in fewer than three places it is a constant (their mean)."""
+    if len(t_nodes) < 3:
+        mean = b_nodes.mean(axis=0)
+        return lambda t: np.broadcast_to(mean, (len(np.atleast_1d(t)), 3))
+    fits = []
+    for tau in WARMUP_TAU_S:
+        A = np.column_stack([np.ones(len(t_nodes)), np.exp(-(t_nodes - t0_s) / tau)])
+        coef, *_ = np.linalg.lstsq(A, b_nodes, rcond=None)
+        fits.append((float(np.sum((A @ coef - b_nodes) ** 2)), tau, coef))
+    _, tau, coef = min(fits, key=lambda f: f[0])
+    return lambda t: np.column_stack([np.ones(len(np.atleast_1d(t))), np.exp(-(np.atleast_1d(t) - t0_s) / tau)]) @ coef
+
+
 def gyro_bias_radps(rec: Recording, imu: ImuStream) -> np.ndarray:
-    """(N, 3) gyro bias [rad/s, sensor frame] at each of ``imu``'s samples, from the rests."""
+    """(N, 3) gyro bias [rad/s, sensor frame] at each of ``imu``'s samples, from the rests: the
+    warm-up curve fitted to every rest's bins (:func:`warmup_curve`), plus its misfit at the bins
+    interpolated linearly (so it passes through each bin; held before the first, after the last)."""
     key = ("gyro_bias", imu.name)
     if key not in rec.derived:
         t, b = bias_nodes(imu, rests_of(rec))
         if not len(t):
             rec.derived[key] = np.zeros((len(imu), 3))
         else:
-            rec.derived[key] = np.column_stack([np.interp(imu.t_s, t, b[:, i]) for i in range(3)])
+            curve = warmup_curve(t, b, float(imu.t_s[0]))
+            misfit = b - curve(t)
+            t_in = np.clip(imu.t_s, t[0], t[-1])  # held outside the nodes, like the misfit
+            rec.derived[key] = curve(t_in) + np.column_stack([np.interp(imu.t_s, t, misfit[:, i]) for i in range(3)])
     return rec.derived[key]
 
 

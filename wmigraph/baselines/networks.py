@@ -14,6 +14,7 @@ from wmigraph.baselines import Protocol
 from wmigraph.baselines.odometry import chassis_yaw_at
 from wmigraph.errors import DataError, WmigraphError
 from wmigraph.recording import Recording
+from wmigraph.rest import rests_of
 from wmigraph.trajectory import Trajectory, heading_of_travel, pair_to_reference, point_to_reference
 from wmigraph.windows import make_windows
 
@@ -59,6 +60,9 @@ def step_predictions(rec: Recording, imu_name: str, model, ckpt, n_epochs: int, 
         v, clamped = clamp_variance_m2(np.exp(log_var.astype(np.float64)))
         var[idx] = v
         rec.derived.setdefault("clamped_windows", {})[(imu_name, ckpt["model_type"])] = clamped
+    # Physics before trust: over an interval inside a detected rest the wheel does not move,
+    # whatever the net says (vibration of an idling vehicle is not in its training data).
+    disp[rests_of(rec).interval_mask(rec.ground_truth.t_s[:n_epochs])] = 0.0
     if with_arrival:
         arrival = np.full(n_epochs - 1, -1)
         arrival[idx] = (ws.epoch + steps)[:, None]

@@ -244,11 +244,8 @@ class GraphInputs:
         self.geometry = rec.geometry
         rests = rests_of(rec)
         self.at_rest = rests.mask(self.t)
-        # Two consecutive rest epochs of the same rest (not a stop, a move and another stop between).
-        inside = [(self.t >= a) & (self.t <= b) for a, b in rests.intervals_s]
-        self.same_rest = np.zeros(self.K, bool)
-        for m in inside:
-            self.same_rest[1:] |= m[1:] & m[:-1]
+        # Epoch k and k - 1 in the same rest (not a stop, a move and another stop between).
+        self.same_rest = np.concatenate([[False], rests.interval_mask(self.t)])
         self._centre_rolling()
         self.n_sub = self._substeps()
         self._nn = self._network_steps(models) if cfg.nn else [dict() for _ in self.chains]

@@ -12,7 +12,8 @@ the IMU), velocity and bias. Factors, all GTSAM C++:
   point (``nhc_point_x_m``): length from D-Net's distance, direction half the gyro's heading change plus
   the lever arm's slip angle, vertical zero; Huber. Its rotation part is left loose (the gyro is in
   the ``ImuFactor``);
-- zero velocity and no rotation between states where the IMU alone shows a standstill: there the
+- zero velocity and no rotation between states inside a detected rest (:mod:`wmigraph.rest`; for
+  chassis IMUs alone: every axis quiet over 1 s): there the
   gyro bias is observable. In motion a yaw-rate bias shows only through the lateral acceleration it
   implies (speed x bias, ~0.002 m/s^2 on the RC car), below what an accelerometer bias or a tilt
   error makes: the accelerometers are weighted down (``acc_noise_inflate``) rather than trusted.
@@ -35,6 +36,7 @@ from wmigraph.graph.preintegration import Preintegrator, imu_params
 from wmigraph.graph.smoother import Estimate, GraphSolveError, _check_constrained, _explain, isam2_params, lm_params
 from wmigraph.inertial import R_b_s, cumulative_trapezoid, level_body_attitude
 from wmigraph.recording import ImuStream, Mounting, Recording
+from wmigraph.rest import rests_of
 from wmigraph.trajectory import Trajectory, point_to_reference
 from wmigraph.windows import epoch_window_starts
 
@@ -72,10 +74,6 @@ class ChassisGraphConfig:
     xy0_sigma_m: float = 0.02
     z0_sigma_m: float = 0.05
     velocity0_sigma_mps: float = 0.5
-    #: Standstill (from the IMU alone): every axis's sample spread over a state interval below these.
-    #: DOT noise at rest is ~0.001 rad/s and ~0.01 m/s^2; a moving car's vibration is far above.
-    still_gyr_std_radps: float = 0.005
-    still_acc_std_mps2: float = 0.05
     zupt_sigma_mps: float = 0.002
     zaru_sigma_rad: float = 1e-3  # no rotation between two standstill states
     #: Body x [m] (from the reference point, forward) of the point without lateral velocity. On the
@@ -198,14 +196,8 @@ class ChassisSmoother:
         return gtsam.Pose3(pim.deltaRij(), np.array([d_imu * np.cos(theta), d_imu * np.sin(theta), 0.0]))
 
     def standstill(self) -> np.ndarray:
-        """(n-1,) bool: the IMU is at rest over window i (all axes quiet)."""
-        imu = self.imu
-        out = np.zeros(len(self.t_knot_s) - 1, bool)
-        for i, (a, b) in enumerate(zip(self._first, self._end_closed)):
-            if b - a >= 3:
-                out[i] = (imu.gyr_radps[a:b].std(axis=0).max() < self.cfg.still_gyr_std_radps
-                          and imu.acc_mps2[a:b].std(axis=0).max() < self.cfg.still_acc_std_mps2)
-        return out
+        """(n-1,) bool: window i lies in one rest that :mod:`wmigraph.rest` detected (both ends)."""
+        return rests_of(self.rec).interval_mask(self.t_knot_s)
 
     def _initial_guess(self):
         """Poses and velocities from the raw gyro heading and D-Net's chords (causal: state i uses

@@ -1,0 +1,111 @@
+"""WID car, leave one trial out with nested tuning: every tuned graph setting is chosen on the
+training trials only.
+
+    python evaluation/wid_loo.py [--trials 02,04,06,08] [--work /tmp/wid_nested]
+
+For each test trial T (each of the four shared trials once):
+
+1. inner folds: for each other trial V, the heading-invariant WMINet is trained on the remaining two
+   trials (``training/wid_wminet_hi.yaml``), and ``graph_batch`` runs on V with every setting of the
+   grid below; the setting with the lowest mean final error over the three V is chosen;
+2. outer: the network is trained on the three training trials, and every method runs on T, the
+   graph with the chosen setting.
+
+The grid (the settings tuned so far on the WID car, now per fold): the hub-DOT gyro noise inflation
+(``gyro_noise_inflate``, the vehicle preset's x100 was chosen on 04 and 06) and the network's
+variance inflation (``nn_var_inflate``, x300 chosen on simulated data). The rest detector's and
+gap thresholds are physical constants (``wmigraph.rest``, ``wmigraph.gaps``), not tuned.
+
+Checkpoints are cached under ``--work`` (a rerun only evaluates). Prints the table of final errors
+[% of distance] and PRMSE [m] and, per fold, the chosen setting with its inner score.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from wmigraph.baselines import Protocol
+from wmigraph.baselines.networks import wminet_hi
+from wmigraph.baselines.odometry import wheel_odometry
+from wmigraph.datasets.wid import load_trial
+from wmigraph.graph.builder import GraphConfig
+from wmigraph.graph.methods import batch
+from wmigraph.metrics import trajectory_metrics
+from wmigraph.training import TrainConfig, load_model, train
+
+REPO = Path(__file__).resolve().parents[1]
+ROOT = REPO / ".." / "shared" / "data" / "wid-car"
+GRID = {"gyro_noise_inflate": [10.0, 30.0, 100.0, 300.0], "nn_var_inflate": [30.0, 300.0, 3000.0]}
+
+
+def network(held_out: list[str], work: Path) -> dict:
+    """wminet_hi trained on the shared trials not in ``held_out`` (cached)."""
+    ckpt = work / f"wminet_hi_without_{'_'.join(sorted(held_out))}.pt"
+    if not ckpt.is_file():
+        cfg = TrainConfig.from_yaml(REPO / "training" / "wid_wminet_hi.yaml")
+        train(cfg, f"wid:{ROOT}@{','.join(held_out)}", ckpt, progress=False)
+    return {"wminet_hi": load_model(ckpt, expected_type="wminet_hi")}
+
+
+def scores(rec, traj) -> tuple[float, float]:
+    m = trajectory_metrics(Protocol.from_recording(rec).t_s, rec.ground_truth.score_xy_n_m, traj.xy_n_m)
+    return m["final_err_pct"], m["prmse_m"]
+
+
+def graph(rec, models, setting: dict, nn: bool = True):
+    cfg = GraphConfig.for_recording(rec, **setting)
+    if not nn:
+        cfg = cfg.without("nn")
+    return batch(rec, Protocol.from_recording(rec), models, cfg)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--trials", default="02,04,06,08")
+    ap.add_argument("--work", type=Path, default=Path(tempfile.gettempdir()) / "wid_nested")
+    args = ap.parse_args()
+    args.work.mkdir(parents=True, exist_ok=True)
+    trials = args.trials.split(",")
+    recs = {t: load_trial(ROOT / f"trial{t}", test=True) for t in trials}
+    settings = [dict(zip(GRID, values)) for values in itertools.product(*GRID.values())]
+    rows, chosen = {}, {}
+    t_start = time.perf_counter()
+    for test in trials:
+        inner = [v for v in trials if v != test]
+        table = np.zeros((len(settings), len(inner)))
+        for j, val in enumerate(inner):
+            models = network([test, val], args.work)
+            for i, s in enumerate(settings):
+                table[i, j] = scores(recs[val], graph(recs[val], models, s))[0]
+        best = int(np.argmin(table.mean(axis=1)))
+        chosen[test] = (settings[best], table[best].tolist())
+        models = network([test], args.work)
+        rec = recs[test]
+        proto = Protocol.from_recording(rec)
+        rows[test] = {
+            "wheel_odometry": scores(rec, wheel_odometry(rec, proto)),
+            "wminet_hi": scores(rec, wminet_hi(rec, proto, models)),
+            "graph_batch (preset setting)": scores(rec, graph(rec, models, {})),
+            "graph_batch (nested choice)": scores(rec, graph(rec, models, settings[best])),
+            "graph_no_nn (nested choice)": scores(rec, graph(rec, models, settings[best], nn=False)),
+        }
+        print(f"trial {test}: chose {settings[best]} (inner final errors {np.round(table[best], 3).tolist()} %), "
+              f"{time.perf_counter() - t_start:.0f} s so far", flush=True)
+    methods = list(next(iter(rows.values())))
+    print()
+    print("| method | " + " | ".join(f"{t} final [%] / PRMSE [m]" for t in trials) + " | mean final [%] | mean PRMSE [m] |")
+    print("|---|" + "---|" * (len(trials) + 2))
+    for m in methods:
+        vals = [rows[t][m] for t in trials]
+        print(f"| {m} | " + " | ".join(f"{f:.3f} / {p:.2f}" for f, p in vals)
+              + f" | {np.mean([v[0] for v in vals]):.3f} | {np.mean([v[1] for v in vals]):.2f} |")
+
+
+if __name__ == "__main__":
+    main()
