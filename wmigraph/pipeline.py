@@ -55,6 +55,7 @@ METHODS = {
     "graph_no_nn": (graph.graph_no_nn, ()),
     "graph_no_physics": (graph.graph_no_physics, ("wminet_hi",)),
     "graph_no_heading": (graph.graph_no_heading, ("wminet_hi",)),
+    "graph_no_gate": (graph.graph_no_gate, ("wminet_hi",)),
     "graph_chassis": (graph.graph_chassis, ("dnet",)),
     "graph_chassis_isam2": (graph.graph_chassis_isam2, ("dnet",)),
     "graph_chassis_isam2_final": (graph.graph_chassis_isam2_final, ("dnet",)),
@@ -230,7 +231,7 @@ class EvaluationPipeline:
                 raise ValueError(f"non-finite position at {bad} of {len(traj.xy_n_m)} epochs")
             row.update(trajectory_metrics(proto.t_s, gt.score_xy_n_m, traj.xy_n_m), runtime_s=runtime,
                        prmse_rtk_m=prmse_m(gt.pos_n_m[:, :2], traj.xy_n_m), status="ok", reason="",
-                       notes=method_notes(rec, METHODS[method][1]))
+                       notes=method_notes(rec, method, METHODS[method][1]))
             return row, traj
         except Exception as exc:  # noqa: BLE001 -- any method's failure is recorded, never a traceback
             reason = " ".join(f"{type(exc).__name__}: {exc}".split())[:300]
@@ -238,9 +239,17 @@ class EvaluationPipeline:
             return row, None
 
 
-def method_notes(rec, kinds) -> str:
-    """What a method's inputs needed repairing: network windows whose predicted variance was
-    clamped (``wmigraph.baselines.networks.clamp_variance_m2``)."""
+def method_notes(rec, method: str, kinds) -> str:
+    """What a method's inputs needed: network windows whose predicted variance was clamped
+    (``wmigraph.baselines.networks.clamp_variance_m2``); for the graphs, network steps the gate
+    dropped (``GraphConfig.nn_gate_chi2``)."""
+    notes = []
     clamped = rec.derived.get("clamped_windows", {})
     n = sum(v for (imu, kind), v in clamped.items() if kind in kinds)
-    return f"variance clamped on {n} windows" if n else ""
+    if n:
+        notes.append(f"variance clamped on {n} windows")
+    if method.startswith("graph") and "no_nn" not in method:
+        gated = [v for (imu, kind), v in rec.derived.get("gated_steps", {}).items() if kind in kinds]
+        if gated:
+            notes.append(f"gated {sum(g for g, _ in gated)} of {sum(t for _, t in gated)} network steps")
+    return "; ".join(notes)

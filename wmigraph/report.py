@@ -97,7 +97,7 @@ def write_report(path: Path, table: pd.DataFrame, methods: list[str], refused=()
         lines += [f"| {r.recording} | {r.method} | {r.reason} |" for r in failed.itertuples()]
     notes = table[table.notes.fillna("") != ""] if "notes" in table else table.iloc[:0]
     if len(notes):
-        lines += ["", "## Inputs repaired", "", "| recording | method | note |", "|---|---|---|"]
+        lines += ["", "## Network inputs: clamped variances, gated steps", "", "| recording | method | note |", "|---|---|---|"]
         lines += [f"| {r.recording} | {r.method} | {r.notes} |" for r in notes.itertuples()]
     lines += ["", "Per-recording values: `metrics.csv`. Trajectories (TUM): `trajectories/`. Figures: `figures/`.", ""]
     path.write_text("\n".join(lines))
@@ -106,7 +106,8 @@ def write_report(path: Path, table: pd.DataFrame, methods: list[str], refused=()
 #: Graph ablations: method -> the factor family it leaves out.
 ABLATIONS = {"graph_no_wc": "wheelbase distance", "graph_no_imu": "IMU preintegration (and the poses it needs)",
              "graph_no_nn": "network displacements", "graph_no_physics": "rolling / non-holonomic / zero velocity / radius and slip",
-             "graph_no_heading": "chassis-gyro axle direction"}
+             "graph_no_heading": "chassis-gyro axle direction",
+             "graph_no_gate": "the gate on network steps (every step kept)"}
 
 
 def _ablation_lines(table, methods, mean) -> list[str]:

@@ -20,9 +20,10 @@ Without wheel IMUs the chassis IMU alone decides: every axis's spread over ``WIN
 ``CHASSIS_GYR_STD_RADPS`` / ``CHASSIS_ACC_STD_MPS2``.
 
 Biases: every IMU's gyro is averaged over ``BIAS_BIN_S`` bins of each rest (less ``BIAS_EDGE_S`` at
-each end); between those nodes the bias follows a first-order warm-up curve fitted to all of
-them, corrected to pass through each (held before the first and after the last), so a warm-up
-drift between two stops is followed and, inside a rest, the rate integrates to about zero.
+each end), each with the variance of its mean; a Kalman (RTS) smoother of the bias as a random
+walk, its density the most likely for these bins, joins them (a stationary bias comes out as the
+bins' weighted mean, their noise averaged away; a wandering one is followed from stop to stop),
+on top of a first-order warm-up curve where the BIC prefers one (:func:`smoothed_bias`).
 With no rest in a recording the biases are zero and ``Rests.note`` says so.
 """
 
@@ -45,8 +46,12 @@ HOLE_S = 0.2  # quiet runs interrupted for less than this are one rest (a vibrat
 REST_MIN_S = 1.0
 BIAS_BIN_S = 4.0
 BIAS_EDGE_S = 0.25
-#: Time constants [s] tried for a gyro's warm-up (first-order) between the rests' bias bins.
-WARMUP_TAU_S = (30.0, 60.0, 120.0, 240.0, 480.0, 960.0)
+#: Warm-up time constants [s] the bias model tries (a first-order thermal response after power-on).
+WARMUP_TAU_S = (30.0, 60.0, 120.0, 240.0, 480.0)
+#: Random-walk densities [(rad/s)^2 / s] among which the bias smoother picks the most likely
+#: (1e-14: 0.0004 deg/s in an hour, a bias that does not move; 1e-7: 0.13 deg/s in a minute, a warm-up).
+DRIFT_Q_GRID = tuple(10.0 ** np.arange(-14.0, -6.5, 0.5))
+PRIOR_BIAS_RADPS = np.deg2rad(5.0)  # diffuse start of the smoother (DOT turn-on biases: up to 4 deg/s)
 CHASSIS_GYR_STD_RADPS = 0.005
 CHASSIS_ACC_STD_MPS2 = 0.05
 GRID_HZ = 100.0
@@ -216,53 +221,108 @@ def rests_of(rec: Recording) -> Rests:
     return rec.derived["rests"]
 
 
-def bias_nodes(imu: ImuStream, rests: Rests) -> tuple[np.ndarray, np.ndarray]:
-    """(times [s], gyro biases [rad/s, sensor frame]) at the centres of each rest's bins."""
-    times, values = [], []
+def bias_nodes(imu: ImuStream, rests: Rests) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(times [s], gyro biases [rad/s, sensor frame], their variances [(rad/s)^2]) at the centres
+    of each rest's bins: the bin's mean rate, and how far apart neighbouring bins of one rest are
+    (half their mean squared difference, pooled over the recording: an engine's vibration is not
+    white noise, so the samples' variance / n would misstate it), or the samples' variance / n
+    where no rest has two bins."""
+    times, values, variances, diffs = [], [], [], []
     for a, b in rests.intervals_s:
         # Not the edges: where rolling starts or ends, the detector is least sure (a few samples of
         # slow rolling in a bin bias its mean; a strapdown's de-spin angle is that sensitive).
         a, b = a + BIAS_EDGE_S, b - BIAS_EDGE_S
         n = max(1, int((b - a) // BIAS_BIN_S))
         edges = np.linspace(a, b, n + 1)
+        first = len(values)
         for lo, hi in zip(edges[:-1], edges[1:]):
             inside = (imu.t_s >= lo) & (imu.t_s <= hi)
             if inside.sum() >= 3:
+                x = imu.gyr_radps[inside]
                 times.append(0.5 * (lo + hi))
-                values.append(imu.gyr_radps[inside].mean(axis=0))
-    return np.array(times, float), np.array(values, float).reshape(-1, 3)
+                values.append(x.mean(axis=0))
+                variances.append(np.maximum(x.var(axis=0, ddof=1), 1e-14) / len(x))
+        if len(values) - first >= 2:
+            diffs.append(np.diff(np.array(values[first:]), axis=0))
+    values, variances = np.array(values, float).reshape(-1, 3), np.array(variances, float).reshape(-1, 3)
+    if diffs:
+        pooled = 0.5 * np.mean(np.concatenate(diffs) ** 2, axis=0)
+        variances = np.broadcast_to(np.maximum(pooled, 1e-16), values.shape).copy()
+    return np.array(times, float), values, variances
 
 
-def warmup_curve(t_nodes: np.ndarray, b_nodes: np.ndarray, t0_s: float):
-    """Per axis, the least-squares ``a + c exp(-(t - t0) / tau)`` through the bias nodes, ``tau`` the
-    best of ``WARMUP_TAU_S`` (a first-order thermal warm-up); returns a function of time. With
-    nodes in fewer than three places it is a constant (their mean)."""
-    if len(t_nodes) < 3:
-        mean = b_nodes.mean(axis=0)
-        return lambda t: np.broadcast_to(mean, (len(np.atleast_1d(t)), 3))
-    fits = []
-    for tau in WARMUP_TAU_S:
-        A = np.column_stack([np.ones(len(t_nodes)), np.exp(-(t_nodes - t0_s) / tau)])
-        coef, *_ = np.linalg.lstsq(A, b_nodes, rcond=None)
-        fits.append((float(np.sum((A @ coef - b_nodes) ** 2)), tau, coef))
-    _, tau, coef = min(fits, key=lambda f: f[0])
-    return lambda t: np.column_stack([np.ones(len(np.atleast_1d(t))), np.exp(-(np.atleast_1d(t) - t0_s) / tau)]) @ coef
+def _rw_smoother(t: np.ndarray, z: np.ndarray, r: np.ndarray, q: float):
+    """Rauch-Tung-Striebel smoother of one bias axis as a random walk of density ``q``
+    [(rad/s)^2 / s], measured at ``t`` as ``z`` with variances ``r``. Returns (smoothed bias at
+    ``t``, log-likelihood of the measurements)."""
+    n = len(t)
+    xf, pf, xp, pp = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    x, P, loglik = z[0], PRIOR_BIAS_RADPS**2, 0.0
+    for k in range(n):
+        if k:
+            P = P + q * (t[k] - t[k - 1])
+        xp[k], pp[k] = x, P
+        s = P + r[k]
+        loglik -= 0.5 * (np.log(2.0 * np.pi * s) + (z[k] - x) ** 2 / s)
+        gain = P / s
+        x, P = x + gain * (z[k] - x), (1.0 - gain) * P
+        xf[k], pf[k] = x, P
+    xs = xf.copy()
+    for k in range(n - 2, -1, -1):
+        xs[k] = xf[k] + pf[k] / pp[k + 1] * (xs[k + 1] - xp[k + 1])
+    return xs, loglik
+
+
+def _best_rw(t, z, r):
+    """The most likely random-walk density of ``DRIFT_Q_GRID``: (smoothed values, log-likelihood)."""
+    return max((_rw_smoother(t, z, r, q) for q in DRIFT_Q_GRID), key=lambda f: f[1])
+
+
+def smoothed_bias(t: np.ndarray, z: np.ndarray, r: np.ndarray, t0_s: float):
+    """One axis's bias from the rests' bins (a function of time). Two models, the one with the
+    lower BIC wins:
+
+    - a random walk (RTS smoother, its density the most likely one of ``DRIFT_Q_GRID``): a
+      stationary bias comes out as the bins' weighted mean, a wandering one follows the bins;
+      linear between bins (a random walk's expected value), held outside them;
+    - the same on top of a first-order warm-up ``c exp(-(t - t0) / tau)`` (``tau`` of
+      ``WARMUP_TAU_S``; two more parameters): what a sensor warming up after power-on does, which
+      the first rest's bins show and which then carries through the motion after it.
+    """
+    n = len(t)
+    xs, ll = _best_rw(t, z, r)
+    best = (np.log(n) * 1 - 2.0 * ll, None, xs)
+    if n >= 4:
+        for tau in WARMUP_TAU_S:
+            shape = np.exp(-(t - t0_s) / tau)
+            A = np.column_stack([np.ones(n), shape]) / np.sqrt(r)[:, None]
+            c = np.linalg.lstsq(A, z / np.sqrt(r), rcond=None)[0][1]
+            xs_w, ll_w = _best_rw(t, z - c * shape, r)
+            bic = np.log(n) * 3 - 2.0 * ll_w
+            if bic < best[0]:
+                best = (bic, (c, tau), xs_w)
+    _, warm, xs = best
+
+    def bias(tq):
+        tq = np.atleast_1d(np.asarray(tq, float))
+        out = np.interp(tq, t, xs)
+        if warm is not None:
+            out = out + warm[0] * np.exp(-(tq - t0_s) / warm[1])
+        return out
+
+    return bias
 
 
 def gyro_bias_radps(rec: Recording, imu: ImuStream) -> np.ndarray:
-    """(N, 3) gyro bias [rad/s, sensor frame] at each of ``imu``'s samples, from the rests: the
-    warm-up curve fitted to every rest's bins (:func:`warmup_curve`), plus its misfit at the bins
-    interpolated linearly (so it passes through each bin; held before the first, after the last)."""
+    """(N, 3) gyro bias [rad/s, sensor frame] at each of ``imu``'s samples, from the rests
+    (:func:`smoothed_bias` per axis)."""
     key = ("gyro_bias", imu.name)
     if key not in rec.derived:
-        t, b = bias_nodes(imu, rests_of(rec))
+        t, b, var = bias_nodes(imu, rests_of(rec))
         if not len(t):
             rec.derived[key] = np.zeros((len(imu), 3))
         else:
-            curve = warmup_curve(t, b, float(imu.t_s[0]))
-            misfit = b - curve(t)
-            t_in = np.clip(imu.t_s, t[0], t[-1])  # held outside the nodes, like the misfit
-            rec.derived[key] = curve(t_in) + np.column_stack([np.interp(imu.t_s, t, misfit[:, i]) for i in range(3)])
+            rec.derived[key] = np.column_stack([smoothed_bias(t, b[:, i], var[:, i], float(imu.t_s[0]))(imu.t_s) for i in range(3)])
     return rec.derived[key]
 
 

@@ -15,7 +15,7 @@ Factor families (each a :class:`GraphConfig` flag, so an ablation is one flag):
 - ``imu``: ``ImuFactor`` from each wheel's own IMU (:mod:`wmigraph.graph.preintegration`). Without it
   the chains are hub points only (no pose, velocity, bias);
 - ``nn``: the network's displacement per 0.2 s as ``BetweenFactorPoint3`` on the hubs with a Huber
-  kernel. The heading-invariant net's wheel-frame displacement is rotated into the nav frame by the
+  kernel, unless it fails the gate against the rolling prediction (``nn_gate_chi2``). The heading-invariant net's wheel-frame displacement is rotated into the nav frame by the
   chassis-gyro heading at the interval's start (as it was trained), its predicted variance alike;
 - ``wc``: ``RangeFactor3`` between the two hubs at every epoch (the wheelbase);
 - ``physics``: the hub rolls: its displacement per interval is the vehicle centre's rolled distance
@@ -91,6 +91,12 @@ class GraphConfig:
     # Chosen on the varied preset's training runs (no network saw them): PRMSE 0.47 m at x30, 0.30 at
     # x100, 0.24 at x300, 0.25 without the network.
     nn_var_inflate: float = 300.0
+    # The gate on network steps (physics before trust): a step whose squared Mahalanobis distance
+    # from the rolling prediction exceeds this is dropped (chi^2, 2 dof: 13.8 is the 99.9 %
+    # quantile of a consistent step); 0 turns the gate off. Along track rolling is doubted by the
+    # radius scale (the simulator's +-2 % per run, a car's tyre pressure).
+    nn_gate_chi2: float = 13.8
+    nn_gate_scale_rel: float = 0.03
     wheelbase_sigma_m: float = 0.005
     heading_sigma_rad: float = 0.02
     rolling_sigma_m: float = 0.001  # per interval, plus rolling_sigma_rel x distance
@@ -285,6 +291,7 @@ class GraphInputs:
         for ch in self.chains:
             disp, var, arrival = step_predictions(self.rec, ch.imu.name, model, ckpt, self.K, with_arrival=True)
             by_epoch: dict[int, list] = {}
+            gated = total = 0
             # A step whose predicted mean is not finite never becomes a factor.
             for j in np.flatnonzero((arrival >= 0) & np.isfinite(disp).all(axis=1)):
                 if var is not None:
@@ -294,9 +301,30 @@ class GraphInputs:
                 else:
                     mean = disp[j]
                     cov = np.eye(2) * max(self.cfg.nn_sigma_m, self.cfg.nn_sigma_floor_m) ** 2
+                total += 1
+                if self.cfg.nn_gate_chi2 and self._gate_d2(ch, int(j), mean, cov) > self.cfg.nn_gate_chi2:
+                    gated += 1
+                    continue
                 by_epoch.setdefault(int(arrival[j]), []).append(NNStep(int(j), mean, cov))
+            self.rec.derived.setdefault("gated_steps", {})[(ch.imu.name, kind)] = (gated, total)
             out.append(by_epoch)
         return out
+
+    def _gate_d2(self, ch: Chain, j: int, mean_n_m: np.ndarray, cov_n_m2: np.ndarray) -> float:
+        """Squared Mahalanobis distance of a network step of ``ch``'s hub over interval j from what
+        rolling says (the wheels' centre distance along the chassis heading, plus the lever arm's
+        turn), with both uncertainties: the network's and rolling's (radius-scale doubt along,
+        heading doubt across). A step beyond ``nn_gate_chi2`` disagrees with physics: dropped."""
+        cfg = self.cfg
+        y0, y1 = self.yaw[j], self.yaw[j + 1]
+        fwd = rot_z(0.5 * (y0 + y1))[:2, 0]
+        d = self.dist[j + 1] - self.dist[j]
+        pred = fwd * d + ((rot_z(y1) - rot_z(y0)) @ ch.lever)[:2]
+        Fm = np.column_stack([fwd, [-fwd[1], fwd[0]]])
+        sig = np.array([cfg.rolling_sigma_m + cfg.nn_gate_scale_rel * abs(d), cfg.rolling_sigma_m + cfg.rolling_cross_rel * abs(d)])
+        S = cov_n_m2 + Fm @ np.diag(sig**2) @ Fm.T
+        r = mean_n_m - pred
+        return float(r @ np.linalg.solve(S, r))
 
     # ------------------------------------------------------------ per epoch
 

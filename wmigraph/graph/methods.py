@@ -82,6 +82,11 @@ graph_no_physics = _ablation("physics")
 graph_no_heading = _ablation("heading")
 
 
+def graph_no_gate(rec, proto, models):
+    """graph_batch with every network step, none gated against the rolling prediction."""
+    return batch(rec, proto, models, GraphConfig.for_recording(rec, nn_gate_chi2=0.0))
+
+
 def graph_chassis(rec: Recording, proto: Protocol, models: dict) -> Trajectory:
     return ChassisSmoother(rec, proto, models).solve()
 
