@@ -188,3 +188,47 @@ def test_an_incomplete_trial_loads_without_its_missing_wheel_dots(tmp_path):
 def test_dataset_spec_marks_test_trials():
     recs = load_recordings(f"wid:{ROOT}@08")
     assert [r.split for r in recs] == ["train", "train", "train", "test"]
+
+
+def _nan_burst(lines):
+    for i in range(4000, 4200):
+        parts = lines[i].split(",")
+        parts[5] = " NaN"
+        lines[i] = ",".join(parts)
+    return lines
+
+
+def _duplicate_block(lines):
+    return lines[:6000] + lines[5900:6000] + lines[6000:]
+
+
+def _truncate_bytes(path):
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 3])
+
+
+WID_CORRUPTIONS = {
+    "NaN burst in a hub DOT": ("IMU3", _nan_burst),
+    "gap of 500 samples": ("IMU2", lambda lines: lines[:3000] + lines[3500:]),
+    "duplicated block of times": ("IMU4", _duplicate_block),
+    "truncated hub DOT file": ("IMU1", None),
+    "truncated CAR file": ("CAR", None),
+}
+
+
+@pytest.mark.parametrize("case", sorted(WID_CORRUPTIONS))
+def test_corrupted_real_trial_loads_marked_or_is_refused_in_one_line(tmp_path, case):
+    stem, edit = WID_CORRUPTIONS[case]
+    trial = _copy_trial(tmp_path)
+    if edit is None:
+        _truncate_bytes(trial / f"{stem}.csv.gz")
+    else:
+        _rewrite(trial / f"{stem}.csv.gz", edit)
+    try:
+        rec = load_trial(trial)
+    except DataError as exc:
+        assert stem == "CAR" and "\n" not in str(exc) and "CAR.csv.gz" in str(exc)  # only the clock-B DOT is required
+        return
+    assert "chassis" in rec.imus and all(np.isfinite(s.gyr_radps).all() and np.isfinite(s.acc_mps2).all() for s in rec.imus.values())
+    marked = rec.meta["defects"].get(stem) or rec.meta["dropped_imus"]
+    assert marked, rec.meta
