@@ -81,8 +81,9 @@ def load_models(models_dir: str | Path | None, kinds: set[str]) -> dict:
 
 
 def data_quality(recs) -> dict:
-    """What each adapter reported of a recording: time synchronisation, repaired defects, missing
-    files (recorded in config.yaml; defects and missing files are also printed)."""
+    """What is known of each recording's data: the adapter's time synchronisation, repaired defects
+    and gaps, missing files and dropped IMUs, and the rests detected in it (recorded in config.yaml;
+    defects, missing and dropped IMUs are also printed)."""
     keys = ("sync", "defects", "missing_files", "dropped_imus")
     out = {}
     for r in recs:
