@@ -16,8 +16,8 @@ Detection, for a vehicle with wheel IMUs (times on the recording's common clock)
    the edges to within a few samples of the true start and stop of rolling.
 
 A wheel IMU in a gap of its stream (:mod:`wmigraph.gaps`) is left out there; the others decide.
-Without wheel IMUs the chassis IMU alone decides: every axis's spread over ``WINDOW_S`` below
-``CHASSIS_GYR_STD_RADPS`` / ``CHASSIS_ACC_STD_MPS2``.
+Without wheel IMUs the chassis IMUs alone decide: every axis of their mean has a spread over
+``CHASSIS_WINDOW_S`` below ``CHASSIS_GYR_STD_RADPS`` / ``CHASSIS_ACC_STD_MPS2``.
 
 Biases: every IMU's gyro is averaged over ``BIAS_BIN_S`` bins of each rest (less ``BIAS_EDGE_S`` at
 each end), each with the variance of its mean; a Kalman (RTS) smoother of the bias as a random
@@ -52,6 +52,9 @@ WARMUP_TAU_S = (30.0, 60.0, 120.0, 240.0, 480.0)
 #: (1e-14: 0.0004 deg/s in an hour, a bias that does not move; 1e-7: 0.13 deg/s in a minute, a warm-up).
 DRIFT_Q_GRID = tuple(10.0 ** np.arange(-14.0, -6.5, 0.5))
 PRIOR_BIAS_RADPS = np.deg2rad(5.0)  # diffuse start of the smoother (DOT turn-on biases: up to 4 deg/s)
+#: Chassis IMUs alone: every axis's spread over 0.2 s below these (DOT noise at rest ~0.001 rad/s
+#: and ~0.01 m/s^2; a moving car's vibration is far above; measured on the MoRPINet RC car).
+CHASSIS_WINDOW_S = 0.2
 CHASSIS_GYR_STD_RADPS = 0.005
 CHASSIS_ACC_STD_MPS2 = 0.05
 GRID_HZ = 100.0
@@ -194,10 +197,13 @@ def detect_rests(rec: Recording) -> Rests:
         chassis = [s for s in rec.imus.values() if not s.mounting.is_wheel]
         if not chassis:
             return Rests(np.zeros((0, 2)), "none", "no IMU to detect rests from")
+        # The mean of every chassis IMU on the first one's times (their noise averages down).
         imu = chassis[0]
-        n = round(WINDOW_S * imu.rate_hz)
+        gyr = np.mean([np.column_stack([np.interp(imu.t_s, c.t_s, c.gyr_radps[:, i]) for i in range(3)]) for c in chassis], axis=0)
+        acc = np.mean([np.column_stack([np.interp(imu.t_s, c.t_s, c.acc_mps2[:, i]) for i in range(3)]) for c in chassis], axis=0)
+        n = round(CHASSIS_WINDOW_S * imu.rate_hz)
         quiet_s = np.ones(len(imu), bool)
-        for x, lim in ((imu.gyr_radps, CHASSIS_GYR_STD_RADPS), (imu.acc_mps2, CHASSIS_ACC_STD_MPS2)):
+        for x, lim in ((gyr, CHASSIS_GYR_STD_RADPS), (acc, CHASSIS_ACC_STD_MPS2)):
             var = _moving_average(x**2, n) - _moving_average(x, n) ** 2
             quiet_s &= np.sqrt(np.maximum(var, 0.0)).max(axis=1) < lim
         quiet = np.interp(grid, imu.t_s, quiet_s.astype(float)) > 0.5

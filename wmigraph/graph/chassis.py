@@ -13,7 +13,7 @@ the IMU), velocity and bias. Factors, all GTSAM C++:
   the lever arm's slip angle, vertical zero; Huber. Its rotation part is left loose (the gyro is in
   the ``ImuFactor``);
 - zero velocity and no rotation between states inside a detected rest (:mod:`wmigraph.rest`; for
-  chassis IMUs alone: every axis quiet over 1 s): there the
+  chassis IMUs alone: every axis of their mean quiet over 0.2 s): there the
   gyro bias is observable. In motion a yaw-rate bias shows only through the lateral acceleration it
   implies (speed x bias, ~0.002 m/s^2 on the RC car), below what an accelerometer bias or a tilt
   error makes: the accelerometers are weighted down (``acc_noise_inflate``) rather than trusted.
