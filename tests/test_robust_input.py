@@ -207,3 +207,41 @@ def test_folder_with_a_refused_recording_evaluates_the_others(tmp_path, tiny_mod
     assert "Traceback" not in proc.stderr and "refused bad" in proc.stderr
     assert set(pd.read_csv(out / "metrics.csv").recording) == {"sample_test_00"}
     assert "not valid JSON" in (out / "report.md").read_text()
+
+
+class _Offset(torch.nn.Module):
+    """A heading-invariant net whose every step is ``offset_m`` off sideways, claiming 1 cm."""
+
+    def __init__(self, net, offset_m):
+        super().__init__()
+        self.net, self.offset_m = net, offset_m
+
+    def forward(self, acc, gyr):
+        mean, _ = self.net(acc, gyr)
+        return mean + torch.tensor([0.0, self.offset_m]), torch.full_like(mean, np.log(1e-4))
+
+
+@pytest.mark.parametrize("offset_m,raw", [(1.0, False), (0.3, True)])
+def test_gate_drops_steps_that_contradict_rolling(tiny_models, offset_m, raw):
+    """1 m off is beyond even the x300-inflated variance (sigma 17 cm); 0.3 m is within it, and
+    only a gate on the network's own 1 cm catches it."""
+    from wmigraph.graph.builder import GraphConfig
+    from wmigraph.graph.methods import batch
+    from wmigraph.metrics import prmse_m
+
+    rec = read_recording(SAMPLE)
+    proto = Protocol.from_recording(rec)
+    models = load_models(tiny_models, {"wminet_hi"})
+    net, ckpt = models["wminet_hi"]
+    models["wminet_hi"] = (_Offset(net, offset_m), ckpt)
+    err = {}
+    for label, cfg in (("gate", GraphConfig(nn_gate_raw=raw)), ("no gate", GraphConfig(nn_gate_chi2=0.0)),
+                       ("no nn", GraphConfig().without("nn"))):
+        err[label] = prmse_m(rec.ground_truth.score_xy_n_m, batch(rec, proto, models, cfg).xy_n_m)
+        if label == "gate":
+            gated = dict(rec.derived["gated_steps"])
+    # Every step off a rest is gated (those inside a rest are zero, consistent with rolling).
+    rest = rests_of(rec).interval_mask(proto.t_s).sum()
+    assert all(t - rest > 40 and g >= t - rest - 5 for g, t in gated.values()), (gated, rest)
+    # Gated, the graph is the graph without the network; ungated, the bad steps pull it away.
+    assert abs(err["gate"] - err["no nn"]) < 1e-4 and abs(err["gate"] - err["no nn"]) < err["no gate"] - err["no nn"], err

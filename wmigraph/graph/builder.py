@@ -97,6 +97,7 @@ class GraphConfig:
     # radius scale (the simulator's +-2 % per run, a car's tyre pressure).
     nn_gate_chi2: float = 13.8
     nn_gate_scale_rel: float = 0.03
+    nn_gate_raw: bool = False  # gate on the network's own predicted variance, not the inflated one
     wheelbase_sigma_m: float = 0.005
     heading_sigma_rad: float = 0.02
     rolling_sigma_m: float = 0.001  # per interval, plus rolling_sigma_rel x distance
@@ -302,7 +303,8 @@ class GraphInputs:
                     mean = disp[j]
                     cov = np.eye(2) * max(self.cfg.nn_sigma_m, self.cfg.nn_sigma_floor_m) ** 2
                 total += 1
-                if self.cfg.nn_gate_chi2 and self._gate_d2(ch, int(j), mean, cov) > self.cfg.nn_gate_chi2:
+                gate_cov = cov / self.cfg.nn_var_inflate if (self.cfg.nn_gate_raw and var is not None) else cov
+                if self.cfg.nn_gate_chi2 and self._gate_d2(ch, int(j), mean, gate_cov) > self.cfg.nn_gate_chi2:
                     gated += 1
                     continue
                 by_epoch.setdefault(int(arrival[j]), []).append(NNStep(int(j), mean, cov))
