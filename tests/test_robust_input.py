@@ -153,23 +153,23 @@ def test_corrupted_copy_ends_cleanly(case, sample_copy, tmp_path, tiny_models):
     assert (table.status == "ok").sum() >= 3  # the wheels and nets that still have data carry on
 
 
-class _Variance(torch.nn.Module):
-    """A heading-invariant net whose predicted variance is replaced (zero, NaN, inf)."""
+class _Altered(torch.nn.Module):
+    """A heading-invariant net whose output (mean, log-variance) goes through ``alter``."""
 
-    def __init__(self, net, value):
+    def __init__(self, net, alter):
         super().__init__()
-        self.net, self.value = net, value
+        self.net, self.alter = net, alter
 
     def forward(self, acc, gyr):
-        mean, log_var = self.net(acc, gyr)
-        return mean, torch.full_like(log_var, self.value)
+        return self.alter(*self.net(acc, gyr))
 
 
 @pytest.mark.parametrize("log_var", [-np.inf, np.nan, np.inf], ids=["zero", "nan", "inf"])
 def test_network_with_degenerate_variance(log_var, tmp_path, tiny_models, monkeypatch):
     models = load_models(tiny_models, {"wminet_hi", "dnet"})
     net, ckpt = models["wminet_hi"]
-    models["wminet_hi"] = (_Variance(net, float(log_var)), ckpt)
+    # The predicted variance replaced by zero, NaN or inf.
+    models["wminet_hi"] = (_Altered(net, lambda mean, lv: (mean, torch.full_like(lv, float(log_var)))), ckpt)
     out = tmp_path / "res"
     table = _run_or_refuse(SAMPLE, out, tiny_models, models, monkeypatch)
     assert (table.status == "ok").all(), table[["method", "reason"]]
@@ -180,13 +180,7 @@ def test_network_with_degenerate_variance(log_var, tmp_path, tiny_models, monkey
 def test_network_with_nan_output_fails_alone(tmp_path, tiny_models, monkeypatch):
     models = load_models(tiny_models, {"wminet_hi", "dnet"})
     net, ckpt = models["wminet_hi"]
-
-    class NaNMean(torch.nn.Module):
-        def forward(self, acc, gyr):
-            mean, log_var = net(acc, gyr)
-            return mean * float("nan"), log_var
-
-    models["wminet_hi"] = (NaNMean(), ckpt)
+    models["wminet_hi"] = (_Altered(net, lambda mean, lv: (mean * float("nan"), lv)), ckpt)
     out = tmp_path / "res"
     table = _run_or_refuse(SAMPLE, out, tiny_models, models, monkeypatch).set_index("method")
     assert table.status["wminet_hi"] == "failed" and "non-finite" in table.reason["wminet_hi"]
@@ -209,18 +203,6 @@ def test_folder_with_a_refused_recording_evaluates_the_others(tmp_path, tiny_mod
     assert "not valid JSON" in (out / "report.md").read_text()
 
 
-class _Offset(torch.nn.Module):
-    """A heading-invariant net whose every step is ``offset_m`` off sideways, claiming 1 cm."""
-
-    def __init__(self, net, offset_m):
-        super().__init__()
-        self.net, self.offset_m = net, offset_m
-
-    def forward(self, acc, gyr):
-        mean, _ = self.net(acc, gyr)
-        return mean + torch.tensor([0.0, self.offset_m]), torch.full_like(mean, np.log(1e-4))
-
-
 @pytest.mark.parametrize("offset_m,raw", [(1.0, False), (0.3, True)])
 def test_gate_drops_steps_that_contradict_rolling(tiny_models, offset_m, raw):
     """1 m off is beyond even the x300-inflated variance (sigma 17 cm); 0.3 m is within it, and
@@ -233,7 +215,9 @@ def test_gate_drops_steps_that_contradict_rolling(tiny_models, offset_m, raw):
     proto = Protocol.from_recording(rec)
     models = load_models(tiny_models, {"wminet_hi"})
     net, ckpt = models["wminet_hi"]
-    models["wminet_hi"] = (_Offset(net, offset_m), ckpt)
+    # Every step offset_m off sideways, claiming 1 cm.
+    models["wminet_hi"] = (_Altered(net, lambda mean, lv: (mean + torch.tensor([0.0, offset_m]),
+                                                           torch.full_like(mean, np.log(1e-4)))), ckpt)
     err = {}
     for label, cfg in (("gate", GraphConfig(nn_gate_raw=raw)), ("no gate", GraphConfig(nn_gate_chi2=0.0)),
                        ("no nn", GraphConfig().without("nn"))):

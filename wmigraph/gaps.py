@@ -26,7 +26,8 @@ STUCK_RUN_SAMPLES = 5
 MIN_USABLE_S = 2.0
 
 
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+def true_runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """Half-open index runs [a, b) where ``mask`` is True."""
     d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
     return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)))
 
@@ -41,14 +42,14 @@ def bad_sample_mask(t_s: np.ndarray, acc_mps2: np.ndarray, gyr_radps: np.ndarray
     not_after = finite & (t <= earlier_max)
     clip = (np.abs(gyr_radps) >= 0.999 * GYRO_RANGE_RADPS).any(axis=1) | (np.abs(acc_mps2) >= 0.999 * ACC_RANGE_MPS2).any(axis=1)
     clipped = np.zeros(len(t_s), bool)
-    for a, b in _runs(clip):
+    for a, b in true_runs(clip):
         if b - a >= 2:
             clipped[a:b] = True
     x = np.column_stack([acc_mps2, gyr_radps])
     with np.errstate(invalid="ignore"):  # inf - inf: those rows are non-finite already
         same = np.concatenate([[False], (np.diff(x, axis=0) == 0).all(axis=1)])
     stuck = np.zeros(len(t_s), bool)
-    for a, b in _runs(same):
+    for a, b in true_runs(same):
         if b - a + 1 >= STUCK_RUN_SAMPLES:
             stuck[a - 1:b] = True
     bad = ~finite | not_after | clipped | stuck
@@ -77,11 +78,16 @@ def slots_from_times(t_s: np.ndarray, rate_hz: float) -> np.ndarray:
     return np.concatenate([[0], np.cumsum(np.maximum(1, np.round(np.diff(t_s) * rate_hz)).astype(np.int64))])
 
 
+def gap_intervals(t_s: np.ndarray, dt_s: float) -> np.ndarray:
+    """(G, 2) [s]: the last sample before and the first after each gap of samples at ``t_s``
+    nominally ``dt_s`` apart (a hole longer than ``MAX_INTERPOLATED_SAMPLES`` samples)."""
+    at = np.flatnonzero(np.diff(t_s) > (MAX_INTERPOLATED_SAMPLES + 1.5) * dt_s)
+    return np.column_stack([t_s[at], t_s[at + 1]]) if len(at) else np.zeros((0, 2))
+
+
 def gaps_of(imu: ImuStream) -> np.ndarray:
     """(G, 2) [s]: the last sample before and the first after each gap of ``imu``."""
-    dt = np.diff(imu.t_s)
-    at = np.flatnonzero(dt > (MAX_INTERPOLATED_SAMPLES + 1.5) / imu.rate_hz)
-    return np.column_stack([imu.t_s[at], imu.t_s[at + 1]]) if len(at) else np.zeros((0, 2))
+    return gap_intervals(imu.t_s, 1.0 / imu.rate_hz)
 
 
 def covered(imu: ImuStream, t0_s, t1_s) -> np.ndarray:
@@ -93,6 +99,13 @@ def covered(imu: ImuStream, t0_s, t1_s) -> np.ndarray:
     for a, b in gaps_of(imu):
         ok &= (t1 <= a) | (t0 >= b)
     return ok
+
+
+def mean_where_covered(values: np.ndarray, has: np.ndarray) -> np.ndarray:
+    """Mean over axis 0 (one row per stream) of the streams that have data (``has``, same shape);
+    where none has, the plain mean (the streams bridged across their gaps)."""
+    n = has.sum(axis=0)
+    return np.where(n > 0, np.sum(np.where(has, values, 0.0), axis=0) / np.maximum(n, 1), values.mean(axis=0))
 
 
 def gap_summary(imu: ImuStream) -> dict:

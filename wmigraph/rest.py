@@ -16,7 +16,7 @@ Detection, for a vehicle with wheel IMUs (times on the recording's common clock)
    the edges to within a few samples of the true start and stop of rolling.
 
 A wheel IMU in a gap of its stream (:mod:`wmigraph.gaps`) is left out there; the others decide.
-Without wheel IMUs the chassis IMUs alone decide: every axis of their mean has a spread over
+Without wheel IMUs the chassis IMUs alone decide: every axis of their body-frame mean has a spread over
 ``CHASSIS_WINDOW_S`` below ``CHASSIS_GYR_STD_RADPS`` / ``CHASSIS_ACC_STD_MPS2``.
 
 Biases: every IMU's gyro is averaged over ``BIAS_BIN_S`` bins of each rest (less ``BIAS_EDGE_S`` at
@@ -33,7 +33,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from wmigraph.gaps import covered
+from wmigraph.gaps import covered, true_runs
+from wmigraph.inertial import mean_body_stream, same_clock
 from wmigraph.recording import ImuStream, Recording
 
 WINDOW_S = 1.0
@@ -113,9 +114,8 @@ def _moving_average(x: np.ndarray, n: int) -> np.ndarray:
 
 
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    """Inclusive index runs where ``mask`` is True."""
-    d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
-    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1) - 1))
+    """Inclusive index runs [a, b] where ``mask`` is True."""
+    return [(a, b - 1) for a, b in true_runs(mask)]
 
 
 def _close_holes(mask: np.ndarray, n: int) -> np.ndarray:
@@ -197,13 +197,12 @@ def detect_rests(rec: Recording) -> Rests:
         chassis = [s for s in rec.imus.values() if not s.mounting.is_wheel]
         if not chassis:
             return Rests(np.zeros((0, 2)), "none", "no IMU to detect rests from")
-        # The mean of every chassis IMU on the first one's times (their noise averages down).
-        imu = chassis[0]
-        gyr = np.mean([np.column_stack([np.interp(imu.t_s, c.t_s, c.gyr_radps[:, i]) for i in range(3)]) for c in chassis], axis=0)
-        acc = np.mean([np.column_stack([np.interp(imu.t_s, c.t_s, c.acc_mps2[:, i]) for i in range(3)]) for c in chassis], axis=0)
+        # The body-frame mean of the chassis IMUs on the first one's clock (their noise averages
+        # down), as the chassis graph integrates it.
+        imu = mean_body_stream(same_clock(chassis[0], chassis))
         n = round(CHASSIS_WINDOW_S * imu.rate_hz)
         quiet_s = np.ones(len(imu), bool)
-        for x, lim in ((gyr, CHASSIS_GYR_STD_RADPS), (acc, CHASSIS_ACC_STD_MPS2)):
+        for x, lim in ((imu.gyr_radps, CHASSIS_GYR_STD_RADPS), (imu.acc_mps2, CHASSIS_ACC_STD_MPS2)):
             var = _moving_average(x**2, n) - _moving_average(x, n) ** 2
             quiet_s &= np.sqrt(np.maximum(var, 0.0)).max(axis=1) < lim
         quiet = np.interp(grid, imu.t_s, quiet_s.astype(float)) > 0.5

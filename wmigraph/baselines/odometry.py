@@ -13,7 +13,7 @@ import numpy as np
 
 from wmigraph.baselines import Protocol, pick_imu
 from wmigraph.errors import DataError
-from wmigraph.gaps import covered
+from wmigraph.gaps import covered, mean_where_covered
 from wmigraph.inertial import R_b_s, cumulative_trapezoid, spin_rate_radps
 from wmigraph.recording import Recording
 from wmigraph.rest import gyro_bias_radps
@@ -41,9 +41,7 @@ def rolled_distance_m(rec: Recording, t_s: np.ndarray) -> np.ndarray:
         dyaw = np.zeros(len(t_s) - 1)
     steps = np.array([np.diff(wheel_distance_at(rec, imu, t_s, r)) + dyaw * imu.mounting.lever_arm_m[1] for imu in wheels])
     has = np.array([covered(imu, t_s[:-1], t_s[1:]) for imu in wheels])
-    n = has.sum(axis=0)
-    mean = np.where(n > 0, np.sum(np.where(has, steps, 0.0), axis=0) / np.maximum(n, 1), steps.mean(axis=0))
-    return np.concatenate([[0.0], np.cumsum(mean)])
+    return np.concatenate([[0.0], np.cumsum(mean_where_covered(steps, has))])
 
 
 def chassis_imu(rec: Recording):

@@ -45,7 +45,7 @@ import pandas as pd
 import pymap3d
 
 from wmigraph.errors import DataError
-from wmigraph.gaps import MAX_INTERPOLATED_SAMPLES, fill_short_holes
+from wmigraph.gaps import MAX_INTERPOLATED_SAMPLES, fill_short_holes, gap_intervals
 from wmigraph.inertial import cumulative_trapezoid
 from wmigraph.presets import load_preset
 from wmigraph.recording import GroundTruth, ImuStream, Mounting, Recording, VehicleGeometry
@@ -211,8 +211,7 @@ def _refine_lag_pearson(t_a, a, t_b, b, lag0_s: float, half_width_s: float = 0.1
     inside = (t_b >= t_a[0] + lags[-1]) & (t_b <= t_a[-1] + lags[0])
     # Not where either stream has a gap (a dropout): interpolating across one is no data.
     for t, shift in ((t_a, lags), (t_b, np.zeros(1))):
-        at = np.flatnonzero(np.diff(t) > (MAX_GAP_SAMPLES + 1.5) * np.median(np.diff(t)))
-        for g0, g1 in zip(t[at], t[at + 1]):
+        for g0, g1 in gap_intervals(t, float(np.median(np.diff(t)))):
             inside &= (t_b < g0 + shift.min()) | (t_b > g1 + shift.max())
     tb, bb = t_b[inside], b[inside]
     corr = np.array([np.corrcoef(np.interp(tb - lag, t_a, a), bb)[0, 1] for lag in lags])
@@ -293,7 +292,7 @@ def estimate_clock_a_from_speed(hubs_a: dict, t_fix, enu_m, radius_m: float):
         band = roll - _smooth(roll, int(4.0 * DOT_RATE_HZ))
         coarse = grid[0] - t[0]
         lag, _ = _xcorr_lag(_on_grid(t + coarse, band, grid), band_v, dt, SEARCH_S)
-        estimates[stem] = _refine_lag_pearson(t, roll, t_fix, speed, coarse + lag, half_width_s=0.3)
+        estimates[stem] = _refine_lag_pearson(t, roll, t_fix, speed, coarse + lag, half_width_s=FINE_SEARCH_S)
     use = "IMU2" if "IMU2" in estimates else next(iter(estimates))
     offsets = np.array([e[0] for e in estimates.values()])
     return estimates[use][0], float(np.ptp(offsets)), estimates[use][1], offsets.tolist()

@@ -46,7 +46,7 @@ from wmigraph.baselines.networks import step_predictions
 from wmigraph.baselines.odometry import chassis_imu, chassis_yaw_at
 from wmigraph.errors import DataError, WmigraphError
 from wmigraph.frames import rot_z
-from wmigraph.gaps import covered
+from wmigraph.gaps import covered, mean_where_covered
 from wmigraph.graph.preintegration import Preintegrator, imu_params
 from wmigraph.inertial import cumulative_trapezoid, spin_rate_radps, wheel_spin_angle0_rad
 from wmigraph.recording import Recording
@@ -270,10 +270,8 @@ class GraphInputs:
             rate = np.interp(t_imu, imu.t_s, spin_rate_radps(imu, gyro_bias_radps(self.rec, imu)))
             speeds.append(rate * r + yaw_rate_imu * imu.mounting.lever_arm_m[1])
             has.append(covered(imu, t_imu, t_imu))
-        speeds, has = np.array(speeds), np.array(has)
         # The wheels with data at each instant (a wheel in a gap is left out); none: bridged by all.
-        n = has.sum(axis=0)
-        speed = np.where(n > 0, np.sum(np.where(has, speeds, 0.0), axis=0) / np.maximum(n, 1), speeds.mean(axis=0))
+        speed = mean_where_covered(np.array(speeds), np.array(has))
         dist = cumulative_trapezoid(t_imu, speed)
         slip_dist = cumulative_trapezoid(t_imu, speed * np.abs(yaw_rate_imu))
         self.speed = np.interp(self.t, t_imu, speed)
@@ -318,11 +316,9 @@ class GraphInputs:
         turn), with both uncertainties: the network's and rolling's (radius-scale doubt along,
         heading doubt across). A step beyond ``nn_gate_chi2`` disagrees with physics: dropped."""
         cfg = self.cfg
-        y0, y1 = self.yaw[j], self.yaw[j + 1]
-        fwd = rot_z(0.5 * (y0 + y1))[:2, 0]
+        fwd, rigid, Fm = _rolling_chord(ch.lever, self.yaw[j], self.yaw[j + 1])
         d = self.dist[j + 1] - self.dist[j]
-        pred = fwd * d + ((rot_z(y1) - rot_z(y0)) @ ch.lever)[:2]
-        Fm = np.column_stack([fwd, [-fwd[1], fwd[0]]])
+        pred = fwd * d + rigid
         sig = np.array([cfg.rolling_sigma_m + cfg.nn_gate_scale_rel * abs(d), cfg.rolling_sigma_m + cfg.rolling_cross_rel * abs(d)])
         S = cov_n_m2 + Fm @ np.diag(sig**2) @ Fm.T
         r = mean_n_m - pred
@@ -489,12 +485,10 @@ class GraphInputs:
     def _rolling_displacement(self, g, ch: Chain, inp: EpochInputs, yaw_prev: float):
         """hub_k - hub_{k-1} = fwd_mid (rho D - slip E) + (R(yaw_k) - R(yaw_{k-1})) lever   (x, y)."""
         cfg, k = self.cfg, inp.k
-        fwd = rot_z(0.5 * (yaw_prev + inp.yaw_rad))[:2, 0]
-        rigid = ((rot_z(inp.yaw_rad) - rot_z(yaw_prev)) @ ch.lever)[:2]
+        fwd, rigid, Fm = _rolling_chord(ch.lever, yaw_prev, inp.yaw_rad)
         E2 = np.eye(3)[:2]
         sig_along = cfg.rolling_sigma_m + cfg.rolling_sigma_rel * abs(inp.dist_m)
         sig_cross = cfg.rolling_sigma_m + cfg.rolling_cross_rel * abs(inp.dist_m)
-        Fm = np.column_stack([fwd, [-fwd[1], fwd[0]]])
         A_w = -np.column_stack([fwd * inp.dist_m, -fwd * inp.slip_dist_m])
         kp = ch.keys[3]
         _add_linear(g, [(kp(k), E2), (kp(k - 1), -E2), (VEHICLE(k), A_w)], rigid, Fm @ np.diag([sig_along**2, sig_cross**2]) @ Fm.T)
@@ -509,6 +503,15 @@ class GraphInputs:
         sig = np.array([cfg.velocity_sigma_mps + cfg.rolling_sigma_rel * abs(inp.speed_mps) + lever_sig,
                         cfg.lateral_sigma_mps, cfg.velocity_sigma_mps + lever_sig])
         _add_linear(g, [(ch.keys[1](inp.k), F.T), (VEHICLE(inp.k), A_w)], b, np.diag(sig**2))
+
+
+def _rolling_chord(lever_b_m: np.ndarray, yaw0_rad: float, yaw1_rad: float):
+    """A rolling hub's step geometry over one interval (x, y): the forward direction at the mean
+    heading, the lever arm's turn ``(R(yaw1) - R(yaw0)) lever``, and the (forward, left) axes as
+    columns (to place along- and cross-track uncertainty)."""
+    fwd = rot_z(0.5 * (yaw0_rad + yaw1_rad))[:2, 0]
+    rigid = ((rot_z(yaw1_rad) - rot_z(yaw0_rad)) @ lever_b_m)[:2]
+    return fwd, rigid, np.column_stack([fwd, [-fwd[1], fwd[0]]])
 
 
 def _add_linear(g, terms, b, cov):

@@ -34,8 +34,8 @@ from wmigraph.baselines import Protocol
 from wmigraph.errors import WmigraphError
 from wmigraph.graph.preintegration import Preintegrator, imu_params
 from wmigraph.graph.smoother import Estimate, GraphSolveError, _check_constrained, _explain, isam2_params, lm_params
-from wmigraph.inertial import R_b_s, cumulative_trapezoid, level_body_attitude
-from wmigraph.recording import ImuStream, Mounting, Recording
+from wmigraph.inertial import cumulative_trapezoid, level_body_attitude, mean_body_stream, same_clock
+from wmigraph.recording import ImuStream, Recording
 from wmigraph.rest import rests_of
 from wmigraph.trajectory import Trajectory, point_to_reference
 from wmigraph.windows import epoch_window_starts
@@ -98,14 +98,6 @@ class ChassisGraphConfig:
         return asdict(self)
 
 
-def _body_frame(imu: ImuStream) -> ImuStream:
-    """The stream with its samples rotated into the body frame (FLU), mounting point unchanged."""
-    R = R_b_s(imu)
-    m = imu.mounting
-    return ImuStream(imu.name, imu.t_s, imu.acc_mps2 @ R.T, imu.gyr_radps @ R.T,
-                     Mounting(m.location, m.lever_arm_m), imu.rate_hz)
-
-
 def _chassis_streams(rec: Recording, ckpt_imus: list[str], how: str) -> list[ImuStream]:
     chassis = [s for s in rec.imus.values() if s.mounting.location == "chassis"]
     if not chassis:
@@ -116,15 +108,7 @@ def _chassis_streams(rec: Recording, ckpt_imus: list[str], how: str) -> list[Imu
         return [first]
     if how != "mean":
         raise WmigraphError(f"graph_chassis: imus must be 'mean' or 'first', got {how!r}")
-    return [s for s in chassis if len(s) == len(first) and np.allclose(s.t_s, first.t_s, atol=1e-6)]
-
-
-def _mean_stream(streams: list[ImuStream]) -> ImuStream:
-    body = [_body_frame(s) for s in streams]
-    levers = np.array([s.mounting.lever_arm_m for s in streams])
-    return ImuStream("chassis_mean", body[0].t_s, np.mean([s.acc_mps2 for s in body], axis=0),
-                     np.mean([s.gyr_radps for s in body], axis=0),
-                     Mounting("chassis", tuple(levers.mean(axis=0))), body[0].rate_hz)
+    return same_clock(first, chassis)
 
 
 def _dnet_distances(rec, streams, model, window: int, t_s: np.ndarray):
@@ -158,7 +142,7 @@ class ChassisSmoother:
         model, ckpt = models["dnet"]
         tc = ckpt["train_config"]
         streams = _chassis_streams(rec, list(tc["imus"]), self.cfg.imus)
-        self.imu = _mean_stream(streams)
+        self.imu = mean_body_stream(streams)
         self.window = int(tc["window"])
         dist, epochs, steps = _dnet_distances(rec, streams, model, self.window, proto.t_s)
         keep = np.concatenate([[True], np.diff(epochs) == steps])

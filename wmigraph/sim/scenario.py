@@ -194,7 +194,6 @@ def draw_run(group: dict, name: str, standstill_s: float, rng: np.random.Generat
         "duration_s": speed.t_end_s,
         "distance_m": speed.distance_m,
         "speed_levels_mps": [lv for _, _, lv, lv2, _ in speed.segments if lv == lv2 and lv > 0],
-        "rests_s": rest_intervals_s(speed),
         "pieces": [
             {"type": type(p).__name__, **{k: float(v) for k, v in vars(p).items()}} for p in pieces
         ],

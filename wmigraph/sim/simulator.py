@@ -21,10 +21,11 @@ from wmigraph.frames import rot_x, rot_y, rot_z
 from wmigraph.presets import load_preset
 from wmigraph.recording import CHASSIS_NAME, WHEEL_NAMES, GroundTruth, ImuStream, Mounting, Recording, VehicleGeometry
 from wmigraph.recording_io import write_recording_into
+from wmigraph.rest import Rests
 from wmigraph.sim.defects import apply_defects
 from wmigraph.sim.kinematics import ChassisKinematics, ChassisSpec, WheelKinematics, WheelSpec
 from wmigraph.sim.motion import Motion, Roughness
-from wmigraph.sim.scenario import RunSpec, draw_run
+from wmigraph.sim.scenario import RunSpec, draw_run, rest_intervals_s
 from wmigraph.sim.sensor_model import SensorErrorModel, corrupt, draw_errors, sample_times
 
 SIDE = {"front_left": +1, "rear_left": +1, "front_right": -1, "rear_right": -1}
@@ -197,16 +198,12 @@ def simulate_run(cfg: SimConfig, spec: RunSpec, seed_seq: np.random.SeedSequence
         imus[name] = ImuStream(name, t_nominal.copy(), acc, gyr, mounting, cfg.imu_rate_hz)
         truth["imus"][name].update(err.to_dict())
 
+    truth["rests_s"] = rest_intervals_s(spec.speed)
     defects = cfg.raw.get("defects") if cfg.defects else None
     if defects:
-        rests = np.array(spec.description.get("rests_s", []), float).reshape(-1, 2)
-
-        def at_rest(t):
-            return np.any((t[:, None] >= rests[:, 0]) & (t[:, None] <= rests[:, 1]), axis=1) if len(rests) else np.zeros(len(t), bool)
-
+        at_rest = Rests(np.array(truth["rests_s"], float).reshape(-1, 2), "truth").mask
         # Its own child of the run's seed: presets without defects draw exactly as before.
         truth["defects"] = apply_defects(imus, at_rest, defects, np.random.default_rng(seed_seq.spawn(1)[0]))
-    truth["rests_s"] = spec.description.get("rests_s", [])
 
     # Ground truth: the RTK fix transferred to the reference point; noise is time-correlated.
     grng = np.random.default_rng(gt_ss)
