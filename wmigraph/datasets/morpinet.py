@@ -27,8 +27,9 @@ from wmigraph.trajectory import heading_from_track
 
 IMU_RATE_HZ = 120.0
 RTK_RATE_HZ = 10.0
-#: Missions held out for testing by default (split by mission): the two straight lines and two snakes.
-DEFAULT_TEST_MISSIONS = ("b", "c", "i", "n")
+#: Missions held out for testing by default (split by mission): what the published configuration
+#: does not train on (it trains on a, h, j, k, l, m, n, o, r; a is not in the shared data).
+DEFAULT_TEST_MISSIONS = ("b", "c", "i")
 MAX_OFFSET_S = 1.0
 MIN_SYNC_CORRELATION = 0.7
 _IMU_RE = re.compile(r"IMU_([a-z]+)_(\d)\.npy\.gz$")
