@@ -1,14 +1,16 @@
-"""How honest the heading-invariant WMINet's predicted variance is: per 0.2 s step, the NEES of the
-wheel-frame displacement (2 degrees of freedom: ideal mean 2) and the fraction of steps inside the
-95 % ellipse (ideal 0.95), for the variance as predicted and as the graph uses it (x its inflation).
+"""How honest the heading-invariant WMINet's variance is: per 0.2 s step, the NEES of the wheel-frame
+displacement (2 degrees of freedom: ideal mean 2) and the fraction of steps inside the 95 % ellipse
+(ideal 0.95), for the variance as the net predicts it and as calibrated (the checkpoint's
+calibration, fitted on its validation recordings; :mod:`wmigraph.calibration`).
 
     python evaluation/nn_calibration.py --models data/checkpoints/paper --data DIR|wid:PATH@08 [--data ...]
     python evaluation/nn_calibration.py --wid-loo /tmp/wid_nested        # each trial with its leave-one-out net
 
 Test recordings of each ``--data`` (all when none is labelled), the checkpoint's trained wheels,
 non-overlapping windows (as the methods use them). ``--wid-loo`` reads the checkpoints
-``evaluation/wid_loo.py`` cached (``wminet_hi_without_<trial>.pt``) and scores each on its own
-held-out trial.
+``evaluation/wid_loo.py`` cached (``wminet_hi_without_<trial>.pt``), calibrates each on its own
+validation trial (one of its three training trials) where it has no calibration yet, and scores it
+on its held-out trial.
 """
 
 from __future__ import annotations
@@ -17,38 +19,33 @@ import argparse
 from pathlib import Path
 
 import numpy as np
-import torch
 
-from wmigraph.baselines.networks import clamp_variance_m2
+from wmigraph.calibration import consistency
 from wmigraph.datasets import load_recordings
-from wmigraph.graph.builder import GraphConfig
-from wmigraph.training import load_model
-from wmigraph.windows import make_windows
+from wmigraph.predictions import calibration_of, window_predictions
+from wmigraph.training import calibrate_checkpoint, load_model
 
-CHI2_2DOF_95 = 5.991
 ROOT = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "wid-car"
 
 
-def nees(model, ckpt, recs) -> np.ndarray:
-    """Per-step NEES (2 dof) of the predicted wheel-frame displacement over ``recs``."""
-    cfg = ckpt["train_config"]
-    out = []
+def residuals(model, ckpt, recs):
+    """(residual, raw variance, predicted step), each (N, 2), over ``recs``' trained wheels."""
+    parts = []
     for rec in recs:
-        for name in cfg["imus"]:
-            if name not in rec.imus:
-                continue
-            ws = make_windows(rec, name, cfg["window"], cfg["window"], bias_calibration_s=cfg.get("bias_calibration_s"))
-            with torch.inference_mode():
-                mean, log_var = model(torch.from_numpy(ws.acc_mps2), torch.from_numpy(ws.gyr_radps))
-            var, _ = clamp_variance_m2(np.exp(log_var.numpy().astype(np.float64)))
-            err = ws.disp_w_m.astype(np.float64) - mean.numpy()
-            out.append((err**2 / var).sum(axis=-1).ravel())
-    return np.concatenate(out)
+        for name in ckpt["train_config"]["imus"]:
+            if name in rec.imus:
+                ws, mean, var, _ = window_predictions(model, ckpt, rec, name)
+                parts.append((ws.disp_w_m.astype(np.float64) - mean, var, mean))
+    return tuple(np.concatenate([p[k] for p in parts]).reshape(-1, 2) for k in range(3))
 
 
-def line(label: str, e: np.ndarray, inflate: float) -> str:
-    return (f"| {label} | {len(e)} | {e.mean():.1f} | {np.mean(e < CHI2_2DOF_95):.2f} | "
-            f"{(e / inflate).mean():.3f} | {np.mean(e / inflate < CHI2_2DOF_95):.2f} |")
+def line(label: str, model, ckpt, recs) -> str:
+    r, v, d = residuals(model, ckpt, recs)
+    raw = consistency(r, v)
+    cal = calibration_of(ckpt)
+    after = consistency(r, cal.apply(v, d)) if cal else {"mean_nees": float("nan"), "inside_95": float("nan")}
+    return (f"| {label} | {raw['steps']} | {raw['mean_nees']:.3g} | {raw['inside_95']:.2f} | "
+            f"{after['mean_nees']:.3g} | {after['inside_95']:.2f} |")
 
 
 def main() -> None:
@@ -57,22 +54,32 @@ def main() -> None:
     ap.add_argument("--data", action="append", default=[])
     ap.add_argument("--wid-loo", type=Path)
     args = ap.parse_args()
-    inflate = GraphConfig().nn_var_inflate
-    print(f"| data | steps | mean NEES (ideal 2) | inside 95 % | mean NEES x{inflate:g} | inside 95 % x{inflate:g} |")
+    print("| data | steps | mean NEES, predicted (ideal 2) | inside 95 % | mean NEES, calibrated | inside 95 % |")
     print("|---|---|---|---|---|---|")
     if args.models:
         model, ckpt = load_model(args.models / "wminet_hi.pt", expected_type="wminet_hi")
+        val = (calibration_of(ckpt).report.get("validation") if calibration_of(ckpt) else None)
+        if val:
+            print(f"| its validation recordings ({len(val['recordings'])}, overlapping windows) | {val['raw']['steps']} | "
+                  f"{val['raw']['mean_nees']:.3g} | {val['raw']['inside_95']:.2f} | {val['calibrated']['mean_nees']:.3g} | "
+                  f"{val['calibrated']['inside_95']:.2f} |")
         for spec in args.data:
             recs = load_recordings(spec)
-            tests = [r for r in recs if r.split == "test"] or recs
-            print(line(spec, nees(model, ckpt, tests), inflate))
+            print(line(spec, model, ckpt, [r for r in recs if r.split == "test"] or recs))
     if args.wid_loo:
         for ckpt_path in sorted(args.wid_loo.glob("wminet_hi_without_??.pt")):
             trial = ckpt_path.stem.rsplit("_", 1)[1]
+            spec = f"wid:{ROOT}@{trial}"
             model, ckpt = load_model(ckpt_path, expected_type="wminet_hi")
-            recs = load_recordings(f"wid:{ROOT}@{trial}")
-            print(line(f"WID {trial} (held out)", nees(model, ckpt, [r for r in recs if r.split == "test"]), inflate))
-            print(line(f"WID {trial}: its training + validation trials", nees(model, ckpt, [r for r in recs if r.split != "test"]), inflate))
+            if calibration_of(ckpt) is None:
+                calibrate_checkpoint(ckpt_path, spec)
+                model, ckpt = load_model(ckpt_path, expected_type="wminet_hi")
+            recs = load_recordings(spec)
+            val = calibration_of(ckpt).report["validation"]
+            print(f"| WID {trial}: its validation trial {', '.join(val['recordings'])} | {val['raw']['steps']} | "
+                  f"{val['raw']['mean_nees']:.3g} | {val['raw']['inside_95']:.2f} | {val['calibrated']['mean_nees']:.3g} | "
+                  f"{val['calibrated']['inside_95']:.2f} |")
+            print(line(f"WID {trial} (held out)", model, ckpt, [r for r in recs if r.split == "test"]))
 
 
 if __name__ == "__main__":

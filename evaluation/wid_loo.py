@@ -12,8 +12,10 @@ For each test trial T (each of the four shared trials once):
    graph with the chosen setting.
 
 The grid (the settings tuned so far on the WID car, now per fold): the hub-DOT gyro noise inflation
-(``gyro_noise_inflate``, the vehicle preset's x100 was chosen on 04 and 06) and the network's
-variance inflation (``nn_var_inflate``, x300 chosen on simulated data). The rest detector's and
+(``gyro_noise_inflate``, the vehicle preset's x100 was chosen on 04 and 06) and the graph's
+inflation of the network's calibrated variance (``nn_var_inflate``; each network carries the
+calibration fitted on its validation trial). Before the calibration existed the grid inflated the
+raw variance x30 / x300 / x3000 (the table in evaluation/README.md was measured so). The rest detector's and
 gap thresholds are physical constants (``wmigraph.rest``, ``wmigraph.gaps``), not tuned.
 
 Checkpoints are cached under ``--work`` (a rerun only evaluates). Prints the table of final errors
@@ -41,7 +43,7 @@ from wmigraph.training import TrainConfig, load_model, train
 
 REPO = Path(__file__).resolve().parents[1]
 ROOT = REPO / ".." / "shared" / "data" / "wid-car"
-GRID = {"gyro_noise_inflate": [10.0, 30.0, 100.0, 300.0], "nn_var_inflate": [30.0, 300.0, 3000.0]}
+GRID = {"gyro_noise_inflate": [10.0, 30.0, 100.0, 300.0], "nn_var_inflate": [1.0, 10.0, 100.0]}
 
 
 def network(held_out: list[str], work: Path) -> dict:

@@ -166,6 +166,26 @@ def test_shipped_checkpoints_match_their_configs(model):
     from conftest import REPO
 
     net, ckpt = load_model(REPO / "data" / "checkpoints" / "paper" / f"{model}.pt", expected_type=model)
-    assert ckpt["train_config"] == TrainConfig.from_yaml(REPO / "training" / f"{model}.yaml").to_dict()
+    # The graph's network covers every preset's speeds (the `wide` preset); the published
+    # comparison models stay as published, on the paper preset.
+    config, preset = ("wminet_hi_wide", "wide") if model == "wminet_hi" else (model, "paper")
+    assert ckpt["train_config"] == TrainConfig.from_yaml(REPO / "training" / f"{config}.yaml").to_dict()
     assert ckpt["epoch"] == ckpt["train_config"]["epochs"]
-    assert all(name.startswith("paper_train_") for name in ckpt["recordings"]["train"] + ckpt["recordings"]["validation"])
+    assert all(name.startswith(f"{preset}_") and "_test_" not in name for name in ckpt["recordings"]["train"] + ckpt["recordings"]["validation"])
+    if model == "wminet_hi":
+        cal = ckpt["calibration"]
+        assert cal["report"]["validation"]["recordings"] == ckpt["recordings"]["validation"]
+        assert cal["report"]["validation"]["calibrated"]["mean_nees"] == pytest.approx(2.0, rel=0.05)
+        choice = cal["report"]["graph_inflate_choice"]
+        assert set(choice["recordings"]) == set(ckpt["recordings"]["validation"])
+        means = {k: sum(v) / len(v) for k, v in choice["prmse_m"].items() if k != "no_nn"}
+        assert float(min(means, key=means.get)) == cal["graph_inflate"]
+
+
+def test_shipped_morpinet_dnet_is_trained_on_the_published_list():
+    from conftest import REPO
+
+    _, ckpt = load_model(REPO / "data" / "checkpoints" / "morpinet" / "dnet.pt", expected_type="dnet")
+    assert ckpt["train_config"] == TrainConfig.from_yaml(REPO / "training" / "dnet_morpinet.yaml").to_dict()
+    used = ckpt["recordings"]["train"] + ckpt["recordings"]["validation"]
+    assert sorted(used) == [f"morpinet_{m}" for m in "hjklmnor"] and len(ckpt["recordings"]["validation"]) == 1

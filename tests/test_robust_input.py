@@ -203,10 +203,14 @@ def test_folder_with_a_refused_recording_evaluates_the_others(tmp_path, tiny_mod
     assert "not valid JSON" in (out / "report.md").read_text()
 
 
-@pytest.mark.parametrize("offset_m,raw", [(1.0, False), (0.3, True)])
-def test_gate_drops_steps_that_contradict_rolling(tiny_models, offset_m, raw):
-    """1 m off is beyond even the x300-inflated variance (sigma 17 cm); 0.3 m is within it, and
-    only a gate on the network's own 1 cm catches it."""
+@pytest.mark.parametrize("calibrated", [True, False], ids=["calibrated", "uncalibrated x300"])
+def test_gate_drops_steps_that_contradict_rolling(tiny_models, calibrated):
+    """Every step 0.3 m off sideways, claiming 1 cm: the gate tests each step with its calibrated
+    per-step variance (here a calibration that keeps the 1 cm, with a graph inflation of x100 that
+    the gate must not use) and drops them all; with an uncalibrated checkpoint's raw variance x300
+    (sigma 17 cm) most of the same steps pass."""
+    from wmigraph.calibration import VarianceCalibration
+
     from wmigraph.graph.builder import GraphConfig
     from wmigraph.graph.methods import batch
     from wmigraph.metrics import prmse_m
@@ -215,17 +219,21 @@ def test_gate_drops_steps_that_contradict_rolling(tiny_models, offset_m, raw):
     proto = Protocol.from_recording(rec)
     models = load_models(tiny_models, {"wminet_hi"})
     net, ckpt = models["wminet_hi"]
-    # Every step offset_m off sideways, claiming 1 cm.
-    models["wminet_hi"] = (_Altered(net, lambda mean, lv: (mean + torch.tensor([0.0, offset_m]),
+    ckpt = {k: v for k, v in ckpt.items() if k != "calibration"}
+    if calibrated:
+        ckpt["calibration"] = VarianceCalibration(graph_inflate=100.0).to_dict()
+    models["wminet_hi"] = (_Altered(net, lambda mean, lv: (mean + torch.tensor([0.0, 0.3]),
                                                            torch.full_like(mean, np.log(1e-4)))), ckpt)
     err = {}
-    for label, cfg in (("gate", GraphConfig(nn_gate_raw=raw)), ("no gate", GraphConfig(nn_gate_chi2=0.0)),
-                       ("no nn", GraphConfig().without("nn"))):
+    for label, cfg in (("gate", GraphConfig()), ("no gate", GraphConfig(nn_gate_chi2=0.0)), ("no nn", GraphConfig().without("nn"))):
         err[label] = prmse_m(rec.ground_truth.score_xy_n_m, batch(rec, proto, models, cfg).xy_n_m)
         if label == "gate":
             gated = dict(rec.derived["gated_steps"])
-    # Every step off a rest is gated (those inside a rest are zero, consistent with rolling).
     rest = rests_of(rec).interval_mask(proto.t_s).sum()
-    assert all(t - rest > 40 and g >= t - rest - 5 for g, t in gated.values()), (gated, rest)
-    # Gated, the graph is the graph without the network; ungated, the bad steps pull it away.
-    assert abs(err["gate"] - err["no nn"]) < 1e-4 and abs(err["gate"] - err["no nn"]) < err["no gate"] - err["no nn"], err
+    if calibrated:
+        # Every step off a rest is gated (those inside a rest are zero, consistent with rolling), and
+        # the graph is the graph without the network.
+        assert all(t - rest > 40 and g >= t - rest - 5 for g, t in gated.values()), (gated, rest)
+        assert abs(err["gate"] - err["no nn"]) < 1e-4, err
+    else:
+        assert all(g < 0.5 * (t - rest) for g, t in gated.values()), (gated, rest)  # most pass

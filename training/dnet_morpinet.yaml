@@ -1,8 +1,9 @@
 # D-Net on the real MoRPINet RC-car missions (wmigraph train --data morpinet:../shared/data/morpinet):
 # the published setup (../shared/data/morpinet/README.md): 24-sample windows overlapping by 50 %
 # (10 Hz RTK: stride 12), 6x24 raw input, L1 loss, Adam lr 2.5e-3, ReduceLROnPlateau (patience 20,
-# factor 0.5), 300 epochs, batch 2048. Windows of all five chassis DOTs; missions b, c, i, n are
-# held out for testing (split by mission), one training mission is held out for validation.
+# factor 0.5), 300 epochs, batch 2048. Windows of all five chassis DOTs. The published training
+# list (a, h, j, k, l, m, n, o, r; a is not shared): b, c, i are the adapter's test missions, and
+# one of the eight training missions validates (by mission).
 model: dnet
 imus: [chassis_1, chassis_2, chassis_3, chassis_4, chassis_5]
 window: 24

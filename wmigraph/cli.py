@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 from typing import Optional
 
+import numpy as np
 import typer
 
 from wmigraph.errors import PartialRun, WmigraphError
@@ -116,6 +117,35 @@ def train(
             f"{ckpt['epoch']} epochs in {m['train_seconds']:.0f} s, "
             f"train RMSE {m['train_rmse_m']:.4f} m, validation RMSE {m['val_rmse_m']:.4f} m"
         )
+
+
+@app.command()
+def calibrate(
+    model: Path = typer.Option(..., "--model", help="A heading-invariant (wminet_hi) checkpoint; rewritten in place."),
+    data: str = typer.Option(..., "--data", help="The data it was trained on (its validation recordings are read from it)."),
+    graph: bool = typer.Option(False, "--graph", help="Also choose the graph's inflation of the calibrated variance by running graph_batch on the validation recordings."),
+):
+    """Calibrate a network's predicted variance on its own validation recordings (training does
+    this itself; here for older checkpoints), and with --graph the graph's inflation of it."""
+    from wmigraph.training import calibrate_checkpoint
+
+    cal = calibrate_checkpoint(model, data)
+    v = cal.report["validation"]
+    typer.echo(f"{model}: variance x{cal.scale[0]:.3g} / x{cal.scale[1]:.3g} (forward / lateral) + ({np.sqrt(cal.floor_m2[0]):.3g} / "
+               f"{np.sqrt(cal.floor_m2[1]):.3g} m)^2 + ({cal.rel[0]:.3g} / {cal.rel[1]:.3g} x step)^2; validation mean NEES "
+               f"{v['raw']['mean_nees']:.3g} -> {v['calibrated']['mean_nees']:.3g} (ideal 2), inside 95 %: "
+               f"{v['raw']['inside_95']:.2f} -> {v['calibrated']['inside_95']:.2f} over {v['calibrated']['steps']} steps")
+    if graph:
+        from tqdm import tqdm
+
+        from wmigraph.tuning import choose_graph_inflate
+
+        bar = tqdm(desc="graph on validation", unit="rec")
+        cal, table = choose_graph_inflate(model, data, progress=lambda name, row: bar.update(1))
+        bar.close()
+        for k, v in table.items():
+            typer.echo(f"  inflation {k}: validation PRMSE {np.mean(v):.4f} m ({', '.join(f'{x:.3f}' for x in v)})")
+        typer.echo(f"{model}: graph inflation x{cal.graph_inflate:g}")
 
 
 @app.command()

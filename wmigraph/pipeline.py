@@ -242,7 +242,7 @@ class EvaluationPipeline:
 
 def method_notes(rec, method: str, kinds) -> str:
     """What a method's inputs needed: network windows whose predicted variance was clamped
-    (``wmigraph.baselines.networks.clamp_variance_m2``); for the graphs, network steps the gate
+    (``wmigraph.predictions.clamp_variance_m2``); for the graphs, network steps the gate
     dropped (``GraphConfig.nn_gate_chi2``)."""
     notes = []
     clamped = rec.derived.get("clamped_windows", {})

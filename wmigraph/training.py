@@ -20,10 +20,12 @@ import torch
 from tqdm import tqdm
 
 from wmigraph.atomic import atomic_file
+from wmigraph.calibration import VarianceCalibration, fit_variance_calibration, with_graph_inflate
 from wmigraph.errors import ConfigError, WmigraphError
 from wmigraph.models import DNet, Ensemble, WMINet, WMINetConfig, gaussian_nll, wc_loss, wheelbase_residual
-from wmigraph.presets import load_yaml
 from wmigraph.datasets import load_recordings
+from wmigraph.predictions import clamp_variance_m2
+from wmigraph.presets import load_yaml
 from wmigraph.windows import WindowSet, make_windows
 
 MODEL_TYPES = ("wminet", "wminet_wc", "wminet_hi", "dnet")
@@ -300,9 +302,56 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, resume: bool = Fa
                     "train_seconds": seconds, "windows_train": int(next(iter(train_t.values())).shape[0])},
         "torch_version": torch.__version__,
     }
+    if cfg.model == "wminet_hi":
+        model.eval()
+        ckpt["calibration"] = fit_calibration(model, val_t, [r.name for r in val_recs]).to_dict()
     with atomic_file(out, "wb") as fh:
         torch.save(ckpt, fh)
     return ckpt
+
+
+def _residuals(model, tensors: dict, batch_size: int = 4096):
+    """(residual, clamped predicted variance, predicted step), each (N, 2), of the heading-invariant
+    net over every step of ``tensors``' windows (both wheels of a pair)."""
+    pairs = [("acc1", "gyr1", "y1"), ("acc2", "gyr2", "y2")] if "acc1" in tensors else [("acc", "gyr", "y")]
+    out = []
+    with torch.inference_mode():
+        for a, g, y in pairs:
+            for i in range(0, tensors[a].shape[0], batch_size):
+                mean, log_var = model(tensors[a][i : i + batch_size].cpu(), tensors[g][i : i + batch_size].cpu())
+                var, _ = clamp_variance_m2(np.exp(log_var.numpy().astype(np.float64)))
+                m = mean.numpy().astype(np.float64)
+                out.append((tensors[y][i : i + batch_size].cpu().numpy().astype(np.float64) - m, var, m))
+    return tuple(np.concatenate([o[k] for o in out]).reshape(-1, 2) for k in range(3))
+
+
+def fit_calibration(model, val_tensors: dict, val_names: list[str]) -> VarianceCalibration:
+    """The variance calibration of a heading-invariant net, fitted on its validation windows."""
+    resid, var, step = _residuals(model, val_tensors)
+    return fit_variance_calibration(resid, var, step, recordings=list(val_names))
+
+
+def calibrate_checkpoint(path: str | Path, data: str | Path, out: str | Path | None = None) -> VarianceCalibration:
+    """(Re)fit the variance calibration of the heading-invariant checkpoint ``path`` on its own
+    validation recordings, read again from ``data`` (the training data); written to ``out``
+    (default: in place). The graph inflation is kept."""
+    model, ckpt = load_model(path, expected_type="wminet_hi")
+    if "members" in ckpt:
+        raise WmigraphError(f"{path}: an ensemble's members validated on different recordings; calibrate each member")
+    cfg = TrainConfig(**{**ckpt["train_config"], "wc_weights": tuple(ckpt["train_config"]["wc_weights"])})
+    names = ckpt["recordings"]["validation"]
+    recs = [r for r in load_recordings(data) if r.name in set(names)]
+    missing = sorted(set(names) - {r.name for r in recs})
+    if missing:
+        raise WmigraphError(f"{path}: validation recordings {missing} are not in {data}")
+    cal = fit_calibration(model, _tensors(cfg, recs), names)
+    old = ckpt.get("calibration")
+    if old:
+        cal = with_graph_inflate(cal, old.get("graph_inflate", 1.0), **{k: v for k, v in old.get("report", {}).items() if k != "validation"})
+    ckpt["calibration"] = cal.to_dict()
+    with atomic_file(Path(out or path), "wb") as fh:
+        torch.save(ckpt, fh)
+    return cal
 
 
 def train_ensemble(cfg: TrainConfig, data: str | Path, out: str | Path, members: int, progress: bool = True) -> dict:

@@ -1,8 +1,10 @@
 """Dataset adapters: each turns one dataset's files into :class:`wmigraph.Recording` objects.
 
 A data argument is either a folder in wmigraph's own format (a recording, or a folder of them) or
-``<dataset>:<path>`` naming an adapter: ``morpinet:PATH`` or ``wid:PATH`` (a trial folder or a folder
-of trials; ``wid:PATH@02,08`` marks those trials as test recordings).
+``<dataset>:<path>`` naming an adapter: ``morpinet:PATH`` (one recording per mission, every DOT),
+``morpinet-dots:PATH`` (one recording per mission and DOT, as the published tester scores them) or
+``wid:PATH`` (a trial folder or a folder of trials). ``@b,c,i`` after the path marks those missions
+(``wid:PATH@02,08``: trials) as the test recordings; MoRPINet's default is b, c, i.
 """
 
 from __future__ import annotations
@@ -22,10 +24,14 @@ def recording_loaders(spec: str | Path) -> list[tuple[str, Callable[[], Recordin
     text = str(spec)
     if ":" in text and not Path(text).exists():
         kind, path = text.split(":", 1)
-        if kind == "morpinet":
-            from wmigraph.datasets.morpinet import list_missions, load_mission
+        if kind in ("morpinet", "morpinet-dots"):
+            from wmigraph.datasets.morpinet import DEFAULT_TEST_MISSIONS, dot_numbers, list_missions, load_dot, load_mission
 
-            return [(f"morpinet_{m}", partial(load_mission, path, m)) for m in list_missions(path)]
+            path, at, tests = path.partition("@")
+            tests = tuple(t for t in tests.split(",") if t) if at else DEFAULT_TEST_MISSIONS
+            if kind == "morpinet":
+                return [(f"morpinet_{m}", partial(load_mission, path, m, tests)) for m in list_missions(path)]
+            return [(f"morpinet_{m}_dot{k}", partial(load_dot, path, m, k, tests)) for m in list_missions(path) for k in dot_numbers(path, m)]
         if kind == "wid":
             from wmigraph.datasets.wid import list_trials, load_trial
 
@@ -33,7 +39,7 @@ def recording_loaders(spec: str | Path) -> list[tuple[str, Callable[[], Recordin
             tests = tuple(t for t in tests.split(",") if t)
             return [(f"wid_{p.name}", partial(load_trial, p, test=p.name in tests or p.name.replace("trial", "") in tests))
                     for p in list_trials(path)]
-        raise WmigraphError(f"unknown dataset {kind!r} in {text!r}; known: morpinet, wid")
+        raise WmigraphError(f"unknown dataset {kind!r} in {text!r}; known: morpinet, morpinet-dots, wid")
     return [(p.name, partial(read_recording, p)) for p in list_recordings(text)]
 
 

@@ -128,3 +128,20 @@ def list_missions(root: str | Path) -> list[str]:
 
 def load_missions(root: str | Path, missions=None, test_missions=DEFAULT_TEST_MISSIONS) -> list[Recording]:
     return [load_mission(root, m, test_missions) for m in (missions or list_missions(root))]
+
+
+def dot_numbers(root: str | Path, mission: str) -> list[str]:
+    """The DOT numbers ("1".."5") with a file for ``mission``."""
+    return sorted(_IMU_RE.search(p.name).group(2) for p in (Path(root) / "imu").glob(f"IMU_{mission}_*.npy.gz"))
+
+
+def load_dot(root: str | Path, mission: str, dot: str, test_missions=DEFAULT_TEST_MISSIONS) -> Recording:
+    """One DOT of ``mission`` as its own recording (``morpinet_<mission>_dot<k>``), as the published
+    tester evaluates each DOT; the mission's time offset (from DOT 1) is kept."""
+    rec = load_mission(root, mission, test_missions)
+    name = f"chassis_{dot}"
+    if name not in rec.imus:
+        raise DataError(Path(root) / "imu" / f"IMU_{mission}_{dot}.npy.gz", None, "missing file")
+    return Recording(name=f"{rec.name}_dot{dot}", imus={name: rec.imus[name]}, geometry=rec.geometry,
+                     ground_truth=rec.ground_truth, split=rec.split, meta={**rec.meta, "dot": int(dot)})
+

@@ -42,7 +42,7 @@ import numpy as np
 from gtsam.symbol_shorthand import B, C, G, H, P, Q, U, V, X, Y
 
 from wmigraph.baselines import Protocol
-from wmigraph.baselines.networks import step_predictions
+from wmigraph.predictions import calibration_of, step_predictions
 from wmigraph.baselines.odometry import chassis_imu, chassis_yaw_at
 from wmigraph.errors import DataError, WmigraphError
 from wmigraph.frames import rot_z
@@ -70,6 +70,10 @@ HUB_TIE_SIGMA_M = 1e-3
 #: A wheel IMU state in a gap of its stream: a loose prior at the guess instead of the ImuFactor.
 GAP_ROTATION_SIGMA_RAD = 3.0
 GAP_POSITION_SIGMA_M = 10.0
+#: A network without a calibration (older checkpoints): its predicted variance times this. Chosen on
+#: the varied preset's training runs for the paper-trained net: PRMSE 0.47 m at x30, 0.30 at x100,
+#: 0.24 at x300, 0.25 without the network.
+UNCALIBRATED_VAR_INFLATE = 300.0
 
 
 @dataclass
@@ -87,17 +91,18 @@ class GraphConfig:
     huber_k: float = 1.345
     nn_sigma_m: float = 0.015  # nav-frame WMINet (no predicted variance)
     nn_sigma_floor_m: float = 0.005
-    # The predicted variance times this: its errors are correlated, and biased off its training data.
-    # Chosen on the varied preset's training runs (no network saw them): PRMSE 0.47 m at x30, 0.30 at
-    # x100, 0.24 at x300, 0.25 without the network.
-    nn_var_inflate: float = 300.0
+    # A network factor's covariance: the calibrated per-step variance (the checkpoint's calibration,
+    # fitted on its validation recordings) x the checkpoint's graph inflation (its steps' errors are
+    # correlated; chosen by running the graph on those recordings). None: the checkpoint's; a number
+    # overrides the inflation. A checkpoint without a calibration: its raw variance x
+    # UNCALIBRATED_VAR_INFLATE, the old fixed factor.
+    nn_var_inflate: float | None = None
     # The gate on network steps (physics before trust): a step whose squared Mahalanobis distance
     # from the rolling prediction exceeds this is dropped (chi^2, 2 dof: 13.8 is the 99.9 %
     # quantile of a consistent step); 0 turns the gate off. Along track rolling is doubted by the
     # radius scale (the simulator's +-2 % per run, a car's tyre pressure).
     nn_gate_chi2: float = 13.8
     nn_gate_scale_rel: float = 0.03
-    nn_gate_raw: bool = False  # gate on the network's own predicted variance, not the inflated one
     wheelbase_sigma_m: float = 0.005
     heading_sigma_rad: float = 0.02
     rolling_sigma_m: float = 0.001  # per interval, plus rolling_sigma_rel x distance
@@ -289,6 +294,7 @@ class GraphInputs:
         out = []
         for ch in self.chains:
             disp, var, arrival = step_predictions(self.rec, ch.imu.name, model, ckpt, self.K, with_arrival=True)
+            step_inflate, graph_inflate = self._nn_inflation(ckpt)
             by_epoch: dict[int, list] = {}
             gated = total = 0
             # A step whose predicted mean is not finite never becomes a factor.
@@ -296,19 +302,29 @@ class GraphInputs:
                 if var is not None:
                     Rz = rot_z(self.yaw[j])[:2, :2]
                     mean = Rz @ disp[j]
-                    cov = Rz @ np.diag(np.maximum(var[j] * self.cfg.nn_var_inflate, self.cfg.nn_sigma_floor_m**2)) @ Rz.T
+                    step_cov = Rz @ np.diag(var[j] * step_inflate) @ Rz.T
+                    cov = Rz @ np.diag(np.maximum(var[j] * step_inflate * graph_inflate, self.cfg.nn_sigma_floor_m**2)) @ Rz.T
                 else:
                     mean = disp[j]
-                    cov = np.eye(2) * max(self.cfg.nn_sigma_m, self.cfg.nn_sigma_floor_m) ** 2
+                    step_cov = cov = np.eye(2) * max(self.cfg.nn_sigma_m, self.cfg.nn_sigma_floor_m) ** 2
                 total += 1
-                gate_cov = cov / self.cfg.nn_var_inflate if (self.cfg.nn_gate_raw and var is not None) else cov
-                if self.cfg.nn_gate_chi2 and self._gate_d2(ch, int(j), mean, gate_cov) > self.cfg.nn_gate_chi2:
+                # The gate tests one step: its own (calibrated) variance, not the graph's inflation
+                # for the correlation between steps.
+                if self.cfg.nn_gate_chi2 and self._gate_d2(ch, int(j), mean, step_cov) > self.cfg.nn_gate_chi2:
                     gated += 1
                     continue
                 by_epoch.setdefault(int(arrival[j]), []).append(NNStep(int(j), mean, cov))
             self.rec.derived.setdefault("gated_steps", {})[(ch.imu.name, kind)] = (gated, total)
             out.append(by_epoch)
         return out
+
+    def _nn_inflation(self, ckpt) -> tuple[float, float]:
+        """(per-step factor, graph factor) on the variances step_predictions gives: calibrated ones
+        as they are and the checkpoint's graph inflation; raw ones x UNCALIBRATED_VAR_INFLATE."""
+        cal = calibration_of(ckpt)
+        if cal is None:
+            return (self.cfg.nn_var_inflate or UNCALIBRATED_VAR_INFLATE), 1.0
+        return 1.0, (self.cfg.nn_var_inflate or cal.graph_inflate)
 
     def _gate_d2(self, ch: Chain, j: int, mean_n_m: np.ndarray, cov_n_m2: np.ndarray) -> float:
         """Squared Mahalanobis distance of a network step of ``ch``'s hub over interval j from what

@@ -1,0 +1,68 @@
+"""The networks' variance calibration: the fit, the checkpoint that carries it, its use."""
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import SAMPLE
+from wmigraph.calibration import VarianceCalibration, consistency, fit_variance_calibration
+from wmigraph.predictions import calibration_of, step_predictions, window_predictions
+from wmigraph.recording_io import read_recording
+from wmigraph.training import calibrate_checkpoint, load_model
+
+
+def _synthetic(n, seed=0):
+    rng = np.random.default_rng(seed)
+    var = rng.uniform(1e-5, 4e-4, (n, 2))
+    step = np.column_stack([rng.uniform(0.0, 0.2, n), np.zeros(n)])
+    return rng, var, step
+
+
+def test_fit_recovers_an_over_confident_scale():
+    rng, var, step = _synthetic(20000)
+    resid = rng.normal(size=var.shape) * np.sqrt(9.0 * var)  # the net is 3x too confident in sigma
+    cal = fit_variance_calibration(resid, var, step)
+    assert cal.scale == pytest.approx((9.0, 9.0), rel=0.06)
+    before, after = cal.report["validation"]["raw"], cal.report["validation"]["calibrated"]
+    assert before["mean_nees"] == pytest.approx(18.0, rel=0.05) and before["inside_95"] < 0.6
+    assert after["mean_nees"] == pytest.approx(2.0, rel=0.05) and after["inside_95"] == pytest.approx(0.95, abs=0.01)
+
+
+def test_fit_finds_a_floor_and_a_relative_term():
+    """Errors the net does not see: 5 mm whatever it says, 5 % of the step along track."""
+    rng, var, step = _synthetic(40000, seed=1)
+    true_var = var + 0.005**2 + (np.array([0.05, 0.0]) * np.linalg.norm(step, axis=1, keepdims=True)) ** 2
+    resid = rng.normal(size=var.shape) * np.sqrt(true_var)
+    cal = fit_variance_calibration(resid, var, step)
+    assert cal.scale[0] == pytest.approx(1.0, rel=0.15) and np.sqrt(cal.floor_m2[0]) == pytest.approx(0.005, rel=0.15)
+    assert cal.rel[0] == pytest.approx(0.05, rel=0.1) and cal.rel[1] < 0.01
+    assert consistency(resid, cal.apply(var, step))["mean_nees"] == pytest.approx(2.0, rel=0.03)
+
+
+def test_round_trip_and_too_little_data():
+    cal = VarianceCalibration(scale=(2.0, 3.0), floor_m2=(1e-6, 2e-6), rel=(0.01, 0.0), graph_inflate=10.0, report={"x": 1})
+    assert VarianceCalibration.from_dict(cal.to_dict()) == cal
+    with pytest.raises(ValueError, match="at least 10"):
+        fit_variance_calibration(np.full((5, 2), np.nan), np.ones((5, 2)), np.ones((5, 2)))
+
+
+def test_training_stores_a_calibration_that_the_predictions_use(tiny_data, tiny_models, tmp_path):
+    """The trained checkpoint carries a calibration fitted on its validation recordings; refitting
+    it from the data gives the same; step_predictions returns the calibrated variance."""
+    path = tiny_models / "wminet_hi.pt"
+    model, ckpt = load_model(path)
+    cal = calibration_of(ckpt)
+    val = cal.report["validation"]
+    assert val["recordings"] == ckpt["recordings"]["validation"]
+    assert val["calibrated"]["mean_nees"] == pytest.approx(2.0, rel=0.2)
+    copy = tmp_path / "hi.pt"
+    torch.save({k: v for k, v in ckpt.items() if k != "calibration"}, copy)
+    again = calibrate_checkpoint(copy, tiny_data)
+    assert again.scale == pytest.approx(cal.scale, rel=1e-6) and again.floor_m2 == pytest.approx(cal.floor_m2, rel=1e-6)
+
+    rec = read_recording(SAMPLE)
+    n = len(rec.ground_truth.t_s)
+    _, var = step_predictions(rec, "front_left", model, ckpt, n)
+    ws, mean, raw, _ = window_predictions(model, ckpt, rec, "front_left")
+    idx = ws.epoch[:, None] + np.arange(mean.shape[1])
+    assert np.allclose(var[idx], cal.apply(raw, mean))
