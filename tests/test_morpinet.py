@@ -54,3 +54,18 @@ def test_truncated_imu_file_is_refused(tmp_path):
         np.save(fh, bad)
     with pytest.raises(DataError, match="non-finite value in row 10"):
         load_mission(tmp_path, "c")
+
+
+def test_published_split_and_one_recording_per_dot():
+    """By default the test missions are what the published configuration does not train on (b, c,
+    i); ``@`` names others; ``morpinet-dots:`` gives each DOT its own recording."""
+    from wmigraph.datasets import recording_loaders
+
+    names = [n for n, _ in recording_loaders(f"morpinet:{ROOT}")]
+    assert "morpinet_n" in names
+    assert load_mission(ROOT, "n").split == "train" and load_mission(ROOT, "i").split == "test"
+    dots = dict(recording_loaders(f"morpinet-dots:{ROOT}@n"))
+    assert {f"morpinet_i_dot{k}" for k in range(1, 6)} <= set(dots) and "morpinet_n_dot5" not in dots  # n has 4 DOTs
+    rec = dots["morpinet_n_dot3"]()
+    assert list(rec.imus) == ["chassis_3"] and rec.split == "test" and rec.meta["dot"] == 3
+    assert dots["morpinet_i_dot3"]().split == "train"

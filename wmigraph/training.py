@@ -304,7 +304,10 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, resume: bool = Fa
     }
     if cfg.model == "wminet_hi":
         model.eval()
-        ckpt["calibration"] = fit_calibration(model, val_t, [r.name for r in val_recs]).to_dict()
+        try:
+            ckpt["calibration"] = fit_calibration(model, val_t, [r.name for r in val_recs]).to_dict()
+        except ValueError as exc:  # too few validation steps: the graph falls back to the raw variance x300
+            tqdm.write(f"{out}: variance not calibrated ({exc})")
     with atomic_file(out, "wb") as fh:
         torch.save(ckpt, fh)
     return ckpt
@@ -315,12 +318,13 @@ def _residuals(model, tensors: dict, batch_size: int = 4096):
     net over every step of ``tensors``' windows (both wheels of a pair)."""
     pairs = [("acc1", "gyr1", "y1"), ("acc2", "gyr2", "y2")] if "acc1" in tensors else [("acc", "gyr", "y")]
     out = []
+    device = next(model.parameters()).device
     with torch.inference_mode():
         for a, g, y in pairs:
             for i in range(0, tensors[a].shape[0], batch_size):
-                mean, log_var = model(tensors[a][i : i + batch_size].cpu(), tensors[g][i : i + batch_size].cpu())
-                var, _ = clamp_variance_m2(np.exp(log_var.numpy().astype(np.float64)))
-                m = mean.numpy().astype(np.float64)
+                mean, log_var = model(tensors[a][i : i + batch_size].to(device), tensors[g][i : i + batch_size].to(device))
+                var, _ = clamp_variance_m2(np.exp(log_var.cpu().numpy().astype(np.float64)))
+                m = mean.cpu().numpy().astype(np.float64)
                 out.append((tensors[y][i : i + batch_size].cpu().numpy().astype(np.float64) - m, var, m))
     return tuple(np.concatenate([o[k] for o in out]).reshape(-1, 2) for k in range(3))
 
