@@ -66,3 +66,22 @@ def test_training_stores_a_calibration_that_the_predictions_use(tiny_data, tiny_
     ws, mean, raw, _ = window_predictions(model, ckpt, rec, "front_left")
     idx = ws.epoch[:, None] + np.arange(mean.shape[1])
     assert np.allclose(var[idx], cal.apply(raw, mean))
+
+
+def test_graph_inflation_is_chosen_on_the_validation_recordings(tiny_data, tiny_models, tmp_path):
+    """``choose_graph_inflate`` runs the graph on the checkpoint's own validation recordings only,
+    stores the candidate with the lowest mean PRMSE, and keeps the per-step calibration."""
+    import shutil
+
+    from wmigraph.tuning import choose_graph_inflate
+
+    path = tmp_path / "hi.pt"
+    shutil.copy(tiny_models / "wminet_hi.pt", path)
+    before = calibration_of(load_model(path)[1])
+    cal, table = choose_graph_inflate(path, tiny_data, candidates=(1.0, 100.0))
+    _, ckpt = load_model(path)
+    assert set(table) == {1.0, 100.0, "no_nn"} and all(len(v) == len(ckpt["recordings"]["validation"]) for v in table.values())
+    assert cal.graph_inflate == min((1.0, 100.0), key=lambda c: np.mean(table[c]))
+    stored = calibration_of(ckpt)
+    assert stored.graph_inflate == cal.graph_inflate and stored.scale == before.scale and stored.floor_m2 == before.floor_m2
+    assert stored.report["graph_inflate_choice"]["recordings"] == ckpt["recordings"]["validation"]

@@ -11,7 +11,6 @@ import sys
 from pathlib import Path
 from typing import Optional
 
-import numpy as np
 import typer
 
 from wmigraph.errors import PartialRun, WmigraphError
@@ -127,6 +126,8 @@ def calibrate(
 ):
     """Calibrate a network's predicted variance on its own validation recordings (training does
     this itself; here for older checkpoints), and with --graph the graph's inflation of it."""
+    import numpy as np
+
     from wmigraph.training import calibrate_checkpoint
 
     cal = calibrate_checkpoint(model, data)

@@ -23,7 +23,7 @@ from wmigraph.atomic import atomic_file
 from wmigraph.calibration import VarianceCalibration, fit_variance_calibration, with_graph_inflate
 from wmigraph.errors import ConfigError, WmigraphError
 from wmigraph.models import DNet, Ensemble, WMINet, WMINetConfig, gaussian_nll, wc_loss, wheelbase_residual
-from wmigraph.datasets import load_recordings
+from wmigraph.datasets import load_recordings, recording_loaders
 from wmigraph.predictions import clamp_variance_m2
 from wmigraph.presets import load_yaml
 from wmigraph.windows import WindowSet, make_windows
@@ -335,6 +335,17 @@ def fit_calibration(model, val_tensors: dict, val_names: list[str]) -> VarianceC
     return fit_variance_calibration(resid, var, step, recordings=list(val_names))
 
 
+def validation_recordings(ckpt: dict, data: str | Path, path: str | Path) -> list:
+    """The recordings checkpoint ``path`` validated on, read from its training ``data`` (only
+    those are loaded); a clear error when one is not there."""
+    names = set(ckpt["recordings"]["validation"])
+    loaders = [(n, load) for n, load in recording_loaders(data) if n in names]
+    missing = sorted(names - {n for n, _ in loaders})
+    if missing:
+        raise WmigraphError(f"{path}: validation recordings {missing} are not in {data}")
+    return [load() for _, load in loaders]
+
+
 def calibrate_checkpoint(path: str | Path, data: str | Path, out: str | Path | None = None) -> VarianceCalibration:
     """(Re)fit the variance calibration of the heading-invariant checkpoint ``path`` on its own
     validation recordings, read again from ``data`` (the training data); written to ``out``
@@ -344,11 +355,7 @@ def calibrate_checkpoint(path: str | Path, data: str | Path, out: str | Path | N
         raise WmigraphError(f"{path}: an ensemble's members validated on different recordings; calibrate each member")
     cfg = TrainConfig(**{**ckpt["train_config"], "wc_weights": tuple(ckpt["train_config"]["wc_weights"])})
     names = ckpt["recordings"]["validation"]
-    recs = [r for r in load_recordings(data) if r.name in set(names)]
-    missing = sorted(set(names) - {r.name for r in recs})
-    if missing:
-        raise WmigraphError(f"{path}: validation recordings {missing} are not in {data}")
-    cal = fit_calibration(model, _tensors(cfg, recs), names)
+    cal = fit_calibration(model, _tensors(cfg, validation_recordings(ckpt, data, path)), names)
     old = ckpt.get("calibration")
     if old:
         cal = with_graph_inflate(cal, old.get("graph_inflate", 1.0), **{k: v for k, v in old.get("report", {}).items() if k != "validation"})

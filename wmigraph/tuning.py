@@ -17,13 +17,12 @@ import torch
 from wmigraph.atomic import atomic_file
 from wmigraph.baselines import Protocol
 from wmigraph.calibration import VarianceCalibration, with_graph_inflate
-from wmigraph.datasets import load_recordings
 from wmigraph.errors import WmigraphError
 from wmigraph.graph.builder import GraphConfig
 from wmigraph.graph.methods import batch
 from wmigraph.metrics import prmse_m
 from wmigraph.predictions import calibration_of
-from wmigraph.training import load_model
+from wmigraph.training import load_model, validation_recordings
 
 #: Candidate inflations (x the calibrated per-step variance).
 GRAPH_INFLATE_CANDIDATES = (1.0, 3.0, 10.0, 30.0, 100.0)
@@ -39,10 +38,7 @@ def choose_graph_inflate(path: str | Path, data: str | Path, candidates=GRAPH_IN
     cal = calibration_of(ckpt)
     if cal is None:
         raise WmigraphError(f"{path}: no variance calibration (wmigraph calibrate without --graph first)")
-    names = set(ckpt["recordings"]["validation"])
-    recs = [r for r in load_recordings(data) if r.name in names]
-    if len(recs) != len(names):
-        raise WmigraphError(f"{path}: validation recordings {sorted(names - {r.name for r in recs})} are not in {data}")
+    recs = validation_recordings(ckpt, data, path)
     models = {"wminet_hi": (model, ckpt)}
     table: dict = {}
     for rec in recs:

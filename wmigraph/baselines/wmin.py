@@ -21,8 +21,8 @@ from wmigraph.inertial import (
     strapdown,
     wheel_spin_angle0_rad,
 )
-from wmigraph.rest import gyro_bias_radps, rest_specific_force_mps2
 from wmigraph.recording import Recording
+from wmigraph.rest import gyro_bias_radps, rest_specific_force_mps2
 from wmigraph.trajectory import Trajectory, point_to_reference
 
 WHEELS = ("front_left", "rear_left", "front_right", "rear_right")

@@ -291,10 +291,10 @@ class GraphInputs:
         if kind not in models:
             raise WmigraphError(f"graph needs a {kind} checkpoint in the models folder")
         model, ckpt = models[kind]
+        step_inflate, graph_inflate = self._nn_inflation(ckpt)
         out = []
         for ch in self.chains:
             disp, var, arrival = step_predictions(self.rec, ch.imu.name, model, ckpt, self.K, with_arrival=True)
-            step_inflate, graph_inflate = self._nn_inflation(ckpt)
             by_epoch: dict[int, list] = {}
             gated = total = 0
             # A step whose predicted mean is not finite never becomes a factor.
