@@ -52,7 +52,7 @@ def test_unknown_preset_is_one_line(tmp_path):
     proc = _cli("simulate", "--preset", "nope", "--out", str(tmp_path / "x"))
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == [
-        "error: unknown sim preset 'nope'; available: fast, headings, paper, robust, sample, varied, wide"
+        "error: unknown sim preset 'nope'; available: fast, headings, outages, paper, robust, sample, varied, wide"
     ]
     assert not (tmp_path / "x").exists()
 

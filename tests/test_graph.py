@@ -172,7 +172,8 @@ def test_ablation_flags_remove_their_factors(sample, models):
     gone = {"wc": {"RangeFactor3"}, "nn": {"BetweenFactorPoint3"}, "heading": {"AttitudeFactorPose3"},
             "imu": {"ImuFactor", "BetweenFactorConstantBias", "ReferenceFrameFactorPoint3Pose3", "AttitudeFactorPose3",
                     "BetweenFactorPose3"},
-            "physics": {"LinearContainerFactor", "BetweenFactorVector", "BetweenFactorPose3"}}
+            "physics": {"LinearContainerFactor", "BetweenFactorVector", "BetweenFactorPose3"},
+            "gnss": set()}  # off by default (tests/test_gnss.py counts its factors)
     # No rotation between consecutive epochs of one detected rest, on both chains.
     rests = rests_of(rec).intervals_s
     pairs = sum(int(np.sum((proto.t_s[1:] <= b) & (proto.t_s[:-1] >= a))) for a, b in rests)

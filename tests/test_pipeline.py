@@ -11,32 +11,41 @@ import pytest
 from evo.tools import file_interface
 
 from conftest import SAMPLE
-from wmigraph.pipeline import METHODS, METRIC_COLUMNS, EvaluationPipeline
+from wmigraph.pipeline import GNSS_METHODS, METHODS, METRIC_COLUMNS, EvaluationPipeline, default_methods
+
+#: The sample recording has no GNSS fixes: every method but the GNSS ones (tests/test_gnss.py).
+PLAIN = default_methods(False)
 
 
 @pytest.fixture(scope="module")
 def results(tiny_models, tmp_path_factory):
     out = tmp_path_factory.mktemp("res") / "results"
-    EvaluationPipeline(str(SAMPLE), out, tiny_models, list(METHODS), progress=False).run()
+    EvaluationPipeline(str(SAMPLE), out, tiny_models, PLAIN, progress=False).run()
     return out
 
 
 def test_results_folder_layout(results):
     table = pd.read_csv(results / "metrics.csv")
     assert list(table.columns) == METRIC_COLUMNS
-    assert set(table.method) == set(METHODS) and set(table.recording) == {"sample_test_00"}
+    assert set(PLAIN) == set(METHODS) - set(GNSS_METHODS) and set(table.method) == set(PLAIN)
+    assert set(table.recording) == {"sample_test_00"}
     assert np.isfinite(table.prmse_m).all() and (table.distance_m > 3).all()
-    for name in ("report.md", "config.yaml", "figures/sample_test_00.png", "figures/prmse_by_method.png"):
+    for name in ("report.md", "config.yaml", "figures/sample_test_00.png", "figures/prmse_by_method.png",
+                 "figures/sample_test_00_envelope.png"):
         assert (results / name).is_file(), name
     report = (results / "report.md").read_text()
     assert "Table 3 layout" in report and "Table 4 layout" in report and "177.49" in report
+    # The graphs report a covariance: their NEES is in the table and the report.
+    nees = table.set_index("method").nees_mean
+    assert np.isfinite(nees[["graph_batch", "graph_isam2", "graph_no_nn"]]).all() and np.isnan(nees["wheel_odometry"])
+    assert "Consistency of the reported covariance" in report
 
 
 def test_tum_files_read_back_with_evo(results):
     folder = results / "trajectories" / "sample_test_00"
     gt = file_interface.read_tum_trajectory_file(folder / "gt.tum")
     assert gt.num_poses == 151
-    for method in METHODS:
+    for method in PLAIN:
         traj = file_interface.read_tum_trajectory_file(folder / f"{method}.tum")
         np.testing.assert_allclose(traj.timestamps, gt.timestamps)
 

@@ -33,11 +33,13 @@ def simulate(
     seed: Optional[int] = typer.Option(None, "--seed", help="Override the preset's seed."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it exists."),
     defects: bool = typer.Option(True, "--defects/--no-defects", help="Apply the preset's sensor defects (robust preset); --no-defects: the same runs without them."),
+    gnss: Optional[str] = typer.Option(None, "--gnss", help="GNSS receiver for gnss.csv: rtk or standard (the same runs; default: the preset's, if any)."),
 ):
-    """Simulate a preset's recordings (wheel IMUs, chassis IMU, 5 Hz RTK ground truth)."""
+    """Simulate a preset's recordings (wheel IMUs, chassis IMU, 5 Hz RTK ground truth, GNSS fixes if asked)."""
     from wmigraph.sim.simulator import simulate_preset
 
-    written = simulate_preset(config if config is not None else preset, out, seed=seed, overwrite=overwrite, defects=defects)
+    written = simulate_preset(config if config is not None else preset, out, seed=seed, overwrite=overwrite, defects=defects,
+                              gnss_receiver=gnss)
     typer.echo(f"wrote {len(written)} recordings to {out}")
 
 
@@ -155,20 +157,23 @@ def evaluate(
     trials: Optional[str] = typer.Option(None, "--trials", help="With wid:PATH: evaluate these trials (e.g. 08)."),
     out: Path = typer.Option(..., "--out", help="Results folder (written atomically)."),
     models: Optional[Path] = typer.Option(None, "--models", help="Folder with <model>.pt checkpoints."),
-    methods: Optional[str] = typer.Option(None, "--methods", help="Comma-separated methods (default: all)."),
+    methods: Optional[str] = typer.Option(None, "--methods", help="Comma-separated methods (default: all; the GNSS ones only with --gnss-outages)."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it exists."),
     segment_m: Optional[float] = typer.Option(None, "--segment-m", help="Evaluate consecutive pieces of this many metres travelled, each from its own start."),
+    gnss_outages: Optional[str] = typer.Option(None, "--gnss-outages", help="GNSS outages LEN:PERIOD[:FIRST] (s) or START-END,... : methods get the fixes outside them, scored inside (outages.csv)."),
 ):
     """Run every comparison method on the recordings; write metrics, TUM trajectories, report, figures."""
-    from wmigraph.pipeline import METHODS, EvaluationPipeline
+    from wmigraph.pipeline import EvaluationPipeline, default_methods
     from wmigraph.report import summary_number
 
-    chosen = [m.strip() for m in methods.split(",")] if methods else list(METHODS)
+    chosen = [m.strip() for m in methods.split(",")] if methods else default_methods(gnss_outages is not None)
     data = _wid_trials(data, trials, train=False)
-    pipeline = EvaluationPipeline(data, out, models, chosen, overwrite, segment_m=segment_m)
+    pipeline = EvaluationPipeline(data, out, models, chosen, overwrite, segment_m=segment_m, gnss_outages=gnss_outages)
     table = pipeline.run()
     summary = table.groupby("method", sort=False)[["prmse_m", "tde_pct", "final_err_pct"]].mean()
     typer.echo(summary.to_string(float_format=summary_number))
+    if gnss_outages is not None:
+        typer.echo(f"outages: {out / 'outages.csv'}")
     typer.echo(f"report: {out / 'report.md'}")
     if pipeline.refused or pipeline.failed:
         raise PartialRun(len(pipeline.refused), len(pipeline.failed), out / "report.md")

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from wmigraph.cache import cached_simulation
 from wmigraph.errors import WmigraphError
-from wmigraph.pipeline import METHODS, EvaluationPipeline
+from wmigraph.pipeline import EvaluationPipeline, default_methods
 from wmigraph.presets import data_dir
 from wmigraph.report import summary_number
 
@@ -35,7 +35,7 @@ def run_demo(out: str | Path, overwrite: bool = True, preset: str = PRESET) -> P
         raise WmigraphError(f"demo preset {preset!r}: one of {', '.join(DEMO_PRESETS)}")
     t0 = time.perf_counter()
     data = cached_simulation(preset)
-    pipeline = EvaluationPipeline(str(data), Path(out), shipped_checkpoints(), list(METHODS), overwrite)
+    pipeline = EvaluationPipeline(str(data), Path(out), shipped_checkpoints(), default_methods(False), overwrite)
     table = pipeline.run()
     summary = table.pivot_table(index="method", columns="recording", values="prmse_m", sort=False)
     summary["mean PRMSE [m]"] = summary.mean(axis=1)

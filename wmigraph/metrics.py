@@ -113,6 +113,26 @@ def rpe_m(t_s, gt_xy, est_xy, delta_m: float) -> float:
     return float(rpe.get_statistic(evo_metrics.StatisticsType.rmse))
 
 
+#: 99 % quantile of chi^2 with 2 degrees of freedom.
+CHI2_2DOF_99 = 9.2103
+
+
+def position_nees(gt_xy: np.ndarray, est_xy: np.ndarray, cov_xy_m2: np.ndarray | None) -> tuple[float, float, int]:
+    """(mean NEES, fraction inside the 99 % ellipse, epochs used) of the horizontal position error
+    against its covariance, over the epochs where the covariance is known and positive definite
+    (ideal: mean 2, fraction 0.99); NaN, NaN, 0 when there are none."""
+    if cov_xy_m2 is None:
+        return float("nan"), float("nan"), 0
+    cov = np.asarray(cov_xy_m2, float)
+    ok = np.isfinite(cov).all(axis=(1, 2))
+    ok[ok] = np.linalg.det(cov[ok]) > 0
+    if not ok.any():
+        return float("nan"), float("nan"), 0
+    e = (np.asarray(est_xy) - np.asarray(gt_xy))[ok]
+    d2 = np.einsum("ni,nij,nj->n", e, np.linalg.inv(cov[ok]), e)
+    return float(d2.mean()), float(np.mean(d2 <= CHI2_2DOF_99)), int(ok.sum())
+
+
 def trajectory_metrics(t_s, gt_xy, est_xy) -> dict:
     """Every metric of the results table for one estimated trajectory."""
     distance = path_length_m(gt_xy, DISTANCE_CHORD_M)

@@ -3,6 +3,8 @@
 ``EvaluationPipeline(...).run()`` writes, atomically (temporary folder renamed when complete)::
 
     RESULTS/metrics.csv                          one row per recording and method
+    RESULTS/outages.csv                          with GNSS outages: one row per recording, method, outage
+    RESULTS/calibration.csv                      what GNSS-aided graphs estimated of the vehicle, with std
     RESULTS/trajectories/<recording>/<method>.tum, gt.tum     (TUM; evo_ape tum reads them)
     RESULTS/report.md                            paper-style tables, ours beside the paper's
     RESULTS/figures/                             trajectories, error over time, PRMSE bars
@@ -24,6 +26,7 @@ from tqdm import tqdm
 import wmigraph
 from wmigraph.atomic import atomic_dir
 from wmigraph.baselines import Protocol
+from wmigraph.baselines.gnss_odometry import gnss_odometry, gnss_odometry_closed
 from wmigraph.baselines.morpinet import morpinet
 from wmigraph.baselines.networks import wminet, wminet_hi, wminet_wc
 from wmigraph.baselines.odometry import wheel_odometry, wheel_odometry_diff
@@ -31,7 +34,8 @@ from wmigraph.baselines.wmin import wmin_2d, wmin_3d
 from wmigraph.datasets import load_recordings
 from wmigraph.graph import methods as graph
 from wmigraph.errors import WmigraphError
-from wmigraph.metrics import distance_segments, prmse_m, trajectory_metrics
+from wmigraph.metrics import distance_segments, position_nees, prmse_m, trajectory_metrics
+from wmigraph.outages import OUTAGE_COLUMNS, OutageSchedule, outage_errors, withhold
 from wmigraph.recording import slice_recording
 from wmigraph.report import write_figures, write_report
 from wmigraph.rest import rests_of
@@ -59,11 +63,29 @@ METHODS = {
     "graph_chassis": (graph.graph_chassis, ("dnet",)),
     "graph_chassis_isam2": (graph.graph_chassis_isam2, ("dnet",)),
     "graph_chassis_isam2_final": (graph.graph_chassis_isam2_final, ("dnet",)),
+    "gnss_odometry": (gnss_odometry, ()),
+    "gnss_odometry_closed": (gnss_odometry_closed, ()),
+    "graph_gnss": (graph.graph_gnss, ()),
+    "graph_gnss_isam2": (graph.graph_gnss_isam2, ()),
+    "graph_chassis_gnss": (graph.graph_chassis_gnss, ("dnet",)),
+    "graph_chassis_gnss_isam2": (graph.graph_chassis_gnss_isam2, ("dnet",)),
+    "gnss_ins_chassis": (graph.gnss_ins_chassis, ()),
+    "gnss_ins_chassis_isam2": (graph.gnss_ins_chassis_isam2, ()),
 }
+#: Methods that read GNSS fixes: the default list has them only under the outage protocol.
+GNSS_METHODS = [m for m in METHODS if "gnss" in m]
+
+
+def default_methods(gnss_outages: bool) -> list[str]:
+    return [m for m in METHODS if gnss_outages or m not in GNSS_METHODS]
 #: The issue's columns in its order, then the RPE columns and the PRMSE against the (RTK-noisy)
 #: gt.csv. Every other column scores against the simulator's exact truth where a recording has one.
 METRIC_COLUMNS = ["recording", "method", "distance_m", "prmse_m", "tde_pct", "ate_m", "ate_aligned_m", "final_err_m",
-                  "final_err_pct", "runtime_s", "rpe_1m_m", "rpe_10m_m", "prmse_rtk_m", "status", "reason", "notes"]
+                  "final_err_pct", "runtime_s", "rpe_1m_m", "rpe_10m_m", "prmse_rtk_m", "nees_mean", "nees_inside_99",
+                  "status", "reason", "notes"]
+
+
+CALIBRATION_COLUMNS = ["recording", "method", "t_s", "quantity", "value", "std", "unit"]
 
 
 def load_models(models_dir: str | Path | None, kinds: set[str]) -> dict:
@@ -119,7 +141,7 @@ class EvaluationPipeline:
     data: str
     out: Path
     models_dir: Path | None = None
-    methods: list[str] = field(default_factory=lambda: list(METHODS))
+    methods: list[str] = field(default_factory=lambda: default_methods(False))
     overwrite: bool = False
     progress: bool = True
     #: Evaluate consecutive pieces of this many metres travelled (each from its own ground-truth
@@ -127,6 +149,9 @@ class EvaluationPipeline:
     segment_m: float | None = None
     #: IMU data each piece keeps from before its start, for a filter's warm-up (MoRPINet's AHRS).
     segment_preroll_s: float = 5.0
+    #: GNSS outage protocol (``LEN:PERIOD[:FIRST]`` or ``A-B,C-D``; :mod:`wmigraph.outages`):
+    #: methods are handed the fixes outside the outages only and scored on the epochs inside them.
+    gnss_outages: str | None = None
 
     def __post_init__(self):
         self.refused: list[tuple[str, str]] = []  # (recording, reason): not evaluated
@@ -134,6 +159,7 @@ class EvaluationPipeline:
         unknown = [m for m in self.methods if m not in METHODS]
         if unknown:
             raise WmigraphError(f"unknown method(s) {unknown}; known: {', '.join(METHODS)}")
+        self.schedule = OutageSchedule.parse(self.gnss_outages) if self.gnss_outages else None
 
     def _recordings(self):
         """The recordings to evaluate; those that cannot be used go to ``self.refused`` as (name,
@@ -171,19 +197,35 @@ class EvaluationPipeline:
             if q.get("defects") or q.get("missing_files") or q.get("dropped_imus"):
                 tqdm.write(f"{name}: {_quality_line(q)}", file=sys.stderr)
         models = load_models(self.models_dir, {k for m in self.methods for k in METHODS[m][1]})
-        rows, trajectories = [], {}
+        rows, trajectories, outage_rows, calibration = [], {}, [], []
         jobs = [(r, m) for r in recs for m in self.methods]
+        seen = {}  # recording -> (the recording as methods see it, its outages)
         for rec, method in tqdm(jobs, desc="evaluate", unit="run", disable=not self.progress):
-            row, traj = self._run_one(rec, method, models)
+            if rec.name not in seen:
+                seen.clear()
+                iv = self._outages(rec)
+                seen[rec.name] = (rec if iv is None else withhold(rec, iv), iv)
+            given, iv = seen[rec.name]
+            row, traj = self._run_one(given, method, models)
             rows.append(row)
             if traj is not None:
                 trajectories[(rec.name, method)] = traj
+                calibration += [{"recording": rec.name, "method": method, **c} for c in traj.calibration or []]
+                if iv is not None:
+                    outage_rows += [{"recording": rec.name, "method": method, **o}
+                                    for o in outage_errors(rec.ground_truth.t_s, rec.ground_truth.score_xy_n_m, traj.xy_n_m, iv)]
             else:
                 tqdm.write(f"{rec.name}: {method} failed: {row['reason']}", file=sys.stderr)
         table = pd.DataFrame(rows, columns=METRIC_COLUMNS)
+        outages = pd.DataFrame(outage_rows, columns=OUTAGE_COLUMNS) if self.schedule else None
         self.failed = [(r["recording"], r["method"], r["reason"]) for r in rows if r["status"] == "failed"]
         with atomic_dir(self.out, overwrite=self.overwrite) as tmp:
             table.to_csv(tmp / "metrics.csv", index=False, float_format="%.6g")
+            if outages is not None:
+                outages.to_csv(tmp / "outages.csv", index=False, float_format="%.6g")
+            if calibration:
+                pd.DataFrame(calibration, columns=CALIBRATION_COLUMNS).to_csv(tmp / "calibration.csv", index=False,
+                                                                             float_format="%.6g")
             for rec in recs:
                 folder = tmp / "trajectories" / rec.name
                 folder.mkdir(parents=True)
@@ -193,12 +235,14 @@ class EvaluationPipeline:
                 for method in self.methods:
                     if (rec.name, method) in trajectories:
                         write_tum(folder / f"{method}.tum", trajectories[(rec.name, method)])
-            write_report(tmp / "report.md", table, self.methods, self.refused)
-            write_figures(tmp / "figures", recs, trajectories, table, self.methods)
+            write_report(tmp / "report.md", table, self.methods, self.refused, outages)
+            write_figures(tmp / "figures", recs, trajectories, table, self.methods,
+                          {r.name: self._outages(r) for r in recs} if self.schedule else None)
             (tmp / "config.yaml").write_text(yaml.safe_dump({
                 "wmigraph_version": wmigraph.__version__,
                 "command": f"wmigraph evaluate --data {self.data} --models {self.models_dir} --out {self.out} "
-                           f"--methods {','.join(self.methods)}" + (f" --segment-m {self.segment_m}" if self.segment_m else ""),
+                           f"--methods {','.join(self.methods)}" + (f" --segment-m {self.segment_m}" if self.segment_m else "")
+                           + (f" --gnss-outages {self.schedule}" if self.schedule else ""),
                 "data": str(self.data),
                 "models": None if self.models_dir is None else str(self.models_dir),
                 "checkpoints": {k: {"data_fingerprint": c["data_fingerprint"], "train_config": c["train_config"]}
@@ -206,6 +250,7 @@ class EvaluationPipeline:
                 "methods": self.methods,
                 "segment_m": self.segment_m,
                 "segment_preroll_s": self.segment_preroll_s if self.segment_m else None,
+                "gnss_outages": None if self.schedule is None else str(self.schedule),
                 "recordings": [r.name for r in recs],
                 "refused": {name: reason for name, reason in self.refused},
                 "failed": [{"recording": r, "method": m, "reason": why} for r, m, why in self.failed],
@@ -215,6 +260,13 @@ class EvaluationPipeline:
                             "(against the simulator's noise-free truth where a recording has one; prmse_rtk_m: gt.csv)",
             }, sort_keys=False))
         return table
+
+    def _outages(self, rec):
+        """(n, 2) absolute outage intervals [s] for ``rec`` under the protocol, else None."""
+        if self.schedule is None:
+            return None
+        t = rec.ground_truth.t_s
+        return self.schedule.intervals(float(t[0]), float(t[-1]))
 
     def _run_one(self, rec, method: str, models: dict):
         """One method on one recording: (metrics row, trajectory), or a row marked failed with its
@@ -230,7 +282,9 @@ class EvaluationPipeline:
             bad = int(np.sum(~np.isfinite(traj.xy_n_m).all(axis=1)))
             if bad:
                 raise ValueError(f"non-finite position at {bad} of {len(traj.xy_n_m)} epochs")
+            nees, inside, _ = position_nees(gt.score_xy_n_m, traj.xy_n_m, traj.cov_xy_m2)
             row.update(trajectory_metrics(proto.t_s, gt.score_xy_n_m, traj.xy_n_m), runtime_s=runtime,
+                       nees_mean=nees, nees_inside_99=inside,
                        prmse_rtk_m=prmse_m(gt.pos_n_m[:, :2], traj.xy_n_m), status="ok", reason="",
                        notes=method_notes(rec, method, METHODS[method][1]))
             return row, traj

@@ -154,8 +154,38 @@ class GroundTruth:
 
 
 @dataclass
+class GnssFixes:
+    """A GNSS receiver's position fixes of its antenna (``gnss.csv``).
+
+    t_s: (N,) fix times [s], strictly increasing, on the recording's clock. pos_n_m: (N, 3) antenna
+    position in the navigation frame [m]. sigma_h_m / sigma_v_m: (N,) the receiver's horizontal
+    (per axis) and vertical standard deviation [m]. lever_arm_b_m: (3,) the antenna in the body
+    frame (FLU) from the vehicle reference point [m].
+    """
+
+    t_s: np.ndarray
+    pos_n_m: np.ndarray
+    sigma_h_m: np.ndarray
+    sigma_v_m: np.ndarray
+    lever_arm_b_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    def __len__(self) -> int:
+        return int(self.t_s.shape[0])
+
+    def select(self, keep: np.ndarray) -> "GnssFixes":
+        """The fixes where ``keep`` (bool, (N,)) is true."""
+        keep = np.asarray(keep, bool)
+        return GnssFixes(self.t_s[keep], self.pos_n_m[keep], self.sigma_h_m[keep], self.sigma_v_m[keep],
+                         self.lever_arm_b_m.copy())
+
+    def between(self, t0_s: float, t1_s: float) -> "GnssFixes":
+        return self.select((self.t_s >= t0_s) & (self.t_s <= t1_s))
+
+
+@dataclass
 class Recording:
-    """One run: named IMU streams, ground truth (optional), geometry and free metadata."""
+    """One run: named IMU streams, ground truth (optional), GNSS fixes (optional), geometry and
+    free metadata. ``gnss`` is what a method may use; the ground truth only the evaluation reads."""
 
     name: str
     imus: dict[str, ImuStream]
@@ -165,6 +195,7 @@ class Recording:
     meta: dict[str, Any] = field(default_factory=dict)
     #: What is computed from the data once per recording (rests, biases: :mod:`wmigraph.rest`).
     derived: dict[Any, Any] = field(default_factory=dict, repr=False, compare=False)
+    gnss: GnssFixes | None = None
 
     @property
     def wheel_imus(self) -> dict[str, ImuStream]:
@@ -194,4 +225,5 @@ def slice_recording(rec: Recording, i0: int, i1: int, preroll_s: float = 0.0, na
     part = GroundTruth(gt.t_s[sel], gt.pos_n_m[sel], gt.yaw_rad[sel], {k: v[sel] for k, v in gt.hub_xy_n_m.items()},
                        cut(gt.exact_xy_n_m), cut(gt.exact_yaw_rad))
     meta = {**rec.meta, "segment_of": rec.name, "segment_epochs": [int(i0), int(i1)], "preroll_s": float(preroll_s)}
-    return Recording(name or f"{rec.name}_{i0}", imus, rec.geometry, part, rec.split, meta)
+    gnss = None if rec.gnss is None else rec.gnss.between(t0, t1)
+    return Recording(name or f"{rec.name}_{i0}", imus, rec.geometry, part, rec.split, meta, gnss=gnss)

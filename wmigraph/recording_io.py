@@ -6,6 +6,8 @@ One folder per recording::
     imu_<name>.csv      t_s,acc_x_mps2,acc_y_mps2,acc_z_mps2,gyr_x_radps,gyr_y_radps,gyr_z_radps
     gt.csv              t_s,x_m,y_m,z_m,yaw_rad[,<wheel>_x_m,<wheel>_y_m ...]   (optional)
     truth.csv           t_s,x_m,y_m,yaw_rad  noise-free reference track at gt.csv's epochs (simulator only)
+    gnss.csv            t_s,x_m,y_m,z_m,sigma_h_m,sigma_v_m  GNSS antenna fixes (optional; the antenna's
+                        body-frame lever arm from the reference point in meta.json "gnss_lever_arm_m")
 
 Positions are in the ENU navigation frame of :mod:`wmigraph.frames`.
 """
@@ -24,6 +26,7 @@ from wmigraph.gaps import MIN_USABLE_S, bad_sample_mask, fill_short_holes, gap_s
 from wmigraph.recording import (
     LOCATIONS,
     WHEEL_NAMES,
+    GnssFixes,
     GroundTruth,
     ImuStream,
     Mounting,
@@ -35,6 +38,8 @@ FORMAT_VERSION = 1
 IMU_COLUMNS = ("t_s", "acc_x_mps2", "acc_y_mps2", "acc_z_mps2", "gyr_x_radps", "gyr_y_radps", "gyr_z_radps")
 GT_COLUMNS = ("t_s", "x_m", "y_m", "z_m", "yaw_rad")
 TRUTH_COLUMNS = ("t_s", "x_m", "y_m", "yaw_rad")
+GNSS_COLUMNS = ("t_s", "x_m", "y_m", "z_m", "sigma_h_m", "sigma_v_m")
+GNSS_LEVER_FIELD = "gnss_lever_arm_m"
 GEOMETRY_FIELDS = ("wheel_radius_m", "wheelbase_m", "track_m")
 
 #: Relative deviation of the median sample interval from the declared rate that is refused.
@@ -256,6 +261,26 @@ def _read_truth(path: Path, gt: GroundTruth) -> None:
     gt.exact_yaw_rad = df["yaw_rad"].to_numpy(float)
 
 
+def _read_gnss(path: Path, meta: dict, meta_path: Path) -> tuple[GnssFixes | None, dict]:
+    """gnss.csv -> (fixes, defects report). A fix with a non-finite or non-positive value, or a
+    time not after the previous good fix's, is dropped and counted (the others stay usable)."""
+    lever = _vector(_require(meta, GNSS_LEVER_FIELD, meta_path, ""), 3, meta_path, GNSS_LEVER_FIELD)
+    df = _read_numeric_csv(path, GNSS_COLUMNS, strict=False)
+    data = df[list(GNSS_COLUMNS)].to_numpy(float)
+    good = np.isfinite(data).all(axis=1) & (data[:, 4] > 0) & (data[:, 5] > 0)
+    last = -np.inf
+    for i in np.flatnonzero(good):  # a time that goes backwards or repeats: that fix is dropped
+        if data[i, 0] <= last:
+            good[i] = False
+        else:
+            last = data[i, 0]
+    report = {"bad_fixes": int((~good).sum())} if not good.all() else {}
+    if good.sum() < 1:
+        return None, {"bad_fixes": int(len(good)), "dropped": "no usable fix"}
+    d = data[good]
+    return GnssFixes(d[:, 0], d[:, 1:4], d[:, 4], d[:, 5], np.array(lever)), report
+
+
 def read_recording(folder: str | Path) -> Recording:
     """Read and validate one recording folder; raise :class:`DataError` naming file, field and problem."""
     folder = Path(folder)
@@ -301,6 +326,12 @@ def read_recording(folder: str | Path) -> Recording:
         if gt is None:
             raise DataError(truth_path, None, "present without gt.csv")
         _read_truth(truth_path, gt)
+    gnss_path = folder / "gnss.csv"
+    gnss = None
+    if gnss_path.exists():
+        gnss, report = _read_gnss(gnss_path, meta, meta_path)
+        if report:
+            defects["gnss"] = report
     known = {"geometry", "imus", "split", "name"}
     return Recording(
         name=str(meta.get("name", folder.name)),
@@ -310,6 +341,7 @@ def read_recording(folder: str | Path) -> Recording:
         split=split,
         meta={**{k: v for k, v in meta.items() if k not in known},
               "defects": defects, "missing_files": missing, "dropped_imus": dropped},
+        gnss=gnss,
     )
 
 
@@ -332,6 +364,8 @@ def write_recording_into(rec: Recording, folder: Path) -> None:
     )
     if rec.split is not None:
         meta["split"] = rec.split
+    if rec.gnss is not None:
+        meta[GNSS_LEVER_FIELD] = [float(v) for v in rec.gnss.lever_arm_b_m]
     (folder / "meta.json").write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
     imu_fmt = ["%.6f"] + ["%.6f"] * 3 + ["%.7f"] * 3
     for name, s in rec.imus.items():
@@ -348,6 +382,10 @@ def write_recording_into(rec: Recording, folder: Path) -> None:
         if gt.exact_xy_n_m is not None:
             _write_csv(folder / "truth.csv", TRUTH_COLUMNS,
                        np.column_stack([gt.t_s, gt.exact_xy_n_m, gt.exact_yaw_rad]), ["%.6f", "%.6f", "%.6f", "%.7f"])
+    if rec.gnss is not None:
+        f = rec.gnss
+        _write_csv(folder / "gnss.csv", GNSS_COLUMNS, np.column_stack([f.t_s, f.pos_n_m, f.sigma_h_m, f.sigma_v_m]),
+                   ["%.6f"] + ["%.4f"] * 5)
 
 
 def write_recording(rec: Recording, folder: str | Path, overwrite: bool = False) -> Path:

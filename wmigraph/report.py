@@ -42,7 +42,7 @@ def _paper_ref(values, i, rec, n_recs):
     return (_fmt(v[0]), _fmt(v[1])) if isinstance(v, tuple) else _fmt(v)
 
 
-def write_report(path: Path, table: pd.DataFrame, methods: list[str], refused=()) -> None:
+def write_report(path: Path, table: pd.DataFrame, methods: list[str], refused=(), outages: pd.DataFrame | None = None) -> None:
     recs = list(dict.fromkeys(table["recording"]))
     by = table.set_index(["method", "recording"])
     lines = ["# wmigraph evaluation report", "",
@@ -88,6 +88,9 @@ def write_report(path: Path, table: pd.DataFrame, methods: list[str], refused=()
                      f"{_fmt(r.rpe_1m_m, 3)} | {_fmt(r.rpe_10m_m, 3)} | {_fmt(r.final_err_m, 3)} | {_fmt(r.final_err_pct)} | "
                      f"{_fmt(r.runtime_s)} | {_fmt(r.prmse_rtk_m, 3)} |")
     lines += _ablation_lines(table, methods, mean)
+    lines += _nees_lines(table, methods)
+    if outages is not None:
+        lines += _outage_lines(outages, methods)
     failed = table[table.status == "failed"] if "status" in table else table.iloc[:0]
     if len(failed) or len(refused):
         lines += ["", "## What failed", "",
@@ -101,6 +104,74 @@ def write_report(path: Path, table: pd.DataFrame, methods: list[str], refused=()
         lines += [f"| {r.recording} | {r.method} | {r.notes} |" for r in notes.itertuples()]
     lines += ["", "Per-recording values: `metrics.csv`. Trajectories (TUM): `trajectories/`. Figures: `figures/`.", ""]
     path.write_text("\n".join(lines))
+
+
+def _envelope_figure(folder: Path, rec, trajectories: dict, methods, outages) -> None:
+    """Horizontal error of each method that reports a covariance, with its 3-sigma envelope (3 x the
+    square root of the covariance's larger eigenvalue, at the epochs where it was sampled)."""
+    gt = rec.ground_truth
+    with_cov = [m for m in methods if (rec.name, m) in trajectories and trajectories[(rec.name, m)].cov_xy_m2 is not None
+                and np.isfinite(trajectories[(rec.name, m)].cov_xy_m2).all(axis=(1, 2)).any()]
+    if not with_cov:
+        return
+    fig, axes = plt.subplots(len(with_cov), 1, figsize=(10, 2.6 * len(with_cov)), sharex=True, squeeze=False)
+    for ax, m in zip(axes[:, 0], with_cov):
+        traj = trajectories[(rec.name, m)]
+        err = np.linalg.norm(traj.xy_n_m - gt.score_xy_n_m, axis=1)
+        ok = np.isfinite(traj.cov_xy_m2).all(axis=(1, 2))
+        sigma = np.sqrt(np.maximum(np.linalg.eigvalsh(traj.cov_xy_m2[ok])[:, -1], 0.0))
+        ax.plot(gt.t_s, err, lw=1, label=f"{m}: error")
+        ax.plot(gt.t_s[ok], 3 * sigma, "k--", lw=1, label="3 sigma")
+        for a, b in (outages if outages is not None else []):
+            ax.axvspan(a, b, color="0.85", lw=0)
+        ax.set(ylabel="error [m]")
+        ax.legend(fontsize=7, loc="upper left")
+    axes[0, 0].set_title(f"{rec.name}: horizontal error and the graph's 3-sigma envelope"
+                         + ("; GNSS outages shaded" if outages is not None and len(outages) else ""))
+    axes[-1, 0].set(xlabel="time [s]")
+    fig.tight_layout()
+    fig.savefig(folder / f"{rec.name}_envelope.png", dpi=110)
+    plt.close(fig)
+
+
+def _nees_lines(table: pd.DataFrame, methods) -> list[str]:
+    """Consistency of the methods that report a position covariance: mean NEES (ideal 2) and the
+    fraction of epochs inside the 99 % ellipse; outside 0.5-2x the ideal, by how much."""
+    if "nees_mean" not in table or not table.nees_mean.notna().any():
+        return []
+    lines = ["", "## Consistency of the reported covariance", "",
+             "Horizontal position error squared, normalised by the method's own marginal covariance (sampled every 5 s), "
+             "mean over the recordings: ideal 2, and 99 % of epochs inside the 99 % ellipse.", "",
+             "| method | mean NEES | inside 99 % ellipse | verdict |", "|---|---|---|---|"]
+    mean = table.groupby("method", sort=False)[["nees_mean", "nees_inside_99"]].mean()
+    for m in methods:
+        if m not in mean.index or not np.isfinite(mean.loc[m, "nees_mean"]):
+            continue
+        nees, inside = mean.loc[m, "nees_mean"], mean.loc[m, "nees_inside_99"]
+        ratio = nees / 2.0
+        verdict = ("consistent (0.5-2x)" if 0.5 <= ratio <= 2 else
+                   f"over-confident: covariance {ratio:.3g}x too small" if ratio > 2 else
+                   f"under-confident: covariance {1 / ratio:.3g}x too large")
+        lines.append(f"| {m} | {_fmt(nees, 3)} | {_fmt(inside, 3)} | {verdict} |")
+    return lines
+
+
+def _outage_lines(outages: pd.DataFrame, methods) -> list[str]:
+    """Mean over the outages of every recording, per method (online methods are their own rows)."""
+    lines = ["", "## GNSS outages", "",
+             "Methods were handed the GNSS fixes outside the outages only; errors at the epochs inside them "
+             "(`outages.csv`: per recording and outage). `_isam2`: the online estimate as each epoch arrived.", ""]
+    if not len(outages):
+        return lines + ["No outage ended inside a recording.", ""]
+    lines += ["| method | outages | mean distance [m] | mean max error [m] | mean final error [m] | mean max error [% of distance] |",
+              "|---|---|---|---|---|---|"]
+    g = outages.groupby("method", sort=False)
+    for m in methods:
+        if m in g.groups:
+            o = g.get_group(m)
+            lines.append(f"| {m} | {len(o)} | {_fmt(o.distance_m.mean(), 1)} | {_fmt(o.max_err_m.mean(), 3)} | "
+                         f"{_fmt(o.final_err_m.mean(), 3)} | {_fmt(o.max_err_pct.mean(), 2)} |")
+    return lines
 
 
 #: Graph ablations: method -> the factor family it leaves out.
@@ -125,9 +196,15 @@ def _ablation_lines(table, methods, mean) -> list[str]:
     return lines
 
 
-def write_figures(folder: Path, recs, trajectories: dict, table: pd.DataFrame, methods: list[str]) -> None:
+def write_figures(folder: Path, recs, trajectories: dict, table: pd.DataFrame, methods: list[str],
+                  outages: dict | None = None) -> None:
+    """Per recording: trajectories and error over time; per recording with a covariance-reporting
+    method: error against its 3-sigma envelope (outages shaded); PRMSE bars. ``outages``:
+    recording -> (n, 2) outage intervals [s]."""
     folder.mkdir(parents=True, exist_ok=True)
+    outages = outages or {}
     for rec in recs:
+        _envelope_figure(folder, rec, trajectories, methods, outages.get(rec.name))
         gt = rec.ground_truth
         span = np.ptp(gt.score_xy_n_m, axis=0).max()
         centre = gt.score_xy_n_m.mean(axis=0)

@@ -16,13 +16,15 @@ from wmigraph.metrics import to_evo
 class Trajectory:
     """t_s: (M,) epochs [s]; xy_n_m: (M, 2) reference-point position [m]; yaw_rad: (M,) heading.
     cov_xy_m2: (M, 2, 2) position covariance where the method has one. runtime_s: the method's own
-    time where it differs from the call's (a shared run)."""
+    time where it differs from the call's (a shared run). calibration: what the method estimated
+    of the vehicle and its sensors, rows of {t_s, quantity, value, std, unit} (GNSS-aided graphs)."""
 
     t_s: np.ndarray
     xy_n_m: np.ndarray
     yaw_rad: np.ndarray
     cov_xy_m2: np.ndarray | None = None
     runtime_s: float | None = None
+    calibration: list[dict] | None = None
 
 
 def point_to_reference(xy_n_m: np.ndarray, yaw_rad: np.ndarray, lever_b_m) -> np.ndarray:

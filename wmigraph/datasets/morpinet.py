@@ -22,11 +22,12 @@ import numpy as np
 
 from wmigraph.errors import DataError
 from wmigraph.presets import load_preset
-from wmigraph.recording import GroundTruth, ImuStream, Mounting, Recording, VehicleGeometry
+from wmigraph.recording import GnssFixes, GroundTruth, ImuStream, Mounting, Recording, VehicleGeometry
 from wmigraph.trajectory import heading_from_track
 
 IMU_RATE_HZ = 120.0
 RTK_RATE_HZ = 10.0
+RTK_SIGMA_M = 0.10
 #: Missions held out for testing by default (split by mission): what the published configuration
 #: does not train on (it trains on a, h, j, k, l, m, n, o, r; a is not in the shared data).
 DEFAULT_TEST_MISSIONS = ("b", "c", "i")
@@ -116,6 +117,9 @@ def load_mission(root: str | Path, mission: str, test_missions=DEFAULT_TEST_MISS
         split="test" if mission in test_missions else "train",
         meta={"source": "MoRPINet (ansfl/MoRPINet dataset/syncdata)", "mission": mission,
               "sync": {"imu_offset_s": offset, "correlation": corr, "method": method}},
+        # The RTK fixes as GNSS input (the antenna is the reference point); its README: ~10 cm.
+        gnss=GnssFixes(t_gt.copy(), pos.copy(), np.full(len(t_gt), RTK_SIGMA_M), np.full(len(t_gt), 2 * RTK_SIGMA_M),
+                       np.zeros(3)),
     )
 
 
@@ -143,5 +147,5 @@ def load_dot(root: str | Path, mission: str, dot: str, test_missions=DEFAULT_TES
     if name not in rec.imus:
         raise DataError(Path(root) / "imu" / f"IMU_{mission}_{dot}.npy.gz", None, "missing file")
     return Recording(name=f"{rec.name}_dot{dot}", imus={name: rec.imus[name]}, geometry=rec.geometry,
-                     ground_truth=rec.ground_truth, split=rec.split, meta={**rec.meta, "dot": int(dot)})
+                     ground_truth=rec.ground_truth, split=rec.split, meta={**rec.meta, "dot": int(dot)}, gnss=rec.gnss)
 

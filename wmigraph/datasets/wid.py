@@ -48,12 +48,16 @@ from wmigraph.errors import DataError
 from wmigraph.gaps import MAX_INTERPOLATED_SAMPLES, fill_short_holes, gap_intervals
 from wmigraph.inertial import cumulative_trapezoid
 from wmigraph.presets import load_preset
-from wmigraph.recording import GroundTruth, ImuStream, Mounting, Recording, VehicleGeometry
+from wmigraph.recording import GnssFixes, GroundTruth, ImuStream, Mounting, Recording, VehicleGeometry
 from wmigraph.trajectory import heading_from_track
 
 DOT_RATE_HZ = 120.0
 DOT_DT_US = 1e6 / DOT_RATE_HZ
 GNSS_ROW_HZ = 100.0
+#: GNSS.csv has no accuracy column: the reference unit's GNSS-RTK, nominally (trials 04 and 06 are
+#: noisier: the graphs' robust kernel is what copes with that).
+GNSS_SIGMA_H_M = 0.05
+GNSS_SIGMA_V_M = 0.10
 GT_RATE_HZ = 5.0
 MAX_GAP_SAMPLES = MAX_INTERPOLATED_SAMPLES  # 50 ms: interpolate; longer: kept as a gap
 MIN_SYNC_CORRELATION = 0.9
@@ -372,6 +376,10 @@ def load_trial(folder: str | Path, use_radial: bool = False, test: bool = False)
     t_gt = np.arange(np.ceil(t_first * GT_RATE_HZ), np.floor(t_last * GT_RATE_HZ) + 1) / GT_RATE_HZ
     pos = np.column_stack([np.interp(t_gt, t_fix, enu[:, i]) for i in range(3)])
     gt = GroundTruth(t_gt, pos, reference_heading(t_gt, pos[:, :2], t_rows, gyro_z, folder / "GNSS.csv.gz"))
+    # The same fixes as GNSS input (what the outage protocol hands out); the file has no accuracy
+    # column, so the RTK reference's nominal figures; the antenna is the reference point.
+    n_fix = len(t_fix)
+    gnss = GnssFixes(t_fix.copy(), enu.copy(), np.full(n_fix, GNSS_SIGMA_H_M), np.full(n_fix, GNSS_SIGMA_V_M), np.zeros(3))
     return Recording(
         name=f"wid_{folder.name}", imus=imus, geometry=geometry, ground_truth=gt, split="test" if test else "train",
         meta={"source": "WID (ansfl/WID Datasets)", "trial": folder.name, "geodetic_origin": origin,
@@ -380,6 +388,7 @@ def load_trial(folder: str | Path, use_radial: bool = False, test: bool = False)
                        "clock_a_pair_spread_s": spread_a, "clock_a_min_correlation": corr_a, "clock_a_from": sync_a},
               "defects": defects, "missing_files": missing, "dropped_imus": dropped, "gnss_fixes": int(len(t_fix)),
               "graph_config": dict(vehicle.get("graph_config", {}))},
+        gnss=gnss,
     )
 
 

@@ -46,6 +46,7 @@ from wmigraph.baselines.odometry import chassis_imu, chassis_yaw_at
 from wmigraph.errors import DataError, WmigraphError
 from wmigraph.frames import rot_z
 from wmigraph.gaps import covered, mean_where_covered
+from wmigraph.graph.gnss_factors import N, antenna_weights, fix_noise, fix_slots
 from wmigraph.graph.preintegration import Preintegrator, imu_params
 from wmigraph.inertial import cumulative_trapezoid, spin_rate_radps, wheel_spin_angle0_rad
 from wmigraph.predictions import calibration_of, step_predictions
@@ -59,7 +60,7 @@ KEYS = {"front": (X, V, B, P, H), "rear": (Y, U, C, Q, G)}
 #: epoch k: a slow random walk, not one global key (a key every factor touches makes iSAM2's
 #: back-substitution visit the whole tree on every update).
 VEHICLE = gtsam.symbol_shorthand.W
-FAMILIES = ("priors", "imu", "nn", "wc", "physics", "heading")
+FAMILIES = ("priors", "imu", "nn", "wc", "physics", "heading", "gnss")
 #: Intermediate IMU states inside an epoch interval (fast wheels): pose / velocity keys per chain,
 #: index k * MAX_SUBSTEPS + i.
 SUB_KEYS = {"front": (gtsam.symbol_shorthand.J, gtsam.symbol_shorthand.L),
@@ -86,6 +87,29 @@ class GraphConfig:
     wc: bool = True
     physics: bool = True
     heading: bool = True
+    # GNSS fixes of the antenna (wmigraph.graph.gnss_factors), and with them a heading state: the
+    # vehicle vector grows by [yaw correction of the chassis-gyro heading [rad], residual chassis
+    # gyro z bias [rad/s], its z scale-factor error], which the rolling factors use (first order);
+    # the heading factor holds the wheels' axles to the corrected heading (the running estimate
+    # online, the previous pass's in batch: BatchSmoother solves twice), and the radius scale's
+    # prior is the tyres' spread (GNSS observes it).
+    gnss: bool = False
+    # The receiver's sigma x this. Chosen on the outages preset's training runs (60 s outages every
+    # 180 s, standard fixes; evaluation/gnss_settings.py): mean max error per outage 3.79 / 3.25 /
+    # 3.53 / 3.67 / 3.71 m at x0.25 / 0.5 / 1 / 2 / 4. Below 1: the fixes' Huber kernel then starts
+    # down-weighting at 0.67 sigma, and the reported sigma overstates a receiver without outliers.
+    gnss_sigma_inflate: float = 0.5
+    gnss_sigma_floor_m: float = 0.01
+    gnss_huber_k: float = 1.345
+    gnss_tie_sigma_m: float = 1e-3
+    gnss_heading_state: bool = True  # False: GNSS fixes only, the heading left to the chassis gyro
+    heading0_sigma_rad: float = 0.02  # the protocol's initial heading
+    heading_bias_sigma_radps: float = 0.003  # residual chassis z bias after the rests' estimate
+    heading_arw_radps: float = 3e-4  # chassis gyro angle random walk [rad/sqrt(s)] (DOT: 1.2e-4, x2.5)
+    heading_bias_rw: float = 2e-5  # [rad/s/sqrt(s)]
+    heading_scale_sigma: float = 0.01  # chassis gyro z scale-factor error (DOT: up to 1 %)
+    heading_scale_rw: float = 1e-6  # [1/sqrt(s)]
+    gnss_rho_sigma: float = 0.03  # radius scale prior with GNSS: the tyres' spread, not a calibration
     nn_model: str = "wminet_hi"
     wheels: tuple[str, str] = ("front_left", "rear_left")
     huber_k: float = 1.345
@@ -132,6 +156,7 @@ class GraphConfig:
     # Stop when an iteration gains less than 0.1 %: the last LM iteration otherwise spends as long
     # again failing to gain anything (measured: 3.7 -> 1.8 s on 5 minutes, same estimate).
     lm_relative_error_tol: float = 1e-3
+    lm_diagonal_damping: bool = False
     fixed_lag_s: float | None = None  # iSAM2 only: marginalise states older than this
     # iSAM2: relinearise every 30 updates, rotations past 0.03 rad (positions, velocities: see
     # smoother._threshold_map), checking only the cliques an update touches, and back-substitute only
@@ -237,6 +262,11 @@ class GraphInputs:
     """Inputs of the two-chain graph for one recording: ``epoch(k)`` gives epoch k's
     :class:`EpochInputs`, ``factors(inp, prev)`` the factors and new initial values."""
 
+    #: No GNSS unless the config asks (class defaults: a subclass may skip ``__init__``).
+    heading_state = False
+    dpsi_ref: np.ndarray | None = None
+    _fixes: dict = {}
+
     def __init__(self, rec: Recording, proto: Protocol, models: dict, cfg: GraphConfig | None = None):
         self.rec, self.proto, self.cfg = rec, proto, cfg or GraphConfig.for_recording(rec)
         cfg = self.cfg
@@ -261,6 +291,24 @@ class GraphInputs:
         self._centre_rolling()
         self.n_sub = self._substeps()
         self._nn = self._network_steps(models) if cfg.nn else [dict() for _ in self.chains]
+        # GNSS: the fixes by the epoch that completes them; with them the heading state.
+        self.heading_state = bool(cfg.gnss and cfg.physics and cfg.gnss_heading_state)
+        #: (K,) yaw corrections [rad] the factors' directions use (a batch's previous pass), else None.
+        self.dpsi_ref: np.ndarray | None = None
+        self._epochs: dict[int, EpochInputs] = {}
+        self._fixes = {}
+        if cfg.gnss:
+            if rec.gnss is None or not len(rec.gnss):
+                raise DataError(rec.name, "gnss.csv", "missing: the GNSS-aided graph needs GNSS fixes")
+            self._fixes = fix_slots(self.t, rec.gnss)
+            self._antenna_w = antenna_weights(self.chains[0].lever, self.chains[1].lever, rec.gnss.lever_arm_b_m,
+                                              self.geometry.wheelbase_m)
+
+    @property
+    def vehicle_dim(self) -> int:
+        """The vehicle vector: [radius scale, over-spin], + [yaw correction, chassis z bias, chassis z
+        scale error] with GNSS."""
+        return 5 if self.heading_state else 2
 
     # ------------------------------------------------------------ precomputed signals
 
@@ -353,6 +401,15 @@ class GraphInputs:
         return int(min(MAX_SUBSTEPS, max(1, np.ceil(spin * dt / self.cfg.max_rotation_per_state_rad))))
 
     def epoch(self, k: int) -> EpochInputs:
+        """Epoch k's inputs; kept with the heading state (a batch rebuilds its factors each pass and
+        the preintegration is the costly part)."""
+        if self.heading_state:
+            if k not in self._epochs:
+                self._epochs[k] = self._epoch(k)
+            return self._epochs[k]
+        return self._epoch(k)
+
+    def _epoch(self, k: int) -> EpochInputs:
         t = self.t[k]
         n = self.n_sub
         edges = np.linspace(self.t[k - 1], t, n + 1) if k > 0 else np.array([t])
@@ -381,33 +438,32 @@ class GraphInputs:
         previous epoch's estimate per chain: {role: (hub Point3, yaw)}; None at k = 0."""
         cfg, k = self.cfg, inp.k
         g, vals = gtsam.NonlinearFactorGraph(), gtsam.Values()
-        F = rot_z(inp.yaw_rad)
         guess = {}
+        ref = 0.0
         if cfg.physics:
-            vehicle0 = np.array([cfg.rho_prior, cfg.slip_prior])
-            vals.insert(VEHICLE(k), vehicle0 if k == 0 else prev["vehicle"])
-            if k == 0:
-                g.add(gtsam.PriorFactorVector(VEHICLE(0), vehicle0,
-                                              gtsam.noiseModel.Diagonal.Sigmas(np.array([cfg.rho_sigma, cfg.slip_sigma]))))
-            else:
-                dt = self.t[k] - self.t[k - 1]
-                rw = gtsam.noiseModel.Diagonal.Sigmas(np.sqrt(dt) * np.array([cfg.rho_rw, cfg.slip_rw]))
-                g.add(gtsam.BetweenFactorVector(VEHICLE(k - 1), VEHICLE(k), np.zeros(2), rw))
+            self._vehicle_factors(g, vals, k, prev)
             guess["vehicle"] = vals.atVector(VEHICLE(k))
+            if self.heading_state:
+                ref = float(self.dpsi_ref[k]) if self.dpsi_ref is not None else float(guess["vehicle"][2])
+        # Every direction the factors use: the gyro heading corrected by the yaw correction's
+        # estimate (a batch's previous pass, dpsi_ref, else the running one; 0 without GNSS), about
+        # which the rolling factors' yaw-correction columns are the first-order rest.
+        yaw_ref = inp.yaw_rad + ref
+        F = F_ref = rot_z(yaw_ref)
         for ch, ce in zip(self.chains, inp.chains):
             kx, kv, kb, kp, kh = ch.keys
             if k == 0:
                 hub = self.hub0(ch)
             else:
                 p_prev, yaw_prev = prev[ch.role]
-                rigid = (rot_z(inp.yaw_rad) - rot_z(yaw_prev)) @ ch.lever
-                hub = p_prev + rot_z(0.5 * (yaw_prev + inp.yaw_rad))[:, 0] * inp.dist_m + rigid
+                rigid = (rot_z(yaw_ref) - rot_z(yaw_prev)) @ ch.lever
+                hub = p_prev + rot_z(0.5 * (yaw_prev + yaw_ref))[:, 0] * inp.dist_m + rigid
                 hub[2] = p_prev[2]
-            guess[ch.role] = (hub, inp.yaw_rad)
+            guess[ch.role] = (hub, yaw_ref)
             vals.insert(kp(k), hub)
             if cfg.imu:
-                R = ch.attitude(inp.yaw_rad, ce.alpha_rad)
-                v_roll = F[:, 0] * (inp.speed_mps - inp.yaw_rate_radps * ch.lever[1]) + F[:, 1] * inp.yaw_rate_radps * ch.lever[0]
+                R = ch.attitude(yaw_ref, ce.alpha_rad)
+                v_roll = F_ref[:, 0] * (inp.speed_mps - inp.yaw_rate_radps * ch.lever[1]) + F_ref[:, 1] * inp.yaw_rate_radps * ch.lever[0]
                 lever_v = R @ np.cross(ce.gyr_s_radps, -ch.hub_s)  # sensor = hub - R hub_s
                 vals.insert(kx(k), gtsam.Pose3(gtsam.Rot3(R), hub - R @ ch.hub_s))
                 vals.insert(kv(k), v_roll + lever_v)
@@ -430,12 +486,12 @@ class GraphInputs:
                 else:
                     self._imu_factors(g, vals, ch, ce, inp, prev[ch.role][0], hub, v_roll + lever_v)
             if cfg.heading and cfg.imu:
-                self._heading_factor(g, ch, k, inp.yaw_rad)
+                self._heading_factor(g, ch, k, yaw_ref)
             if cfg.physics:
                 if k > 0:
-                    self._rolling_displacement(g, ch, inp, prev[ch.role][1])
+                    self._rolling_displacement(g, ch, inp, prev[ch.role][1], yaw_ref, ref)
                 if cfg.imu:
-                    self._rolling_velocity(g, ch, inp, F, lever_v, abs(ce.gyr_s_radps @ ch.imu.mounting.spin_axis_sensor))
+                    self._rolling_velocity(g, ch, inp, F, lever_v, abs(ce.gyr_s_radps @ ch.imu.mounting.spin_axis_sensor), ref)
                     if inp.at_rest:
                         g.add(gtsam.PriorFactorVector(kv(k), np.zeros(3), gtsam.noiseModel.Isotropic.Sigma(3, cfg.zupt_sigma_mps)))
                     if inp.rest_since_prev:
@@ -454,7 +510,54 @@ class GraphInputs:
             f, r = self.chains
             g.add(gtsam.RangeFactor3(f.keys[3](k), r.keys[3](k), self.geometry.wheelbase_m,
                                      gtsam.noiseModel.Isotropic.Sigma(1, cfg.wheelbase_sigma_m)))
+        if cfg.gnss:
+            self._gnss_factors(g, vals, k, guess, prev)
         return g, vals, guess
+
+    def _vehicle_factors(self, g, vals, k: int, prev):
+        """The vehicle vector's prior (k = 0) or its random walk k-1 -> k; with the heading state,
+        the yaw correction integrates the residual bias and scale error: dpsi_k = dpsi_{k-1} - b_{k-1}
+        dt - s_{k-1} (gyro heading change)."""
+        cfg = self.cfg
+        sig0 = [cfg.rho_sigma, cfg.slip_sigma]
+        if self.heading_state:
+            sig0 = [cfg.gnss_rho_sigma, cfg.slip_sigma, cfg.heading0_sigma_rad, cfg.heading_bias_sigma_radps,
+                    cfg.heading_scale_sigma]
+        vehicle0 = np.zeros(self.vehicle_dim)
+        vehicle0[:2] = [cfg.rho_prior, cfg.slip_prior]
+        vals.insert(VEHICLE(k), vehicle0 if k == 0 else prev["vehicle"])
+        if k == 0:
+            g.add(gtsam.PriorFactorVector(VEHICLE(0), vehicle0, gtsam.noiseModel.Diagonal.Sigmas(np.array(sig0))))
+            return
+        dt = self.t[k] - self.t[k - 1]
+        rw = np.sqrt(dt) * np.array([cfg.rho_rw, cfg.slip_rw])
+        if not self.heading_state:
+            g.add(gtsam.BetweenFactorVector(VEHICLE(k - 1), VEHICLE(k), np.zeros(2), gtsam.noiseModel.Diagonal.Sigmas(rw)))
+            return
+        Phi = np.eye(5)
+        Phi[2, 3] = -dt
+        Phi[2, 4] = -(self.yaw[k] - self.yaw[k - 1])
+        sig = np.concatenate([rw, np.sqrt(dt) * np.array([cfg.heading_arw_radps, cfg.heading_bias_rw, cfg.heading_scale_rw])])
+        _add_linear(g, [(VEHICLE(k), np.eye(5)), (VEHICLE(k - 1), -Phi)], np.zeros(5), np.diag(sig**2))
+
+    def _gnss_factors(self, g, vals, k: int, guess, prev):
+        """The fixes epoch k completes: a Point2 antenna key tied to the hubs (linear, exact) and a
+        robust prior at the fix."""
+        cfg, fixes = self.cfg, self.rec.gnss
+        E2 = np.eye(3)[:2]
+        tie = np.eye(2) * cfg.gnss_tie_sigma_m**2
+        for slot in self._fixes.get(k, []):
+            ends = [(slot.k0, 1.0 - slot.f)] + ([(slot.k0 + 1, slot.f)] if slot.f > 0 else [])
+            terms, ant = [(N(slot.i), np.eye(2))], np.zeros(2)
+            for kk, wgt in ends:
+                for ch, W in zip(self.chains, self._antenna_w):
+                    hub = guess[ch.role][0] if kk == k else prev[ch.role][0]
+                    terms.append((ch.keys[3](kk), -wgt * W @ E2))
+                    ant += wgt * W @ np.asarray(hub)[:2]
+            vals.insert(N(slot.i), ant)
+            _add_linear(g, terms, np.zeros(2), tie)
+            g.add(gtsam.PriorFactorPoint2(N(slot.i), fixes.pos_n_m[slot.i, :2],
+                                          fix_noise(fixes, slot.i, cfg.gnss_sigma_inflate, cfg.gnss_sigma_floor_m, cfg.gnss_huber_k)))
 
     def _imu_factors(self, g, vals, ch: Chain, ce: ChainEpoch, inp: EpochInputs, hub_prev, hub, v_guess):
         """ImuFactors k-1 -> k through the intermediate states (if any), all on bias k-1. Intermediate
@@ -498,23 +601,37 @@ class GraphInputs:
         g.add(gtsam.AttitudeFactorPose3(ch.keys[0](k), gtsam.Unit3(left_n),
                                         gtsam.noiseModel.Isotropic.Sigma(2, self.cfg.heading_sigma_rad), gtsam.Unit3(ch.left_s)))
 
-    def _rolling_displacement(self, g, ch: Chain, inp: EpochInputs, yaw_prev: float):
-        """hub_k - hub_{k-1} = fwd_mid (rho D - slip E) + (R(yaw_k) - R(yaw_{k-1})) lever   (x, y)."""
+    def _rolling_displacement(self, g, ch: Chain, inp: EpochInputs, yaw_prev: float, yaw: float, ref: float = 0.0):
+        """hub_k - hub_{k-1} = fwd_mid (rho D - slip E) + (R(yaw_k) - R(yaw_{k-1})) lever   (x, y);
+        with the heading state, + J step (dpsi - ref): the headings are the gyro's + ref."""
         cfg, k = self.cfg, inp.k
-        fwd, rigid, Fm = _rolling_chord(ch.lever, yaw_prev, inp.yaw_rad)
+        fwd, rigid, Fm = _rolling_chord(ch.lever, yaw_prev, yaw)
         E2 = np.eye(3)[:2]
         sig_along = cfg.rolling_sigma_m + cfg.rolling_sigma_rel * abs(inp.dist_m)
         sig_cross = cfg.rolling_sigma_m + cfg.rolling_cross_rel * abs(inp.dist_m)
         A_w = -np.column_stack([fwd * inp.dist_m, -fwd * inp.slip_dist_m])
+        b = rigid
+        if self.heading_state:  # a yaw correction turns the step: + (dpsi - ref) J step (first order)
+            step = fwd * inp.dist_m + rigid
+            col = -np.array([-step[1], step[0]])
+            A_w = np.column_stack([A_w, col, np.zeros((2, 2))])
+            b = rigid + col * ref
         kp = ch.keys[3]
-        _add_linear(g, [(kp(k), E2), (kp(k - 1), -E2), (VEHICLE(k), A_w)], rigid, Fm @ np.diag([sig_along**2, sig_cross**2]) @ Fm.T)
+        _add_linear(g, [(kp(k), E2), (kp(k - 1), -E2), (VEHICLE(k), A_w)], b, Fm @ np.diag([sig_along**2, sig_cross**2]) @ Fm.T)
 
-    def _rolling_velocity(self, g, ch: Chain, inp: EpochInputs, F, lever_v, spin_radps: float):
+    def _rolling_velocity(self, g, ch: Chain, inp: EpochInputs, F, lever_v, spin_radps: float, ref: float = 0.0):
         """The wheel IMU's velocity: rolling forward, nothing along the axle, vertical from rolling
         only through the hub offset's lever-arm term (whose spin-angle guess may be off: widened)."""
         cfg = self.cfg
         b = np.array([-inp.yaw_rate_radps * ch.lever[1], inp.yaw_rate_radps * ch.lever[0], 0.0]) + F.T @ lever_v
         A_w = -np.array([[inp.speed_mps, -inp.speed_mps * abs(inp.yaw_rate_radps)], [0.0, 0.0], [0.0, 0.0]])
+        if self.heading_state:
+            # F(yaw + d)^T v = F^T v - d Jz F^T v (first order at the rolling guess, F at the gyro
+            # heading + ref, d = dpsi - ref): the left-hand side gains -Jz v_b (dpsi - ref).
+            v_b = np.array([inp.speed_mps, 0.0, 0.0]) + b
+            col = np.array([v_b[1], -v_b[0], 0.0])
+            A_w = np.column_stack([A_w, col, np.zeros((3, 2))])
+            b = b + col * ref
         lever_sig = 0.2 * spin_radps * ch.imu.mounting.radial_offset_m  # 0.2 rad of spin-angle doubt
         sig = np.array([cfg.velocity_sigma_mps + cfg.rolling_sigma_rel * abs(inp.speed_mps) + lever_sig,
                         cfg.lateral_sigma_mps, cfg.velocity_sigma_mps + lever_sig])

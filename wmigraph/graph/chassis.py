@@ -93,6 +93,14 @@ class ChassisGraphConfig:
     isam2_relinearize_skip: int = 50
     isam2_partial_relinearization_check: bool = True
     isam2_wildfire_threshold: float = 0.1
+    #: D-Net's chords; off: an ordinary INS (states every epoch; with GNSS, a GNSS/INS).
+    dnet: bool = True
+    #: GNSS fixes of the antenna: ``GPSFactorArm`` at the nearest state (robust; sigma widened by the
+    #: distance the vehicle moves between fix and state), the receiver's sigma x ``gnss_sigma_inflate``.
+    gnss: bool = False
+    gnss_sigma_inflate: float = 3.0
+    gnss_sigma_floor_m: float = 0.01
+    gnss_huber_k: float = 1.345
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -136,22 +144,29 @@ class ChassisSmoother:
     ``solve_incremental()`` by iSAM2 (:class:`IncrementalChassisSmoother`)."""
 
     def __init__(self, rec: Recording, proto: Protocol, models: dict, cfg: ChassisGraphConfig | None = None):
-        if "dnet" not in models:
-            raise WmigraphError("graph_chassis needs a dnet checkpoint in the models folder")
         self.rec, self.proto, self.cfg = rec, proto, cfg or ChassisGraphConfig()
-        model, ckpt = models["dnet"]
-        tc = ckpt["train_config"]
-        streams = _chassis_streams(rec, list(tc["imus"]), self.cfg.imus)
-        self.imu = mean_body_stream(streams)
-        self.window = int(tc["window"])
-        dist, epochs, steps = _dnet_distances(rec, streams, model, self.window, proto.t_s)
-        keep = np.concatenate([[True], np.diff(epochs) == steps])
-        if not keep.all():  # a gap in the windows: smooth up to it
-            cut = int(np.argmin(keep))
-            dist, epochs = dist[:cut], epochs[:cut]
-        self.dist_m = dist
-        self.knots = np.concatenate([epochs, [epochs[-1] + steps]])  # protocol epochs of the states
+        if self.cfg.dnet:
+            if "dnet" not in models:
+                raise WmigraphError("graph_chassis needs a dnet checkpoint in the models folder")
+            model, ckpt = models["dnet"]
+            tc = ckpt["train_config"]
+            streams = _chassis_streams(rec, list(tc["imus"]), self.cfg.imus)
+            self.imu = mean_body_stream(streams)
+            self.window = int(tc["window"])
+            dist, epochs, steps = _dnet_distances(rec, streams, model, self.window, proto.t_s)
+            keep = np.concatenate([[True], np.diff(epochs) == steps])
+            if not keep.all():  # a gap in the windows: smooth up to it
+                cut = int(np.argmin(keep))
+                dist, epochs = dist[:cut], epochs[:cut]
+            self.dist_m = dist
+            self.knots = np.concatenate([epochs, [epochs[-1] + steps]])  # protocol epochs of the states
+        else:  # an INS: a state at every epoch the chassis IMU covers
+            self.imu = mean_body_stream(_chassis_streams(rec, [], self.cfg.imus))
+            inside = (proto.t_s >= self.imu.t_s[0]) & (proto.t_s <= self.imu.t_s[-1])
+            self.knots = np.flatnonzero(inside)
+            self.dist_m = np.zeros(len(self.knots) - 1)
         self.t_knot_s = proto.t_s[self.knots]
+        self.fixes_at = self._fix_states()
         # Sample index bounds of each state interval: [first, end) and [first, end] (once, not a mask
         # over the whole recording per interval).
         self._first = np.searchsorted(self.imu.t_s, self.t_knot_s[:-1], side="left")
@@ -173,6 +188,34 @@ class ChassisSmoother:
         across = l_imu * omega * dt
         return float(np.hypot(along, across)), 0.5 * omega * dt + np.arctan2(across, along), \
             float(np.arctan2(l_ref * omega * dt, along))
+
+    def _fix_states(self) -> dict[int, list[tuple[int, float]]]:
+        """{state: [(fix index, |fix time - state time| [s]), ...]}: each fix at its nearest state."""
+        out: dict[int, list] = {}
+        fixes = self.rec.gnss
+        if not self.cfg.gnss:
+            return out
+        if fixes is None or not len(fixes):
+            raise WmigraphError(f"{self.rec.name}: the GNSS-aided chassis graph needs GNSS fixes (gnss.csv)")
+        t = self.t_knot_s
+        for i, tf in enumerate(fixes.t_s):
+            if t[0] - 0.1 <= tf <= t[-1] + 0.1:
+                j = int(np.argmin(np.abs(t - tf)))
+                out.setdefault(j, []).append((i, float(abs(tf - t[j]))))
+        return out
+
+    def _gnss_factors(self, j: int, g: gtsam.NonlinearFactorGraph, speed_mps: float) -> None:
+        """The fixes nearest state j: the antenna (IMU pose + body lever arm) at the fix."""
+        if j not in self.fixes_at:
+            return
+        cfg, fixes = self.cfg, self.rec.gnss
+        lever = fixes.lever_arm_b_m - np.asarray(self.imu.mounting.lever_arm_m, float)
+        for i, dt in self.fixes_at.get(j, []):
+            sh = np.hypot(max(fixes.sigma_h_m[i] * cfg.gnss_sigma_inflate, cfg.gnss_sigma_floor_m), speed_mps * dt)
+            sv = max(fixes.sigma_v_m[i] * cfg.gnss_sigma_inflate, cfg.gnss_sigma_floor_m)
+            noise = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(cfg.gnss_huber_k),
+                                                   gtsam.noiseModel.Diagonal.Sigmas(np.array([sh, sh, sv])))
+            g.add(gtsam.GPSFactorArm(X(j), fixes.pos_n_m[i], lever, noise))
 
     def _chord(self, i: int, pim) -> gtsam.Pose3:
         """The IMU point's expected motion over window i, in the body frame at its start."""
@@ -203,6 +246,13 @@ class ChassisSmoother:
             if i < n - 1:
                 mid = 0.5 * (yaw[i] + yaw[i + 1])
                 p = p + self.dist_m[i] * np.array([np.cos(mid), np.sin(mid), 0.0])
+        if not self.cfg.dnet and self.cfg.gnss:
+            # An INS has no chords to guess from: the fixes, interpolated (a batch guess, not a factor).
+            f = self.rec.gnss
+            for i in range(n):
+                ant = np.array([np.interp(t[i], f.t_s, f.pos_n_m[:, a]) for a in range(3)])
+                R = poses[i].rotation().matrix()
+                poses[i] = gtsam.Pose3(poses[i].rotation(), ant - R @ (f.lever_arm_b_m - lever))
         vel = [np.array(poses[min(i + 1, n - 1)].translation() - poses[max(i - 1, 0)].translation())
                / (t[min(i + 1, n - 1)] - t[max(i - 1, 0)]) for i in range(n)]
         return poses, vel
@@ -214,11 +264,13 @@ class ChassisSmoother:
         g.add(gtsam.PriorFactorVector(V(0), vel0, gtsam.noiseModel.Isotropic.Sigma(3, cfg.velocity0_sigma_mps)))
         g.add(gtsam.PriorFactorConstantBias(B(0), gtsam.imuBias.ConstantBias(), gtsam.noiseModel.Diagonal.Sigmas(
             np.array([cfg.acc_bias_sigma_mps2] * 3 + [cfg.gyro_bias_sigma_radps] * 3))))
+        self._gnss_factors(0, g, 0.0)
         return g
 
     def _interval_factors(self):
-        """Yields, per state interval i: (factors between states i and i + 1, the IMU point's
-        expected motion over it (:meth:`_chord`), or None at a standstill)."""
+        """Yields, per state interval i: (factors between states i and i + 1 (GNSS fixes at state
+        i + 1 included), the IMU point's expected motion over it (:meth:`_chord`), or None at a
+        standstill or without D-Net, the interval's preintegration, whether it is a standstill)."""
         cfg = self.cfg
         pre = Preintegrator(self.imu, imu_params(cfg.gyro_noise_inflate, cfg.acc_noise_inflate), upsample=1)
         huber = gtsam.noiseModel.mEstimator.Huber.Create(cfg.huber_k)
@@ -239,10 +291,11 @@ class ChassisSmoother:
                 g.add(gtsam.BetweenFactorPose3(X(i), X(i + 1), gtsam.Pose3(), still_noise))
                 for j in (i, i + 1):
                     g.add(gtsam.PriorFactorVector(V(j), np.zeros(3), zupt_noise))
-            else:
+            elif cfg.dnet:
                 chord = self._chord(i, pim)
                 g.add(gtsam.BetweenFactorPose3(X(i), X(i + 1), chord, chord_noise))
-            yield g, chord
+            self._gnss_factors(i + 1, g, float(self.dist_m[i]) / (t[i + 1] - t[i]))
+            yield g, chord, pim, bool(still[i])
 
     def build(self):
         poses, vel = self._initial_guess()
@@ -251,7 +304,7 @@ class ChassisSmoother:
             values.insert(X(i), pose)
             values.insert(V(i), v)
             values.insert(B(i), gtsam.imuBias.ConstantBias())
-        for g, _ in self._interval_factors():
+        for g, *_ in self._interval_factors():
             graph.push_back(g)
         return graph, values
 
@@ -352,7 +405,7 @@ class IncrementalChassisSmoother:
         poses, vel = smoother._initial_guess()
         self._first = (smoother._prior_factors(poses[0], vel[0]), poses[0], vel[0])
         self._intervals = smoother._interval_factors()
-        self.pose, self.bias = poses[0], gtsam.imuBias.ConstantBias()
+        self.pose, self.vel, self.bias = poses[0], np.asarray(vel[0], float), gtsam.imuBias.ConstantBias()
         self.i = -1
         self.latency_s: list[float] = []
         self.running_poses: list = [poses[0]]
@@ -364,7 +417,7 @@ class IncrementalChassisSmoother:
                                 f"(of {len(self.sm.knots) - 1}), got {i}")
         t = self.sm.t_knot_s
         t0 = time.perf_counter()  # the latency includes preintegrating the interval
-        g, chord = next(self._intervals)
+        g, chord, pim, still = next(self._intervals)
         vals = gtsam.Values()
         if i == 0:
             prior, pose0, vel0 = self._first
@@ -372,8 +425,11 @@ class IncrementalChassisSmoother:
             vals.insert(X(0), pose0)
             vals.insert(V(0), vel0)
             vals.insert(B(0), gtsam.imuBias.ConstantBias())
-        if chord is None:  # standstill
+        if still:
             nxt, v_next = self.pose, np.zeros(3)
+        elif chord is None:  # an INS: the IMU's own prediction
+            pred = pim.predict(gtsam.NavState(self.pose, self.vel), self.bias)
+            nxt, v_next = pred.pose(), pred.velocity()
         else:
             nxt = self.pose.compose(chord)
             v_next = (nxt.translation() - self.pose.translation()) / (t[i + 1] - t[i])
@@ -383,6 +439,7 @@ class IncrementalChassisSmoother:
         try:
             self.isam.update(g, vals)
             self.pose = self.isam.calculateEstimatePose3(X(i + 1))
+            self.vel = np.asarray(self.isam.calculateEstimateVector(V(i + 1)))
             self.bias = self.isam.calculateEstimateConstantBias(B(i + 1))
             self.latency_s.append(time.perf_counter() - t0)
             # The newest state sits at the Bayes tree's root: its marginal is cheap.

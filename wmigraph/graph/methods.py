@@ -1,18 +1,34 @@
 """The graphs as evaluation methods: ``graph_batch``, ``graph_isam2`` (each epoch's estimate as it
 arrived), ``graph_isam2_final`` (iSAM2's smoothed estimate at the end) and the ablations, each
 leaving one factor family out; the chassis-only graph's ``graph_chassis`` (LM),
-``graph_chassis_isam2`` and ``graph_chassis_isam2_final``."""
+``graph_chassis_isam2`` and ``graph_chassis_isam2_final``.
+
+GNSS-aided (the fixes a recording carries, those outside any outage under the outage protocol):
+``graph_gnss`` (two-chain, LM, smoothed), ``graph_gnss_isam2`` (online), ``graph_chassis_gnss`` /
+``graph_chassis_gnss_isam2`` (chassis graph with D-Net), ``gnss_ins_chassis`` /
+``gnss_ins_chassis_isam2`` (the chassis IMU and GNSS only: an ordinary GNSS/INS). The two-chain
+GNSS graph leaves the network out: its heading-invariant steps are turned by the uncorrected gyro
+heading, which GNSS corrects (and at the checkpoint's x100 inflation they carry nothing measurable)."""
 
 from __future__ import annotations
 
 import time
 
+import numpy as np
+
 from wmigraph.baselines import Protocol
-from wmigraph.graph.builder import GraphConfig
-from wmigraph.graph.chassis import ChassisSmoother
-from wmigraph.graph.smoother import BatchSmoother, SmootherResult, run_incremental
+from wmigraph.graph.builder import VEHICLE, GraphConfig, GraphInputs
+from wmigraph.graph.chassis import ChassisGraphConfig, ChassisSmoother
+from wmigraph.graph.smoother import BatchSmoother, SmootherResult, marginal_covariances, run_incremental
+from wmigraph.inertial import R_b_s
+from wmigraph.rest import gyro_bias_radps
 from wmigraph.recording import Recording
 from wmigraph.trajectory import Trajectory
+
+
+#: The graphs' position covariance is sampled every this many epochs (5 s at 5 Hz) for the
+#: consistency check (NEES in metrics.csv): a marginal per epoch would cost more than the solve.
+NEES_EVERY = 25
 
 
 def _once_per_recording(solve):
@@ -36,14 +52,14 @@ def _trajectory(res: SmootherResult, runtime_s: float) -> Trajectory:
 
 def batch(rec: Recording, proto: Protocol, models: dict, cfg: GraphConfig | None = None) -> Trajectory:
     t0 = time.perf_counter()
-    res = BatchSmoother(rec, proto, models, cfg, covariance=False).solve()
+    res = BatchSmoother(rec, proto, models, cfg, covariance=True, covariance_every=NEES_EVERY).solve()
     return _trajectory(res, time.perf_counter() - t0)
 
 
 @_once_per_recording
 def _isam2(rec, proto, models):
     t0 = time.perf_counter()
-    sm = run_incremental(rec, proto, models, GraphConfig.for_recording(rec))
+    sm = run_incremental(rec, proto, models, GraphConfig.for_recording(rec), covariance=True, covariance_every=NEES_EVERY)
     return sm.running_result(), sm.final(), time.perf_counter() - t0
 
 
@@ -85,6 +101,90 @@ graph_no_heading = _ablation("heading")
 def graph_no_gate(rec, proto, models):
     """graph_batch with every network step, none gated against the rolling prediction."""
     return batch(rec, proto, models, GraphConfig.for_recording(rec, nn_gate_chi2=0.0))
+
+
+def _gnss_config(rec: Recording, **overrides) -> GraphConfig:
+    # QR: Cholesky called the first epochs' wheel poses indeterminate. Diagonal damping: the heading
+    # state's bias and scale trade off in a long, narrow valley that plain LM left 18 % above its
+    # minimum (a 70 s RTK run: 14 cm PRMSE against 1.2 cm).
+    return GraphConfig.for_recording(rec, **{"gnss": True, "nn": False, "isam2_qr": True, "lm_diagonal_damping": True,
+                                             **overrides})
+
+
+#: The GNSS graph's vehicle vector: (quantity, unit, factor to that unit).
+CALIBRATION = (("radius_scale", "r_eff/r_nominal", 1.0), ("over_spin", "1/(rad/s)", 1.0),
+               ("yaw_correction", "deg", np.rad2deg(1.0)), ("chassis_gyro_z_bias", "deg/s", np.rad2deg(1.0)),
+               ("chassis_gyro_z_scale_error", "1", 1.0))
+
+
+def _calibration_rows(inputs: GraphInputs, k: int, vec: np.ndarray, cov: np.ndarray | None) -> list[dict]:
+    """The vehicle vector at epoch k as calibration rows; the chassis z bias is the rests' estimate
+    (body z) plus the graph's residual."""
+    imu = inputs.chassis
+    rest_bz = float(np.interp(inputs.t[k], imu.t_s, (gyro_bias_radps(inputs.rec, imu) @ R_b_s(imu).T)[:, 2]))
+    rows = []
+    for i, (name, unit, f) in enumerate(CALIBRATION[:len(vec)]):
+        value = vec[i] + (rest_bz if name == "chassis_gyro_z_bias" else 0.0)
+        std = float(np.sqrt(cov[i, i])) * f if cov is not None else float("nan")
+        rows.append({"t_s": float(inputs.t[k]), "quantity": name, "value": float(value) * f, "std": std, "unit": unit})
+    return rows
+
+
+def graph_gnss(rec: Recording, proto: Protocol, models: dict) -> Trajectory:
+    """The two-chain graph with GNSS fixes and the heading state, LM (smoothed); its calibration at
+    the last epoch with the marginal standard deviation."""
+    t0 = time.perf_counter()
+    sm = BatchSmoother(rec, proto, models, _gnss_config(rec), covariance=True, covariance_every=NEES_EVERY)
+    res = sm.solve()
+    K = sm.inputs.K
+    cal = None
+    if res.vehicle_series is not None:
+        (cov,) = marginal_covariances(sm.graph, sm.estimate, [VEHICLE(K - 1)])
+        cal = _calibration_rows(sm.inputs, K - 1, res.vehicle_series[-1], cov)
+    traj = _trajectory(res, time.perf_counter() - t0)
+    traj.calibration = cal
+    return traj
+
+
+@_once_per_recording
+def _gnss_isam2(rec, proto, models):
+    t0 = time.perf_counter()
+    sm = run_incremental(rec, proto, models, _gnss_config(rec), covariance=True, covariance_every=NEES_EVERY)
+    cal = []
+    if sm.vehicle_running:  # the physics family is on
+        last = [(sm.k, np.asarray(sm.isam.marginalCovariance(VEHICLE(sm.k))))]
+        for k, cov in sorted(sm.vehicle_cov_running.items()) + last:
+            cal += _calibration_rows(sm.inputs, k, sm.vehicle_running[k], cov)
+    return sm.running_result(), cal, time.perf_counter() - t0
+
+
+def graph_gnss_isam2(rec, proto, models):
+    """The two-chain GNSS graph's iSAM2 estimate of each epoch as it arrived (online), and its
+    calibration as it stood every minute and at the end."""
+    running, cal, runtime = _gnss_isam2(rec, proto, models)
+    traj = _trajectory(running, runtime)
+    traj.calibration = cal
+    return traj
+
+
+#: An ordinary GNSS/INS trusts its accelerometers (the D-Net graph weights them down x1000).
+INS_CONFIG = {"dnet": False, "gnss": True, "acc_noise_inflate": 3.0, "gyro_noise_inflate": 3.0}
+
+
+def graph_chassis_gnss(rec, proto, models):
+    return ChassisSmoother(rec, proto, models, ChassisGraphConfig(gnss=True)).solve()
+
+
+def graph_chassis_gnss_isam2(rec, proto, models):
+    return ChassisSmoother(rec, proto, models, ChassisGraphConfig(gnss=True)).solve_incremental()[0]
+
+
+def gnss_ins_chassis(rec, proto, models):
+    return ChassisSmoother(rec, proto, models, ChassisGraphConfig(**INS_CONFIG)).solve()
+
+
+def gnss_ins_chassis_isam2(rec, proto, models):
+    return ChassisSmoother(rec, proto, models, ChassisGraphConfig(**INS_CONFIG)).solve_incremental()[0]
 
 
 def graph_chassis(rec: Recording, proto: Protocol, models: dict) -> Trajectory:

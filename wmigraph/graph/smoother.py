@@ -28,12 +28,19 @@ _KEY_ROLES = {
     "b": ("front IMU bias", "priors/imu"), "c": ("rear IMU bias", "priors/imu"),
     "p": ("front hub", "nn/wc/physics/imu"), "q": ("rear hub", "nn/wc/physics/imu"),
     "h": ("front hub offset", "imu"), "g": ("rear hub offset", "imu"),
-    "w": ("vehicle radius scale / slip", "physics"),
+    "w": ("vehicle radius scale / slip (/ yaw correction, chassis z bias)", "physics/gnss"),
+    "n": ("GNSS antenna", "gnss"),
     "j": ("front intermediate pose", "imu"), "l": ("front intermediate velocity", "imu"),
     "e": ("rear intermediate pose", "imu"), "f": ("rear intermediate velocity", "imu"),
 }
 
 
+#: Batch with the heading state: at most this many passes before the last, until the yaw
+#: correction moves less than HEADING_PASS_TOL_RAD.
+HEADING_PASSES = 4
+HEADING_PASS_TOL_RAD = np.deg2rad(0.1)
+#: The online vehicle vector's covariance is read every this many epochs (60 s at 5 Hz).
+VEHICLE_COV_EVERY = 300
 #: The final estimate: forced full relinearisations until the hubs move less than 0.1 mm.
 FINAL_RELINEARIZATIONS = 10
 FINAL_CONVERGED_M = 1e-4
@@ -79,6 +86,9 @@ class SmootherResult:
     hub_cov_m2: dict
     vehicle: np.ndarray | None
     stats: dict
+    #: (K, dim) the vehicle vector at every epoch (batch only): [radius scale, over-spin] and, with
+    #: GNSS, [yaw correction [rad], residual chassis gyro z bias [rad/s]].
+    vehicle_series: np.ndarray | None = None
 
 
 def _reference(inputs: GraphInputs, front, rear):
@@ -98,9 +108,11 @@ def latency_percentiles_ms(latency_s, prefix: str = "isam2") -> dict:
     return {f"{prefix}_p50_ms": float(np.percentile(lat_ms, 50)), f"{prefix}_p99_ms": float(np.percentile(lat_ms, 99))}
 
 
-def lm_params(max_iterations: int, relative_error_tol: float) -> gtsam.LevenbergMarquardtParams:
+def lm_params(max_iterations: int, relative_error_tol: float, diagonal_damping: bool = False) -> gtsam.LevenbergMarquardtParams:
     """Levenberg-Marquardt settings shared by the two-chain and the chassis smoothers."""
     params = gtsam.LevenbergMarquardtParams()
+    if diagonal_damping:
+        params.setDiagonalDamping(True)
     params.setMaxIterations(max_iterations)
     params.setRelativeErrorTol(relative_error_tol)
     return params
@@ -110,9 +122,12 @@ class BatchSmoother:
     """Whole-recording graph, Levenberg-Marquardt."""
 
     def __init__(self, rec: Recording, proto: Protocol, models: dict, cfg: GraphConfig | None = None,
-                 covariance: bool = True):
+                 covariance: bool = True, covariance_every: int = 1):
+        """``covariance_every`` > 1: the reference point's covariance at every n-th epoch only (and
+        the last; NaN elsewhere), and a failed marginal leaves NaN instead of raising (a sample for
+        the consistency check, not an output)."""
         self.inputs = GraphInputs(rec, proto, models, cfg)
-        self.cfg, self.covariance = self.inputs.cfg, covariance
+        self.cfg, self.covariance, self.covariance_every = self.inputs.cfg, covariance, int(covariance_every)
 
     def build(self):
         """(graph, initial values); epochs built in order, each guessed from the previous guess."""
@@ -127,14 +142,36 @@ class BatchSmoother:
         t0 = time.perf_counter()
         self.graph, self.initial = self.build()
         self._build_s = time.perf_counter() - t0
-        return self.solve_built()
+        if not self.inputs.heading_state:
+            return self.solve_built()
+        # Every direction is the gyro heading + the yaw correction's previous estimate (the rolling
+        # factors are first order about it): solve, move the reference to the estimate, rebuild,
+        # until it moves less than HEADING_PASS_TOL_RAD (the first pass starts from the gyro's).
+        covariance, self.covariance = self.covariance, False
+        passes = []
+        for _ in range(HEADING_PASSES):
+            res = self.solve_built()
+            new = res.vehicle_series[:, 2].copy()
+            old = self.inputs.dpsi_ref if self.inputs.dpsi_ref is not None else np.zeros_like(new)
+            passes.append((res.stats["iterations"], float(np.abs(new - old).max())))
+            self.inputs.dpsi_ref = new
+            t0 = time.perf_counter()
+            self.graph, _ = self.build()
+            self._build_s += time.perf_counter() - t0
+            self.initial = self.estimate
+            if passes[-1][1] < HEADING_PASS_TOL_RAD:
+                break
+        self.covariance = covariance
+        res = self.solve_built()
+        res.stats["heading_passes"] = passes
+        return res
 
     def solve_built(self) -> SmootherResult:
         """Levenberg-Marquardt on ``self.graph`` from ``self.initial`` (both set by :meth:`build`)."""
         name = self.inputs.rec.name
         t0 = time.perf_counter()
         _check_constrained(self.graph, self.initial, f"{name}: graph_batch")
-        params = lm_params(self.cfg.lm_max_iterations, self.cfg.lm_relative_error_tol)
+        params = lm_params(self.cfg.lm_max_iterations, self.cfg.lm_relative_error_tol, self.cfg.lm_diagonal_damping)
         try:
             opt = gtsam.LevenbergMarquardtOptimizer(self.graph, self.initial, params)
             est = opt.optimize()
@@ -157,19 +194,35 @@ class BatchSmoother:
         hub_cov = {role: np.full((K, 2, 2), np.nan) for role in KEYS}
         if self.covariance:
             t0 = time.perf_counter()
+            every = self.covariance_every
             try:
                 marg = gtsam.Marginals(self.graph, est)
-                for k in range(K):
+                for k in sorted(set(range(0, K, every)) | {K - 1}):
                     kf, kr = KEYS["front"][3](k), KEYS["rear"][3](k)
                     J = marg.jointMarginalCovariance(gtsam.KeyVector([kf, kr])).fullMatrix()
                     hub_cov["front"][k], hub_cov["rear"][k] = J[:2, :2], J[3:5, 3:5]
                     # Reference = mean of the two hubs (minus rotated lever arms; heading error ignored).
                     cov_xy[k] = 0.25 * (J[:2, :2] + J[3:5, 3:5] + J[:2, 3:5] + J[3:5, :2])
             except RuntimeError as exc:
-                raise _explain(exc, f"{name}: graph_batch marginals") from None
+                if every == 1:
+                    raise _explain(exc, f"{name}: graph_batch marginals") from None
+                cov_xy[:] = np.nan
+                stats["covariance_error"] = str(_explain(exc, f"{name}: graph_batch marginals"))
             stats["covariance_s"] = time.perf_counter() - t0
-        vehicle = np.asarray(est.atVector(VEHICLE(K - 1))) if est.exists(VEHICLE(K - 1)) else None
-        return SmootherResult(inp.t, hubs, xy, yaw, cov_xy, hub_cov, vehicle, stats)
+        series = np.array([est.atVector(VEHICLE(k)) for k in range(K)]) if est.exists(VEHICLE(K - 1)) else None
+        vehicle = None if series is None else series[-1]
+        return SmootherResult(inp.t, hubs, xy, yaw, cov_xy, hub_cov, vehicle, stats, series)
+
+
+def marginal_covariances(graph, estimate, keys) -> list[np.ndarray]:
+    """Marginal covariances of a few keys, QR elimination (GTSAM's Cholesky-based Marginals may
+    call these graphs' stiff ties beside loose fixes indeterminate)."""
+    try:
+        lin = graph.linearize(estimate)
+        tree = lin.eliminateMultifrontal(gtsam.Ordering.ColamdGaussianFactorGraph(lin), gtsam.EliminateQR)
+        return [np.linalg.inv(tree.marginalFactor(key, gtsam.EliminateQR).information()) for key in keys]
+    except (RuntimeError, np.linalg.LinAlgError) as exc:
+        raise _explain(exc, "marginal covariance") from None
 
 
 @dataclass
@@ -184,7 +237,7 @@ class Estimate:
     cov_xy_m2: np.ndarray
 
 
-def _threshold_map(rotation_rad: float):
+def _threshold_map(rotation_rad: float, vehicle_dim: int = 2):
     """iSAM2 relinearisation thresholds per variable type. Only rotations (and biases) shape the
     nonlinear factors' Jacobians: positions and velocities enter them (almost) linearly, so they
     relinearise only past 1 m / 0.1 m/s, and the vehicle scale/slip (all-linear factors) never.
@@ -195,7 +248,7 @@ def _threshold_map(rotation_rad: float):
             "b": np.full(6, rotation_rad), "c": np.full(6, rotation_rad),
             "v": np.full(3, 0.1), "u": np.full(3, 0.1), "l": np.full(3, 0.1), "f": np.full(3, 0.1),
             "p": np.full(3, 1.0), "q": np.full(3, 1.0), "h": np.full(3, 1.0), "g": np.full(3, 1.0),
-            "w": np.full(2, 1e9)}
+            "w": np.full(vehicle_dim, 1e9), "n": np.full(2, 1.0)}
     m = gtsam.ISAM2ThresholdMap()
     for ch, th in dims.items():
         m.insert((ch, th))
@@ -203,12 +256,12 @@ def _threshold_map(rotation_rad: float):
 
 
 def isam2_params(rotation_threshold_rad: float, relinearize_skip: int, partial_check: bool,
-                 wildfire_threshold: float, qr: bool = False) -> gtsam.ISAM2Params:
+                 wildfire_threshold: float, qr: bool = False, vehicle_dim: int = 2) -> gtsam.ISAM2Params:
     """iSAM2 settings shared by the two-chain and the chassis smoothers: per-type relinearisation
     thresholds (:func:`_threshold_map`), relinearisation every ``relinearize_skip`` updates, the
     partial relinearisation check, back-substitution down to ``wildfire_threshold``, QR or Cholesky."""
     params = gtsam.ISAM2Params()
-    params.setRelinearizeThreshold(_threshold_map(rotation_threshold_rad))
+    params.setRelinearizeThreshold(_threshold_map(rotation_threshold_rad, vehicle_dim))
     params.relinearizeSkip = relinearize_skip
     if qr:
         params.setFactorization("QR")
@@ -224,11 +277,12 @@ class IncrementalSmoother:
     lag (bounded cost; the final estimate is then no longer the full smoother's).
     """
 
-    def __init__(self, inputs: GraphInputs, covariance: bool = True):
+    def __init__(self, inputs: GraphInputs, covariance: bool = True, covariance_every: int = 1):
         self.inputs, self.cfg, self.covariance = inputs, inputs.cfg, covariance
+        self.covariance_every = int(covariance_every)
         params = isam2_params(self.cfg.isam2_relinearize_threshold, self.cfg.isam2_relinearize_skip,
                               self.cfg.isam2_partial_relinearization_check, self.cfg.isam2_wildfire_threshold,
-                              self.cfg.isam2_qr)
+                              self.cfg.isam2_qr, inputs.vehicle_dim)
         self.lag = self.cfg.fixed_lag_s
         if self.lag is not None:
             # Network steps arrive up to one window late and must still find their states.
@@ -240,6 +294,10 @@ class IncrementalSmoother:
         self.k = -1
         self.latency_s: list[float] = []
         self.running: list[Estimate] = []
+        #: The vehicle vector as it was estimated online, per epoch, and its covariance every
+        #: VEHICLE_COV_EVERY epochs (and at the last one pushed: ``vehicle_cov_last``).
+        self.vehicle_running: list[np.ndarray] = []
+        self.vehicle_cov_running: dict[int, np.ndarray] = {}
         # Fixed lag: each epoch's last estimate before it is marginalised, {k: {role: hub (3,)}}.
         self.lagged: dict[int, dict] = {}
         self._oldest = 0
@@ -273,10 +331,13 @@ class IncrementalSmoother:
         self.prev = {role: (hubs[role], guess[role][1]) for role in KEYS}
         if "vehicle" in guess:
             self.prev["vehicle"] = np.asarray(self.isam.calculateEstimateVector(VEHICLE(inp.k)))
+            self.vehicle_running.append(self.prev["vehicle"])
+            if inp.k % VEHICLE_COV_EVERY == 0:
+                self.vehicle_cov_running[inp.k] = np.asarray(self.isam.marginalCovariance(VEHICLE(inp.k)))
         self.k = inp.k
         xy, yaw = _reference(self.inputs, hubs["front"][None], hubs["rear"][None])
         cov = np.full((2, 2), np.nan)
-        if self.covariance:
+        if self.covariance and inp.k % self.covariance_every == 0:
             covs = [self._marginal(self._hub_key(role, inp.k)) for role in KEYS]
             cov = 0.5 * (covs[0] + covs[1])
         est = Estimate(inp.k, inp.t_s, xy[0], float(yaw[0]), cov)
@@ -338,10 +399,10 @@ class IncrementalSmoother:
 
 
 def run_incremental(rec: Recording, proto: Protocol, models: dict, cfg: GraphConfig | None = None,
-                    covariance: bool = False, progress=None) -> IncrementalSmoother:
+                    covariance: bool = False, progress=None, covariance_every: int = 1) -> IncrementalSmoother:
     """Feed a whole recording epoch by epoch through an :class:`IncrementalSmoother`."""
     inputs = GraphInputs(rec, proto, models, cfg)
-    sm = IncrementalSmoother(inputs, covariance=covariance)
+    sm = IncrementalSmoother(inputs, covariance=covariance, covariance_every=covariance_every)
     epochs = range(inputs.K)
     for k in (progress(epochs) if progress else epochs):
         sm.push(inputs.epoch(k))

@@ -23,6 +23,7 @@ from wmigraph.recording import CHASSIS_NAME, WHEEL_NAMES, GroundTruth, ImuStream
 from wmigraph.recording_io import write_recording_into
 from wmigraph.rest import Rests
 from wmigraph.sim.defects import apply_defects
+from wmigraph.sim.gnss_receiver import receiver_config, simulate_fixes
 from wmigraph.sim.kinematics import ChassisKinematics, ChassisSpec, WheelKinematics, WheelSpec
 from wmigraph.sim.motion import Motion, Roughness
 from wmigraph.sim.scenario import RunSpec, draw_run, rest_intervals_s
@@ -52,9 +53,13 @@ class SimConfig:
     groups: list[dict]
     raw: dict
     defects: bool = True  # apply the preset's ``defects:`` section (False: the same runs without them)
+    gnss: dict | None = None  # the resolved receiver (wmigraph.sim.gnss_receiver), None: no gnss.csv
 
     @classmethod
-    def load(cls, preset: str | Path, seed: int | None = None, defects: bool = True) -> "SimConfig":
+    def load(cls, preset: str | Path, seed: int | None = None, defects: bool = True,
+             gnss_receiver: str | None = None) -> "SimConfig":
+        """``gnss_receiver``: the same runs with this receiver (``rtk``, ``standard``) in place of
+        the preset's (a preset without a ``gnss:`` section then gets that receiver's defaults)."""
         raw = load_preset("sim", preset)
         try:
             vehicle = raw["vehicle"] if isinstance(raw["vehicle"], dict) else load_preset("vehicles", raw["vehicle"])
@@ -78,6 +83,8 @@ class SimConfig:
                 groups=list(raw["groups"]),
                 raw={**raw, "seed": int(raw.get("seed", 0) if seed is None else seed)},
                 defects=defects,
+                gnss=(receiver_config(raw.get("gnss") or {}, gnss_receiver)
+                      if raw.get("gnss") is not None or gnss_receiver else None),
             )
         except KeyError as exc:
             raise ConfigError(f"simulator preset {preset!r}: missing field {exc}") from None
@@ -234,7 +241,12 @@ def simulate_run(cfg: SimConfig, spec: RunSpec, seed_seq: np.random.SeedSequence
             "truth": truth,
         },
     }
-    rec = Recording(spec.name, imus, geometry, gt, spec.split, meta)
+    gnss = None
+    if cfg.gnss is not None:
+        # Its own seed (not a spawn of the run's): the IMUs and truth stay the same with any receiver.
+        g_rng = np.random.default_rng(np.random.SeedSequence(seed_seq.entropy, spawn_key=tuple(seed_seq.spawn_key) + (1000,)))
+        gnss, truth["gnss"] = simulate_fixes(cfg.gnss, duration, motion.state, mount.get("rtk_lever_arm_m", [0.0, 0.0, 0.0]), g_rng)
+    rec = Recording(spec.name, imus, geometry, gt, spec.split, meta, gnss=gnss)
     return SimulatedRun(rec, motion, wheels, chassis)
 
 
@@ -248,11 +260,12 @@ def _rpy_of(R: np.ndarray) -> tuple[float, float, float]:
 
 def simulate_preset(
     preset: str | Path, out_dir: str | Path, seed: int | None = None, overwrite: bool = False, progress: bool = True,
-    defects: bool = True,
+    defects: bool = True, gnss_receiver: str | None = None,
 ) -> list[Path]:
     """Simulate every recording of ``preset`` into ``out_dir`` (atomically); return the folders.
-    ``defects=False``: the same runs (same seed, same motion) without the preset's sensor defects."""
-    cfg = SimConfig.load(preset, seed, defects)
+    ``defects=False``: the same runs (same seed, same motion) without the preset's sensor defects;
+    ``gnss_receiver``: the same runs with that GNSS receiver."""
+    cfg = SimConfig.load(preset, seed, defects, gnss_receiver)
     runs = cfg.runs()
     written = []
     with atomic_dir(out_dir, overwrite=overwrite) as tmp:
@@ -263,5 +276,7 @@ def simulate_preset(
             write_recording_into(run.recording, folder)
             written.append(Path(out_dir) / spec.name)
         raw = cfg.raw if defects else {k: v for k, v in cfg.raw.items() if k != "defects"}
+        if cfg.gnss is not None:
+            raw = {**raw, "gnss": cfg.gnss}
         (tmp / "simulation.yaml").write_text(yaml.safe_dump(raw, sort_keys=False))
     return written

@@ -1,0 +1,80 @@
+"""What the GNSS graphs calibrate, against the simulator's truth (an experiment that reads the truth,
+which no method may).
+
+Runs ``graph_gnss_isam2`` (online: the estimate every minute as it stood then) and ``graph_gnss``
+(smoothed, at the end) under the outage protocol on simulated recordings and prints, per recording,
+the radius scale (truth: the four wheels' mean effective radius / nominal) and the chassis gyro's z
+bias (truth: its turn-on bias; the simulator adds a 10 deg/h Gauss-Markov wander on top) with
+their estimates and standard deviations, and the largest online error after the first two minutes.
+
+    python evaluation/gnss_calibration.py --data /tmp/outages_rtk --outages 60:180 --jobs 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+WHEELS = ("front_left", "front_right", "rear_left", "rear_right")
+
+
+def _one(args):
+    path, outages = args
+    from wmigraph.baselines import Protocol
+    from wmigraph.graph.methods import graph_gnss, graph_gnss_isam2
+    from wmigraph.outages import OutageSchedule, withhold
+    from wmigraph.recording_io import read_recording
+
+    rec = read_recording(path)
+    gt = rec.ground_truth
+    iv = OutageSchedule.parse(outages).intervals(gt.t_s[0], gt.t_s[-1])
+    given, proto = withhold(rec, iv), Protocol.from_recording(rec)
+    truth = rec.meta["simulation"]["truth"]
+    r_nom = rec.geometry.wheel_radius_m
+    true = {"radius_scale": float(np.mean([truth["imus"][w]["effective_radius_m"] for w in WHEELS if w in truth["imus"]]) / r_nom),
+            "chassis_gyro_z_bias": float(np.rad2deg(truth["imus"]["chassis"]["gyro_turn_on_bias_radps"][2]))}
+    out = {"name": rec.name, "true": true}
+    for label, method in (("online", graph_gnss_isam2), ("smoothed", graph_gnss)):
+        rows = method(given, proto, {}).calibration
+        out[label] = [r for r in rows if r["quantity"] in true]
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", required=True)
+    ap.add_argument("--outages", default="60:180")
+    ap.add_argument("--split", default="test")
+    ap.add_argument("--jobs", type=int, default=2)
+    args = ap.parse_args()
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    import json
+
+    from wmigraph.recording_io import list_recordings
+
+    paths = [str(p) for p in list_recordings(args.data) if json.loads((p / "meta.json").read_text()).get("split") == args.split]
+    with ProcessPoolExecutor(args.jobs) as pool:
+        results = list(pool.map(_one, [(p, args.outages) for p in paths]))
+    print(f"{args.data} ({args.split}), outages {args.outages}")
+    print("| recording | quantity | truth | smoothed (end) +- std | online at the end +- std | online, largest error after 120 s |")
+    print("|---|---|---|---|---|---|")
+    for res in results:
+        for q, true in res["true"].items():
+            sm = [r for r in res["smoothed"] if r["quantity"] == q][-1]
+            on = [r for r in res["online"] if r["quantity"] == q]
+            late = [abs(r["value"] - true) for r in on if r["t_s"] >= 120.0]
+            print(f"| {res['name']} | {q} | {true:.5f} | {sm['value']:.5f} +- {sm['std']:.5f} | "
+                  f"{on[-1]['value']:.5f} +- {on[-1]['std']:.5f} | {max(late) if late else float('nan'):.5f} |")
+    print()
+    print("Online convergence (estimate - truth, every minute):")
+    for res in results:
+        for q, true in res["true"].items():
+            on = [r for r in res["online"] if r["quantity"] == q]
+            print(f"{res['name']} {q}: " + " ".join(f"{r['t_s']:.0f}s {r['value'] - true:+.4f}" for r in on))
+
+
+if __name__ == "__main__":
+    main()

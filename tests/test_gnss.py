@@ -1,0 +1,179 @@
+"""GNSS fixes: file format, simulated receivers, the outage protocol, the GNSS-aided graphs."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from conftest import sim_config
+from wmigraph.baselines import Protocol
+from wmigraph.errors import DataError, WmigraphError
+from wmigraph.outages import OutageSchedule, in_outage, outage_errors, withhold
+from wmigraph.recording_io import read_recording, write_recording
+from wmigraph.sim.simulator import simulate_run
+
+
+def _gnss_run(receiver="rtk", duration_s=70, **extra):
+    cfg = sim_config(duration_s=duration_s, course="random", leg_length_m=[6, 10], turn_deg=[60, 120],
+                     turn_radius_m=[0.8, 1.2], speed_mps=[0.4, 0.6], axis_heading_deg=[0, 90], **extra)
+    from wmigraph.sim.gnss_receiver import receiver_config
+
+    cfg.gnss = receiver_config({}, receiver)
+    spec, ss = cfg.runs()[0]
+    return simulate_run(cfg, spec, ss).recording
+
+
+@pytest.fixture(scope="module")
+def rtk_run():
+    return _gnss_run("rtk")
+
+
+def test_gnss_file_round_trip_marks_bad_fixes(tmp_path, rtk_run):
+    folder = write_recording(rtk_run, tmp_path / "rec")
+    back = read_recording(folder)
+    assert np.allclose(back.gnss.pos_n_m, rtk_run.gnss.pos_n_m, atol=1e-4)
+    assert np.allclose(back.gnss.lever_arm_b_m, rtk_run.gnss.lever_arm_b_m)
+    lines = (folder / "gnss.csv").read_text().splitlines()
+    lines[5] = lines[5].split(",")[0] + ",nan,1,2,0.02,0.03"  # a NaN fix
+    lines[8] = lines[8].split(",", 1)[0] + ",1,2,3,0,0.03"  # a zero sigma
+    (folder / "gnss.csv").write_text("\n".join(lines) + "\n")
+    back = read_recording(folder)
+    assert len(back.gnss) == len(rtk_run.gnss) - 2
+    assert back.meta["defects"]["gnss"] == {"bad_fixes": 2}
+
+
+def test_gnss_without_lever_arm_is_refused_naming_the_field(tmp_path, rtk_run):
+    import json
+
+    folder = write_recording(rtk_run, tmp_path / "rec")
+    meta = json.loads((folder / "meta.json").read_text())
+    del meta["gnss_lever_arm_m"]
+    (folder / "meta.json").write_text(json.dumps(meta))
+    with pytest.raises(DataError, match="gnss_lever_arm_m.*missing"):
+        read_recording(folder)
+
+
+def test_receivers_draw_their_errors_and_leave_the_imus_alone():
+    rtk, std = _gnss_run("rtk"), _gnss_run("standard")
+    assert np.array_equal(rtk.imus["chassis"].gyr_radps, std.imus["chassis"].gyr_radps)
+    gt = rtk.ground_truth
+    lever = rtk.gnss.lever_arm_b_m
+    for rec, lo, hi in ((rtk, 0.005, 0.05), (std, 0.5, 5.0)):
+        f = rec.gnss
+        sel = np.isin(np.round(gt.t_s, 6), np.round(f.t_s, 6))
+        yaw = gt.exact_yaw_rad[sel]
+        antenna = gt.exact_xy_n_m[sel] + np.column_stack([np.cos(yaw) * lever[0] - np.sin(yaw) * lever[1],
+                                                          np.sin(yaw) * lever[0] + np.cos(yaw) * lever[1]])
+        keep = np.isin(np.round(f.t_s, 6), np.round(gt.t_s[sel], 6))
+        err = np.linalg.norm(f.pos_n_m[keep, :2] - antenna, axis=1)
+        assert lo < np.median(err) < hi
+    again = _gnss_run("standard")
+    assert np.array_equal(again.gnss.pos_n_m, std.gnss.pos_n_m)
+
+
+def test_outage_schedule():
+    s = OutageSchedule.parse("30:45:30")
+    iv = s.intervals(100.0, 260.0)
+    assert iv.tolist() == [[130.0, 160.0], [175.0, 205.0], [220.0, 250.0]]
+    assert OutageSchedule.parse("60:180").intervals(0.0, 590.0).tolist() == [[180.0, 240.0], [360.0, 420.0]]
+    assert OutageSchedule.parse("10-20,40-50").intervals(5.0, 50.0).tolist() == [[15.0, 25.0]]
+    for bad in ("30", "45:30", "a:b", "20-10"):
+        with pytest.raises(WmigraphError, match="--gnss-outages"):
+            OutageSchedule.parse(bad)
+    assert in_outage(np.array([129.0, 130.0, 160.0, 161.0]), iv).tolist() == [False, True, True, False]
+
+
+def test_outage_errors_per_outage():
+    t = np.arange(0, 100, 0.2)
+    truth = np.column_stack([0.5 * t, np.zeros_like(t)])
+    est = truth.copy()
+    inside = (t >= 20) & (t <= 50)
+    est[inside, 1] = (t[inside] - 20) * 0.1  # drifts 3 m over the outage
+    (row,) = outage_errors(t, truth, est, np.array([[20.0, 50.0]]))
+    assert row["distance_m"] == pytest.approx(15.0, abs=0.3)
+    assert row["max_err_m"] == pytest.approx(3.0, abs=1e-6)
+    assert row["final_err_m"] == pytest.approx(3.0, abs=1e-6)
+    assert row["max_err_pct"] == pytest.approx(20.0, rel=0.03)
+
+
+def test_gnss_family_adds_one_robust_fix_per_fix_and_the_heading_state(rtk_run):
+    from collections import Counter
+
+    from wmigraph.graph.builder import VEHICLE, GraphConfig
+    from wmigraph.graph.smoother import BatchSmoother
+
+    proto = Protocol.from_recording(rtk_run)
+    sm = BatchSmoother(rtk_run, proto, {}, GraphConfig(nn=False, gnss=True), covariance=False)
+    graph, values = sm.build()
+    kinds = Counter(type(graph.at(i)).__name__ for i in range(graph.size()))
+    inside = np.sum((rtk_run.gnss.t_s >= proto.t_s[0]) & (rtk_run.gnss.t_s <= proto.t_s[-1]))
+    assert kinds["PriorFactorPoint2"] == inside > 50
+    assert values.atVector(VEHICLE(0)).shape == (5,)
+    plain, plain_values = BatchSmoother(rtk_run, proto, {}, GraphConfig(nn=False), covariance=False).build()
+    assert plain_values.atVector(VEHICLE(0)).shape == (2,)
+    assert "PriorFactorPoint2" not in Counter(type(plain.at(i)).__name__ for i in range(plain.size()))
+
+
+def test_methods_never_see_the_withheld_fixes(rtk_run):
+    """Poisoning the fixes inside the outages changes no method's output."""
+    from wmigraph.pipeline import METHODS
+
+    t0 = rtk_run.ground_truth.t_s[0]
+    iv = OutageSchedule.parse("20:40:25").intervals(t0, rtk_run.ground_truth.t_s[-1])
+    poisoned = dataclasses.replace(rtk_run, gnss=dataclasses.replace(rtk_run.gnss, pos_n_m=rtk_run.gnss.pos_n_m.copy()),
+                                   derived={})
+    poisoned.gnss.pos_n_m[in_outage(poisoned.gnss.t_s, iv)] += 1000.0
+    proto = Protocol.from_recording(rtk_run)
+    for method in ("gnss_odometry", "gnss_odometry_closed", "graph_gnss", "gnss_ins_chassis"):
+        a = METHODS[method][0](withhold(rtk_run, iv), proto, {})
+        b = METHODS[method][0](withhold(poisoned, iv), proto, {})
+        assert np.array_equal(a.xy_n_m, b.xy_n_m), method
+
+
+def test_gnss_graph_bridges_an_outage_better_than_gnss_odometry(rtk_run):
+    from wmigraph.baselines.gnss_odometry import gnss_odometry
+    from wmigraph.graph.methods import graph_gnss, graph_gnss_isam2
+
+    gt = rtk_run.ground_truth
+    iv = OutageSchedule.parse("30:60:25").intervals(gt.t_s[0], gt.t_s[-1])
+    rec, proto = withhold(rtk_run, iv), Protocol.from_recording(rtk_run)
+    err = {m.__name__: outage_errors(gt.t_s, gt.score_xy_n_m, m(rec, proto, {}).xy_n_m, iv)[0]["max_err_m"]
+           for m in (gnss_odometry, graph_gnss, graph_gnss_isam2)}
+    assert err["graph_gnss"] < 0.15
+    assert err["graph_gnss"] < err["gnss_odometry"]
+    assert err["graph_gnss_isam2"] < 2 * err["gnss_odometry"]
+
+
+def test_gnss_methods_without_fixes_fail_clearly(sample):
+    from wmigraph.baselines.gnss_odometry import gnss_odometry
+    from wmigraph.graph.methods import graph_gnss
+
+    rec, proto = sample
+    for method in (gnss_odometry, graph_gnss):
+        with pytest.raises(WmigraphError, match="gnss.csv"):
+            method(rec, proto, {})
+
+
+def test_evaluate_under_the_outage_protocol_writes_outages_and_calibration(tmp_path, rtk_run):
+    import pandas as pd
+
+    from wmigraph.outages import OUTAGE_COLUMNS
+    from wmigraph.pipeline import CALIBRATION_COLUMNS, EvaluationPipeline
+
+    data = write_recording(rtk_run, tmp_path / "data" / rtk_run.name)
+    out = tmp_path / "res"
+    methods = ["wheel_odometry", "gnss_odometry", "graph_gnss", "graph_gnss_isam2"]
+    EvaluationPipeline(str(data.parent), out, None, methods, progress=False, gnss_outages="20:40:25").run()
+    outages = pd.read_csv(out / "outages.csv")
+    assert list(outages.columns) == OUTAGE_COLUMNS and set(outages.method) == set(methods)
+    assert (outages.outage_start_s == 25).all() and (outages.outage_len_s == 20).all() and (outages.distance_m > 5).all()
+    cal = pd.read_csv(out / "calibration.csv")
+    assert list(cal.columns) == CALIBRATION_COLUMNS and set(cal.method) == {"graph_gnss", "graph_gnss_isam2"}
+    rho = cal[(cal.method == "graph_gnss") & (cal.quantity == "radius_scale")]
+    assert len(rho) == 1 and 0.97 < rho.value.iloc[0] < 1.03 and 0 < rho["std"].iloc[0] < 0.03
+    report = (out / "report.md").read_text()
+    import yaml
+
+    config = yaml.safe_load((out / "config.yaml").read_text())
+    assert "## GNSS outages" in report and config["gnss_outages"] == "20:40:25" and "--gnss-outages 20:40:25" in config["command"]
+    assert (out / "figures" / f"{rtk_run.name}_envelope.png").is_file()

@@ -1,0 +1,80 @@
+"""GNSS position factors for both graphs, and the heading state GNSS makes observable.
+
+- Two-chain graph: the antenna is a linear function of the two hubs of one side. With u = (front -
+  rear) / L the body's forward axis (L the wheelbase, held by the range factor) and M(v) = v_x I +
+  v_y J (J the 90 degree turn), ``R(yaw) v = M(v) (front - rear) / L``, so
+
+      antenna = (front + rear) / 2 + M(lever_antenna - (lever_front + lever_rear) / 2) (front - rear) / L
+
+  is exact in the plane. A fix between two epochs interpolates the antennas linearly. Each fix gets
+  a ``Point2`` key (n) tied to the hubs by that linear map (an exact ``LinearContainerFactor``) and a
+  robust ``PriorFactorPoint2`` at the fix: C++ factors only, and outliers meet a Huber (or Cauchy)
+  kernel.
+- Chassis graph: ``GPSFactorArm`` on the chassis IMU pose with the antenna's lever arm from the IMU.
+
+The reported sigma is inflated (``gnss_sigma_inflate``): a receiver's errors are correlated over
+tens of seconds, and a graph that takes 1 Hz fixes as independent would trust their mean too much.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+from wmigraph.recording import GnssFixes
+
+N = gtsam.symbol_shorthand.N  # the antenna's horizontal position at fix i (Point2)
+_J = np.array([[0.0, -1.0], [1.0, 0.0]])
+
+
+def _M(v) -> np.ndarray:
+    return v[0] * np.eye(2) + v[1] * _J
+
+
+def antenna_weights(lever_front_b_m, lever_rear_b_m, lever_antenna_b_m, wheelbase_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """(W_front, W_rear), 2x2 each: antenna_xy = W_front front_xy + W_rear rear_xy."""
+    lf, lr, la = (np.asarray(v, float)[:2] for v in (lever_front_b_m, lever_rear_b_m, lever_antenna_b_m))
+    A = _M(la - 0.5 * (lf + lr)) / wheelbase_m
+    return 0.5 * np.eye(2) + A, 0.5 * np.eye(2) - A
+
+
+@dataclass
+class FixSlot:
+    """Fix i between epochs k0 and k0 + 1 at fraction f (f = 0: at k0); usable once epoch ``arrive``
+    is in the graph."""
+
+    i: int
+    k0: int
+    f: float
+    arrive: int
+
+
+def fix_slots(t_epochs_s: np.ndarray, fixes: GnssFixes | None) -> dict[int, list[FixSlot]]:
+    """{epoch at which it can be added: [FixSlot, ...]} for every fix inside the epochs."""
+    out: dict[int, list[FixSlot]] = {}
+    if fixes is None:
+        return out
+    t = np.asarray(t_epochs_s, float)
+    for i, tf in enumerate(fixes.t_s):
+        if tf < t[0] - 1e-6 or tf > t[-1] + 1e-6:
+            continue
+        k0 = int(np.clip(np.searchsorted(t, tf, side="right") - 1, 0, len(t) - 1))
+        f = 0.0 if k0 == len(t) - 1 else float((tf - t[k0]) / (t[k0 + 1] - t[k0]))
+        if f < 1e-3:
+            f = 0.0
+        elif f > 1 - 1e-3:
+            k0, f = k0 + 1, 0.0
+        out.setdefault(k0 + (1 if f > 0 else 0), []).append(FixSlot(i, k0, f, k0 + (1 if f > 0 else 0)))
+    return out
+
+
+def fix_noise(fixes: GnssFixes, i: int, inflate: float, floor_m: float, huber_k: float, dim: int = 2):
+    """Robust (Huber) noise of fix i: the receiver's sigma x ``inflate``, at least ``floor_m``."""
+    sh = max(float(fixes.sigma_h_m[i]) * inflate, floor_m)
+    sig = np.full(dim, sh)
+    if dim == 3:
+        sig[2] = max(float(fixes.sigma_v_m[i]) * inflate, floor_m)
+    return gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(huber_k),
+                                          gtsam.noiseModel.Diagonal.Sigmas(sig))
