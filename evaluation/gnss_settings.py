@@ -18,7 +18,7 @@ import numpy as np
 
 
 def _one(args):
-    path, outages, inflate, method = args
+    path, outages, (inflate, tau, imu), method = args
     from wmigraph.baselines import Protocol
     from wmigraph.baselines.gnss_odometry import gnss_odometry
     from wmigraph.graph import methods
@@ -31,18 +31,18 @@ def _one(args):
     iv = OutageSchedule.parse(outages).intervals(gt.t_s[0], gt.t_s[-1])
     given, proto = withhold(rec, iv), Protocol.from_recording(rec)
     if method == "graph_gnss":
-        res = BatchSmoother(given, proto, {}, methods._gnss_config(given, gnss_sigma_inflate=inflate), covariance=False).solve()
+        res = BatchSmoother(given, proto, {}, methods._gnss_config(given, gnss_sigma_inflate=inflate, gnss_correlation_s=tau, imu=bool(imu)), covariance=False).solve()
     else:
         res = gnss_odometry(given, proto, {})
     rows = outage_errors(gt.t_s, gt.score_xy_n_m, res.xy_n_m, iv)
-    return path, inflate, method, [r["max_err_m"] for r in rows]
+    return path, (inflate, tau, imu), method, [r["max_err_m"] for r in rows]
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", required=True, help="folder of recordings; its split 'train' ones are used")
     ap.add_argument("--outages", default="60:180")
-    ap.add_argument("--candidates", default="0.5,1,2,4")
+    ap.add_argument("--candidates", default="0.5,1,2,4", help="inflations, each optionally INFLATE/TAU (Gauss-Markov s)[/0: without the wheel IMU chains]")
     ap.add_argument("--jobs", type=int, default=2)
     args = ap.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -50,21 +50,21 @@ def main() -> None:
     import json
 
     paths = [str(p) for p in list_recordings(args.data) if json.loads((p / "meta.json").read_text()).get("split") == "train"]
-    cands = [float(c) for c in args.candidates.split(",")]
-    jobs = [(p, args.outages, None, "gnss_odometry") for p in paths] + [(p, args.outages, c, "graph_gnss") for c in cands for p in paths]
+    cands = [tuple(float(x) for x in (c.split("/") + ["0", "1"][len(c.split("/")) - 1:])[:3]) for c in args.candidates.split(",")]
+    jobs = [(p, args.outages, (None, None, None), "gnss_odometry") for p in paths] + [(p, args.outages, c, "graph_gnss") for c in cands for p in paths]
     with ProcessPoolExecutor(args.jobs) as pool:
         results = list(pool.map(_one, jobs))
     print(f"training recordings: {', '.join(os.path.basename(p) for p in paths)}; outages {args.outages}")
-    print("| method | inflation | max error per outage [m], per recording | mean |")
+    print("| method | inflation / Gauss-Markov [s] | max error per outage [m], per recording | mean |")
     print("|---|---|---|---|")
     means = {}
-    for key in [("gnss_odometry", None)] + [("graph_gnss", c) for c in cands]:
+    for key in [("gnss_odometry", (None, None, None))] + [("graph_gnss", c) for c in cands]:
         per = [r[3] for r in results if (r[2], r[1]) == key]
         mean = float(np.mean(np.concatenate(per))) if per else float("nan")
         means[key] = mean
-        print(f"| {key[0]} | {'' if key[1] is None else key[1]:} | {' / '.join(f'{np.mean(x):.2f}' for x in per)} | {mean:.3f} |")
+        print(f"| {key[0]} | {'' if key[1][0] is None else f'{key[1][0]:g} / {key[1][1]:g}' + ('' if key[1][2] else ' / no wheel IMU chains')} | {' / '.join(f'{np.mean(x):.2f}' for x in per)} | {mean:.3f} |")
     best = min(cands, key=lambda c: means[("graph_gnss", c)])
-    print(f"chosen inflation: {best:g}")
+    print(f"chosen: inflation {best[0]:g}, Gauss-Markov {best[1]:g} s" + ("" if best[2] else ", without the wheel IMU chains"))
 
 
 if __name__ == "__main__":

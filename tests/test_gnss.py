@@ -2,12 +2,14 @@
 
 import dataclasses
 
+import gtsam
 import numpy as np
 import pytest
 
 from conftest import sim_config
 from wmigraph.baselines import Protocol
 from wmigraph.errors import DataError, WmigraphError
+from wmigraph.metrics import prmse_m
 from wmigraph.outages import OutageSchedule, in_outage, outage_errors, withhold
 from wmigraph.recording_io import read_recording, write_recording
 from wmigraph.sim.simulator import simulate_run
@@ -103,7 +105,7 @@ def test_gnss_family_adds_one_robust_fix_per_fix_and_the_heading_state(rtk_run):
     from wmigraph.graph.smoother import BatchSmoother
 
     proto = Protocol.from_recording(rtk_run)
-    sm = BatchSmoother(rtk_run, proto, {}, GraphConfig(nn=False, gnss=True), covariance=False)
+    sm = BatchSmoother(rtk_run, proto, {}, GraphConfig(nn=False, gnss=True, gnss_correlation_s=0.0), covariance=False)
     graph, values = sm.build()
     kinds = Counter(type(graph.at(i)).__name__ for i in range(graph.size()))
     inside = np.sum((rtk_run.gnss.t_s >= proto.t_s[0]) & (rtk_run.gnss.t_s <= proto.t_s[-1]))
@@ -112,6 +114,19 @@ def test_gnss_family_adds_one_robust_fix_per_fix_and_the_heading_state(rtk_run):
     plain, plain_values = BatchSmoother(rtk_run, proto, {}, GraphConfig(nn=False), covariance=False).build()
     assert plain_values.atVector(VEHICLE(0)).shape == (2,)
     assert "PriorFactorPoint2" not in Counter(type(plain.at(i)).__name__ for i in range(plain.size()))
+    # Fixes between epochs (a receiver on its own clock) and the Gauss-Markov error states: one
+    # robust prior per fix still, every key constrained, and the solve lands near the truth.
+    shifted = dataclasses.replace(rtk_run, gnss=dataclasses.replace(rtk_run.gnss, t_s=rtk_run.gnss.t_s + 0.07), derived={})
+    sm = BatchSmoother(shifted, proto, {}, GraphConfig(nn=False, gnss=True, gnss_correlation_s=30.0, lm_diagonal_damping=True),
+                       covariance=False)
+    graph, values = sm.build()
+    kinds = Counter(type(graph.at(i)).__name__ for i in range(graph.size()))
+    inside = np.sum((shifted.gnss.t_s >= proto.t_s[0]) & (shifted.gnss.t_s <= proto.t_s[-1]))
+    chars = Counter(chr(gtsam.Symbol(key).chr()) for key in values.keys())
+    assert kinds["PriorFactorPoint2"] == inside + 1  # + the first error state's prior
+    assert chars["n"] == chars["m"] == chars["r"] == inside and chars["a"] >= inside
+    res = sm.solve()
+    assert prmse_m(rtk_run.ground_truth.score_xy_n_m, res.xy_n_m) < 0.05
 
 
 def test_methods_never_see_the_withheld_fixes(rtk_run):

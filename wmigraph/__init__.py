@@ -6,4 +6,4 @@ Navigation frame: local ENU, z up (see :mod:`wmigraph.frames`).
 from wmigraph.recording import GroundTruth, ImuStream, Mounting, Recording, VehicleGeometry
 
 __all__ = ["GroundTruth", "ImuStream", "Mounting", "Recording", "VehicleGeometry"]
-__version__ = "0.4.0"
+__version__ = "0.5.0"

@@ -46,7 +46,7 @@ from wmigraph.baselines.odometry import chassis_imu, chassis_yaw_at
 from wmigraph.errors import DataError, WmigraphError
 from wmigraph.frames import rot_z
 from wmigraph.gaps import covered, mean_where_covered
-from wmigraph.graph.gnss_factors import N, antenna_weights, fix_noise, fix_slots
+from wmigraph.graph.gnss_factors import ANTENNA, N, R_ERR, SEEN, antenna_weights, fix_noise, fix_slots
 from wmigraph.graph.preintegration import Preintegrator, imu_params
 from wmigraph.inertial import cumulative_trapezoid, spin_rate_radps, wheel_spin_angle0_rad
 from wmigraph.predictions import calibration_of, step_predictions
@@ -68,6 +68,8 @@ SUB_KEYS = {"front": (gtsam.symbol_shorthand.J, gtsam.symbol_shorthand.L),
 MAX_SUBSTEPS = 16
 #: The sensor-to-hub tie: stiff, but not so stiff that iSAM2's Cholesky sees a singular system.
 HUB_TIE_SIGMA_M = 1e-3
+#: Without the IMU family: the hub's height change per interval (flat ground; horizontal unaffected).
+HUB_HEIGHT_STEP_SIGMA_M = 0.01
 #: A wheel IMU state in a gap of its stream: a loose prior at the guess instead of the ImuFactor.
 GAP_ROTATION_SIGMA_RAD = 3.0
 GAP_POSITION_SIGMA_M = 10.0
@@ -89,16 +91,19 @@ class GraphConfig:
     heading: bool = True
     # GNSS fixes of the antenna (wmigraph.graph.gnss_factors), and with them a heading state: the
     # vehicle vector grows by [yaw correction of the chassis-gyro heading [rad], residual chassis
-    # gyro z bias [rad/s], its z scale-factor error], which the rolling factors use (first order);
-    # the heading factor holds the wheels' axles to the corrected heading (the running estimate
-    # online, the previous pass's in batch: BatchSmoother solves twice), and the radius scale's
+    # gyro z bias [rad/s], its z scale-factor error]; every direction the factors use is the gyro
+    # heading + the correction's running estimate (online) or previous pass's (batch: passes until
+    # it settles), the rolling factors' correction columns first order about it; the radius scale's
     # prior is the tyres' spread (GNSS observes it).
     gnss: bool = False
-    # The receiver's sigma x this. Chosen on the outages preset's training runs (60 s outages every
-    # 180 s, standard fixes; evaluation/gnss_settings.py): mean max error per outage 3.79 / 3.25 /
-    # 3.53 / 3.67 / 3.71 m at x0.25 / 0.5 / 1 / 2 / 4. Below 1: the fixes' Huber kernel then starts
-    # down-weighting at 0.67 sigma, and the reported sigma overstates a receiver without outliers.
-    gnss_sigma_inflate: float = 0.5
+    # The receiver's sigma x this, and its error as a Gauss-Markov state per fix with this
+    # correlation time [s] (0: the fixes as independent), the fix then white at gnss_white_frac of
+    # it. Chosen on the outages preset's training runs (60 s outages every 180 s, standard fixes;
+    # evaluation/gnss_settings.py, table in evaluation/README.md): x1 with 60 s, in graph_gnss's
+    # configuration (methods._gnss_config).
+    gnss_sigma_inflate: float = 1.0
+    gnss_correlation_s: float = 60.0
+    gnss_white_frac: float = 0.3
     gnss_sigma_floor_m: float = 0.01
     gnss_huber_k: float = 1.345
     gnss_tie_sigma_m: float = 1e-3
@@ -266,6 +271,8 @@ class GraphInputs:
     heading_state = False
     dpsi_ref: np.ndarray | None = None
     _fixes: dict = {}
+    _last_fix: int | None = None
+    _antennas: set = set()
 
     def __init__(self, rec: Recording, proto: Protocol, models: dict, cfg: GraphConfig | None = None):
         self.rec, self.proto, self.cfg = rec, proto, cfg or GraphConfig.for_recording(rec)
@@ -449,7 +456,7 @@ class GraphInputs:
         # estimate (a batch's previous pass, dpsi_ref, else the running one; 0 without GNSS), about
         # which the rolling factors' yaw-correction columns are the first-order rest.
         yaw_ref = inp.yaw_rad + ref
-        F = F_ref = rot_z(yaw_ref)
+        F = rot_z(yaw_ref)
         for ch, ce in zip(self.chains, inp.chains):
             kx, kv, kb, kp, kh = ch.keys
             if k == 0:
@@ -463,7 +470,7 @@ class GraphInputs:
             vals.insert(kp(k), hub)
             if cfg.imu:
                 R = ch.attitude(yaw_ref, ce.alpha_rad)
-                v_roll = F_ref[:, 0] * (inp.speed_mps - inp.yaw_rate_radps * ch.lever[1]) + F_ref[:, 1] * inp.yaw_rate_radps * ch.lever[0]
+                v_roll = F[:, 0] * (inp.speed_mps - inp.yaw_rate_radps * ch.lever[1]) + F[:, 1] * inp.yaw_rate_radps * ch.lever[0]
                 lever_v = R @ np.cross(ce.gyr_s_radps, -ch.hub_s)  # sensor = hub - R hub_s
                 vals.insert(kx(k), gtsam.Pose3(gtsam.Rot3(R), hub - R @ ch.hub_s))
                 vals.insert(kv(k), v_roll + lever_v)
@@ -511,6 +518,8 @@ class GraphInputs:
             g.add(gtsam.RangeFactor3(f.keys[3](k), r.keys[3](k), self.geometry.wheelbase_m,
                                      gtsam.noiseModel.Isotropic.Sigma(1, cfg.wheelbase_sigma_m)))
         if cfg.gnss:
+            if k == 0:  # each build starts the antenna keys and the fixes' Gauss-Markov chain again
+                self._last_fix, self._antennas = None, set()
             self._gnss_factors(g, vals, k, guess, prev)
         return g, vals, guess
 
@@ -541,23 +550,55 @@ class GraphInputs:
         _add_linear(g, [(VEHICLE(k), np.eye(5)), (VEHICLE(k - 1), -Phi)], np.zeros(5), np.diag(sig**2))
 
     def _gnss_factors(self, g, vals, k: int, guess, prev):
-        """The fixes epoch k completes: a Point2 antenna key tied to the hubs (linear, exact) and a
-        robust prior at the fix."""
+        """The fixes epoch k completes. The antenna at an epoch is a ``Point2`` key (a) tied to its
+        two hubs; a fix between epochs a key (n) tied to the two antennas; with the Gauss-Markov
+        error, the receiver's view (m) = antenna + error (r). The robust prior at the fix goes on
+        the last of these. Every tie is an exact linear factor of at most three keys (the most
+        GTSAM's Python JacobianFactor takes)."""
         cfg, fixes = self.cfg, self.rec.gnss
-        E2 = np.eye(3)[:2]
         tie = np.eye(2) * cfg.gnss_tie_sigma_m**2
+        tau = cfg.gnss_correlation_s
         for slot in self._fixes.get(k, []):
-            ends = [(slot.k0, 1.0 - slot.f)] + ([(slot.k0 + 1, slot.f)] if slot.f > 0 else [])
-            terms, ant = [(N(slot.i), np.eye(2))], np.zeros(2)
-            for kk, wgt in ends:
-                for ch, W in zip(self.chains, self._antenna_w):
-                    hub = guess[ch.role][0] if kk == k else prev[ch.role][0]
-                    terms.append((ch.keys[3](kk), -wgt * W @ E2))
-                    ant += wgt * W @ np.asarray(hub)[:2]
-            vals.insert(N(slot.i), ant)
-            _add_linear(g, terms, np.zeros(2), tie)
-            g.add(gtsam.PriorFactorPoint2(N(slot.i), fixes.pos_n_m[slot.i, :2],
-                                          fix_noise(fixes, slot.i, cfg.gnss_sigma_inflate, cfg.gnss_sigma_floor_m, cfg.gnss_huber_k)))
+            at = self._antenna_key(g, vals, slot.k0, k, guess, prev)
+            if slot.f > 0:
+                nxt = self._antenna_key(g, vals, slot.k0 + 1, k, guess, prev)
+                vals.insert(N(slot.i), (1 - slot.f) * vals.atPoint2(at) + slot.f * vals.atPoint2(nxt))
+                _add_linear(g, [(N(slot.i), np.eye(2)), (at, -(1 - slot.f) * np.eye(2)), (nxt, -slot.f * np.eye(2))],
+                            np.zeros(2), tie)
+                at = N(slot.i)
+            inflate = cfg.gnss_sigma_inflate
+            if tau > 0:  # fix = antenna + e_i + white, e a Gauss-Markov process
+                sigma = max(float(fixes.sigma_h_m[slot.i]) * inflate, cfg.gnss_sigma_floor_m)
+                vals.insert(R_ERR(slot.i), np.zeros(2))
+                if self._last_fix is None:
+                    g.add(gtsam.PriorFactorPoint2(R_ERR(slot.i), np.zeros(2), gtsam.noiseModel.Isotropic.Sigma(2, sigma)))
+                else:
+                    phi = float(np.exp(-(fixes.t_s[slot.i] - fixes.t_s[self._last_fix]) / tau))
+                    _add_linear(g, [(R_ERR(slot.i), np.eye(2)), (R_ERR(self._last_fix), -phi * np.eye(2))], np.zeros(2),
+                                np.eye(2) * max(sigma**2 * (1 - phi * phi), 1e-8))
+                self._last_fix = slot.i
+                vals.insert(SEEN(slot.i), vals.atPoint2(at))
+                _add_linear(g, [(SEEN(slot.i), np.eye(2)), (at, -np.eye(2)), (R_ERR(slot.i), -np.eye(2))], np.zeros(2), tie)
+                at = SEEN(slot.i)
+                inflate *= cfg.gnss_white_frac
+            g.add(gtsam.PriorFactorPoint2(at, fixes.pos_n_m[slot.i, :2],
+                                          fix_noise(fixes, slot.i, inflate, cfg.gnss_sigma_floor_m, cfg.gnss_huber_k)))
+
+    def _antenna_key(self, g, vals, kk: int, k: int, guess, prev) -> int:
+        """The antenna key of epoch kk (k or k - 1), added with its tie to the hubs when first needed."""
+        key = ANTENNA(kk)
+        if kk in self._antennas:
+            return key
+        E2 = np.eye(3)[:2]
+        terms, ant = [(key, np.eye(2))], np.zeros(2)
+        for ch, W in zip(self.chains, self._antenna_w):
+            hub = guess[ch.role][0] if kk == k else prev[ch.role][0]
+            terms.append((ch.keys[3](kk), -W @ E2))
+            ant += W @ np.asarray(hub)[:2]
+        vals.insert(key, ant)
+        _add_linear(g, terms, np.zeros(2), np.eye(2) * self.cfg.gnss_tie_sigma_m**2)
+        self._antennas.add(kk)
+        return key
 
     def _imu_factors(self, g, vals, ch: Chain, ce: ChainEpoch, inp: EpochInputs, hub_prev, hub, v_guess):
         """ImuFactors k-1 -> k through the intermediate states (if any), all on bias k-1. Intermediate
@@ -618,6 +659,9 @@ class GraphInputs:
             b = rigid + col * ref
         kp = ch.keys[3]
         _add_linear(g, [(kp(k), E2), (kp(k - 1), -E2), (VEHICLE(k), A_w)], b, Fm @ np.diag([sig_along**2, sig_cross**2]) @ Fm.T)
+        if not cfg.imu:  # hub points only: nothing else holds their height (iSAM2 would call it indeterminate)
+            Ez = np.eye(3)[2:]
+            _add_linear(g, [(kp(k), Ez), (kp(k - 1), -Ez)], np.zeros(1), np.eye(1) * HUB_HEIGHT_STEP_SIGMA_M**2)
 
     def _rolling_velocity(self, g, ch: Chain, inp: EpochInputs, F, lever_v, spin_radps: float, ref: float = 0.0):
         """The wheel IMU's velocity: rolling forward, nothing along the axle, vertical from rolling

@@ -6,14 +6,16 @@
 
       antenna = (front + rear) / 2 + M(lever_antenna - (lever_front + lever_rear) / 2) (front - rear) / L
 
-  is exact in the plane. A fix between two epochs interpolates the antennas linearly. Each fix gets
-  a ``Point2`` key (n) tied to the hubs by that linear map (an exact ``LinearContainerFactor``) and a
-  robust ``PriorFactorPoint2`` at the fix: C++ factors only, and outliers meet a Huber (or Cauchy)
+  is exact in the plane. The antenna at an epoch is a ``Point2`` key (a) tied to the hubs by that
+  map (an exact ``LinearContainerFactor``), a fix between two epochs a key (n) interpolating the two;
+  the fix is a robust ``PriorFactorPoint2`` on it: C++ factors only, and outliers meet a Huber
   kernel.
 - Chassis graph: ``GPSFactorArm`` on the chassis IMU pose with the antenna's lever arm from the IMU.
 
-The reported sigma is inflated (``gnss_sigma_inflate``): a receiver's errors are correlated over
-tens of seconds, and a graph that takes 1 Hz fixes as independent would trust their mean too much.
+A receiver's errors are correlated over tens of seconds: a graph that takes 1 Hz fixes as
+independent trusts their mean too much. Either the reported sigma is inflated
+(``gnss_sigma_inflate``), or (``gnss_correlation_s`` > 0) each fix carries a Gauss-Markov error
+state (key r, linear factors between consecutive fixes) and only a white remainder.
 """
 
 from __future__ import annotations
@@ -25,7 +27,10 @@ import numpy as np
 
 from wmigraph.recording import GnssFixes
 
-N = gtsam.symbol_shorthand.N  # the antenna's horizontal position at fix i (Point2)
+ANTENNA = gtsam.symbol_shorthand.A  # the antenna's horizontal position at epoch k (Point2)
+N = gtsam.symbol_shorthand.N  # ... at fix i, when it lies between epochs
+R_ERR = gtsam.symbol_shorthand.R  # the receiver's correlated error at fix i (Point2), when modelled
+SEEN = gtsam.symbol_shorthand.M  # antenna + that error: what the receiver reports at fix i
 _J = np.array([[0.0, -1.0], [1.0, 0.0]])
 
 

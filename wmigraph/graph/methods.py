@@ -104,11 +104,14 @@ def graph_no_gate(rec, proto, models):
 
 
 def _gnss_config(rec: Recording, **overrides) -> GraphConfig:
-    # QR: Cholesky called the first epochs' wheel poses indeterminate. Diagonal damping: the heading
-    # state's bias and scale trade off in a long, narrow valley that plain LM left 18 % above its
-    # minimum (a 70 s RTK run: 14 cm PRMSE against 1.2 cm).
-    return GraphConfig.for_recording(rec, **{"gnss": True, "nn": False, "isam2_qr": True, "lm_diagonal_damping": True,
-                                             **overrides})
+    """graph_gnss's configuration. Without the wheel IMU chains: with them the smoother held the
+    heading near the chassis gyro's (up to 18 deg off on a training run, its scale error) against
+    the fixes; chosen on the outages preset's training runs, mean max error per outage 3.75 m with
+    the chains, 1.40 m without (evaluation/gnss_settings.py). QR: Cholesky called the first epochs'
+    wheel poses indeterminate (with the chains). Diagonal damping: the heading state's bias and
+    scale trade off in a long, narrow valley that plain LM left 18 % above its minimum."""
+    return GraphConfig.for_recording(rec, **{"gnss": True, "nn": False, "imu": False, "isam2_qr": True,
+                                             "lm_diagonal_damping": True, **overrides})
 
 
 #: The GNSS graph's vehicle vector: (quantity, unit, factor to that unit).

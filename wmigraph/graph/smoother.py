@@ -29,7 +29,9 @@ _KEY_ROLES = {
     "p": ("front hub", "nn/wc/physics/imu"), "q": ("rear hub", "nn/wc/physics/imu"),
     "h": ("front hub offset", "imu"), "g": ("rear hub offset", "imu"),
     "w": ("vehicle radius scale / slip (/ yaw correction, chassis z bias)", "physics/gnss"),
-    "n": ("GNSS antenna", "gnss"),
+    "a": ("GNSS antenna at an epoch", "gnss"), "n": ("GNSS antenna at a fix", "gnss"),
+    "m": ("GNSS antenna as the receiver sees it", "gnss"),
+    "r": ("GNSS receiver error", "gnss"),
     "j": ("front intermediate pose", "imu"), "l": ("front intermediate velocity", "imu"),
     "e": ("rear intermediate pose", "imu"), "f": ("rear intermediate velocity", "imu"),
 }
@@ -195,23 +197,50 @@ class BatchSmoother:
         if self.covariance:
             t0 = time.perf_counter()
             every = self.covariance_every
+            epochs = sorted(set(range(0, K, every)) | {K - 1})
             try:
-                marg = gtsam.Marginals(self.graph, est)
-                for k in sorted(set(range(0, K, every)) | {K - 1}):
-                    kf, kr = KEYS["front"][3](k), KEYS["rear"][3](k)
-                    J = marg.jointMarginalCovariance(gtsam.KeyVector([kf, kr])).fullMatrix()
-                    hub_cov["front"][k], hub_cov["rear"][k] = J[:2, :2], J[3:5, 3:5]
-                    # Reference = mean of the two hubs (minus rotated lever arms; heading error ignored).
-                    cov_xy[k] = 0.25 * (J[:2, :2] + J[3:5, 3:5] + J[:2, 3:5] + J[3:5, :2])
+                joints = _hub_joints_cholesky(self.graph, est, epochs)
             except RuntimeError as exc:
-                if every == 1:
-                    raise _explain(exc, f"{name}: graph_batch marginals") from None
-                cov_xy[:] = np.nan
-                stats["covariance_error"] = str(_explain(exc, f"{name}: graph_batch marginals"))
+                try:  # QR elimination: what Cholesky calls indeterminate here may be well posed
+                    joints = _hub_joints_qr(self.graph, est, epochs)
+                except (RuntimeError, np.linalg.LinAlgError):
+                    if every == 1:
+                        raise _explain(exc, f"{name}: graph_batch marginals") from None
+                    joints = []  # a sample for the consistency check: left NaN
+                    stats["covariance_error"] = str(_explain(exc, f"{name}: graph_batch marginals"))
+            for k, J in zip(epochs, joints):
+                hub_cov["front"][k], hub_cov["rear"][k] = J[:2, :2], J[3:5, 3:5]
+                # Reference = mean of the two hubs (minus rotated lever arms; heading error ignored).
+                cov_xy[k] = 0.25 * (J[:2, :2] + J[3:5, 3:5] + J[:2, 3:5] + J[3:5, :2])
             stats["covariance_s"] = time.perf_counter() - t0
         series = np.array([est.atVector(VEHICLE(k)) for k in range(K)]) if est.exists(VEHICLE(K - 1)) else None
         vehicle = None if series is None else series[-1]
         return SmootherResult(inp.t, hubs, xy, yaw, cov_xy, hub_cov, vehicle, stats, series)
+
+
+def _hub_pair(k):
+    return KEYS["front"][3](k), KEYS["rear"][3](k)
+
+
+def _hub_joints_cholesky(graph, est, epochs) -> list[np.ndarray]:
+    """(6, 6) joint covariance of the two hubs at each epoch (GTSAM Marginals, Cholesky)."""
+    marg = gtsam.Marginals(graph, est)
+    return [marg.jointMarginalCovariance(gtsam.KeyVector(list(_hub_pair(k)))).fullMatrix() for k in epochs]
+
+
+def _hub_joints_qr(graph, est, epochs) -> list[np.ndarray]:
+    """The same by QR elimination (the Bayes tree's joint of the two hub keys)."""
+    lin = graph.linearize(est)
+    tree = lin.eliminateMultifrontal(gtsam.Ordering.ColamdGaussianFactorGraph(lin), gtsam.EliminateQR)
+    out = []
+    for k in epochs:
+        kf, kr = _hub_pair(k)
+        order = gtsam.Ordering()
+        order.push_back(kf)
+        order.push_back(kr)
+        H, _ = tree.joint(kf, kr, gtsam.EliminateQR).hessian(order)
+        out.append(np.linalg.inv(H))
+    return out
 
 
 def marginal_covariances(graph, estimate, keys) -> list[np.ndarray]:
@@ -248,7 +277,8 @@ def _threshold_map(rotation_rad: float, vehicle_dim: int = 2):
             "b": np.full(6, rotation_rad), "c": np.full(6, rotation_rad),
             "v": np.full(3, 0.1), "u": np.full(3, 0.1), "l": np.full(3, 0.1), "f": np.full(3, 0.1),
             "p": np.full(3, 1.0), "q": np.full(3, 1.0), "h": np.full(3, 1.0), "g": np.full(3, 1.0),
-            "w": np.full(vehicle_dim, 1e9), "n": np.full(2, 1.0)}
+            "w": np.full(vehicle_dim, 1e9), "n": np.full(2, 1.0), "r": np.full(2, 1.0),
+            "a": np.full(2, 1.0), "m": np.full(2, 1.0)}
     m = gtsam.ISAM2ThresholdMap()
     for ch, th in dims.items():
         m.insert((ch, th))
