@@ -11,6 +11,7 @@ from wmigraph.baselines import Protocol
 from wmigraph.errors import DataError, WmigraphError
 from wmigraph.metrics import prmse_m
 from wmigraph.outages import OutageSchedule, in_outage, outage_errors, withhold
+from wmigraph.recording import GnssFixes
 from wmigraph.recording_io import read_recording, write_recording
 from wmigraph.sim.simulator import simulate_run
 
@@ -116,7 +117,12 @@ def test_gnss_family_adds_one_robust_fix_per_fix_and_the_heading_state(rtk_run):
     assert "PriorFactorPoint2" not in Counter(type(plain.at(i)).__name__ for i in range(plain.size()))
     # Fixes between epochs (a receiver on its own clock) and the Gauss-Markov error states: one
     # robust prior per fix still, every key constrained, and the solve lands near the truth.
-    shifted = dataclasses.replace(rtk_run, gnss=dataclasses.replace(rtk_run.gnss, t_s=rtk_run.gnss.t_s + 0.07), derived={})
+    # 5 Hz fixes 0.07 s after the epochs (WID-like): each interval's antennas are shared by two fixes.
+    f = rtk_run.gnss
+    t5 = np.arange(f.t_s[0], f.t_s[-1], 0.2) + 0.07
+    pos5 = np.column_stack([np.interp(t5, f.t_s, f.pos_n_m[:, a]) for a in range(3)])
+    shifted = dataclasses.replace(rtk_run, gnss=GnssFixes(t5, pos5, np.full(len(t5), 0.02), np.full(len(t5), 0.03),
+                                                          f.lever_arm_b_m), derived={})
     sm = BatchSmoother(shifted, proto, {}, GraphConfig(nn=False, gnss=True, gnss_correlation_s=30.0, lm_diagonal_damping=True),
                        covariance=False)
     graph, values = sm.build()

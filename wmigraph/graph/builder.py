@@ -272,7 +272,7 @@ class GraphInputs:
     dpsi_ref: np.ndarray | None = None
     _fixes: dict = {}
     _last_fix: int | None = None
-    _antennas: set = set()
+    _antennas: dict = {}
 
     def __init__(self, rec: Recording, proto: Protocol, models: dict, cfg: GraphConfig | None = None):
         self.rec, self.proto, self.cfg = rec, proto, cfg or GraphConfig.for_recording(rec)
@@ -519,7 +519,7 @@ class GraphInputs:
                                      gtsam.noiseModel.Isotropic.Sigma(1, cfg.wheelbase_sigma_m)))
         if cfg.gnss:
             if k == 0:  # each build starts the antenna keys and the fixes' Gauss-Markov chain again
-                self._last_fix, self._antennas = None, set()
+                self._last_fix, self._antennas = None, {}
             self._gnss_factors(g, vals, k, guess, prev)
         return g, vals, guess
 
@@ -562,10 +562,13 @@ class GraphInputs:
             at = self._antenna_key(g, vals, slot.k0, k, guess, prev)
             if slot.f > 0:
                 nxt = self._antenna_key(g, vals, slot.k0 + 1, k, guess, prev)
-                vals.insert(N(slot.i), (1 - slot.f) * vals.atPoint2(at) + slot.f * vals.atPoint2(nxt))
+                guess_n = (1 - slot.f) * self._antennas[slot.k0] + slot.f * self._antennas[slot.k0 + 1]
+                vals.insert(N(slot.i), guess_n)
                 _add_linear(g, [(N(slot.i), np.eye(2)), (at, -(1 - slot.f) * np.eye(2)), (nxt, -slot.f * np.eye(2))],
                             np.zeros(2), tie)
-                at = N(slot.i)
+                at, at_guess = N(slot.i), guess_n
+            else:
+                at_guess = self._antennas[slot.k0]
             inflate = cfg.gnss_sigma_inflate
             if tau > 0:  # fix = antenna + e_i + white, e a Gauss-Markov process
                 sigma = max(float(fixes.sigma_h_m[slot.i]) * inflate, cfg.gnss_sigma_floor_m)
@@ -577,7 +580,7 @@ class GraphInputs:
                     _add_linear(g, [(R_ERR(slot.i), np.eye(2)), (R_ERR(self._last_fix), -phi * np.eye(2))], np.zeros(2),
                                 np.eye(2) * max(sigma**2 * (1 - phi * phi), 1e-8))
                 self._last_fix = slot.i
-                vals.insert(SEEN(slot.i), vals.atPoint2(at))
+                vals.insert(SEEN(slot.i), at_guess)
                 _add_linear(g, [(SEEN(slot.i), np.eye(2)), (at, -np.eye(2)), (R_ERR(slot.i), -np.eye(2))], np.zeros(2), tie)
                 at = SEEN(slot.i)
                 inflate *= cfg.gnss_white_frac
@@ -585,7 +588,8 @@ class GraphInputs:
                                           fix_noise(fixes, slot.i, inflate, cfg.gnss_sigma_floor_m, cfg.gnss_huber_k)))
 
     def _antenna_key(self, g, vals, kk: int, k: int, guess, prev) -> int:
-        """The antenna key of epoch kk (k or k - 1), added with its tie to the hubs when first needed."""
+        """The antenna key of epoch kk (k or k - 1), added with its tie to the hubs when first needed
+        (``self._antennas``: epoch -> its initial guess)."""
         key = ANTENNA(kk)
         if kk in self._antennas:
             return key
@@ -597,7 +601,7 @@ class GraphInputs:
             ant += W @ np.asarray(hub)[:2]
         vals.insert(key, ant)
         _add_linear(g, terms, np.zeros(2), np.eye(2) * self.cfg.gnss_tie_sigma_m**2)
-        self._antennas.add(kk)
+        self._antennas[kk] = ant
         return key
 
     def _imu_factors(self, g, vals, ch: Chain, ce: ChainEpoch, inp: EpochInputs, hub_prev, hub, v_guess):
