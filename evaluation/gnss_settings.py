@@ -1,11 +1,13 @@
-"""Choose the GNSS factors' sigma inflation on training recordings (never the test ones).
+"""Choose the GNSS graph's settings on training recordings (never the test ones).
 
-For each candidate inflation of the receiver's reported sigma, runs ``graph_gnss`` (smoothed) under
-the outage protocol on the training recordings and prints the mean maximum error per outage; the
-smallest is the choice (``GraphConfig.gnss_sigma_inflate``). Recordings run in parallel processes
-(each single-threaded); the numbers do not depend on the number of workers.
+For each candidate (the receiver's sigma inflation / the Gauss-Markov correlation time of its error
+[s], 0: independent fixes / 0 to leave the wheel IMU chains out), runs ``graph_gnss`` (smoothed) or,
+with ``--method graph_gnss_isam2``, the online graph under the outage protocol on the training
+recordings and prints the mean maximum error per outage; the smallest is the choice
+(``GraphConfig.gnss_sigma_inflate``, ``gnss_correlation_s``, ``methods._gnss_config``). Recordings
+run in parallel processes (each single-threaded); the numbers do not depend on the number of workers.
 
-    python evaluation/gnss_settings.py --data /tmp/outages --outages 60:180 --candidates 0.5,1,2,4 --jobs 2
+    python evaluation/gnss_settings.py --data /tmp/outages --outages 60:180 --candidates 0.5,1/60,1/60/0 --jobs 2 [--method graph_gnss_isam2]
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ def _one(args):
     from wmigraph.baselines import Protocol
     from wmigraph.baselines.gnss_odometry import gnss_odometry
     from wmigraph.graph import methods
-    from wmigraph.graph.smoother import BatchSmoother
+    from wmigraph.graph.smoother import BatchSmoother, run_incremental
     from wmigraph.outages import OutageSchedule, outage_errors, withhold
     from wmigraph.recording_io import read_recording
 
@@ -32,6 +34,9 @@ def _one(args):
     given, proto = withhold(rec, iv), Protocol.from_recording(rec)
     if method == "graph_gnss":
         res = BatchSmoother(given, proto, {}, methods._gnss_config(given, gnss_sigma_inflate=inflate, gnss_correlation_s=tau, imu=bool(imu)), covariance=False).solve()
+    elif method == "graph_gnss_isam2":
+        cfg = methods._gnss_config(given, gnss_sigma_inflate=inflate, gnss_correlation_s=tau, imu=bool(imu))
+        res = run_incremental(given, proto, {}, cfg).running_result()
     else:
         res = gnss_odometry(given, proto, {})
     rows = outage_errors(gt.t_s, gt.score_xy_n_m, res.xy_n_m, iv)
@@ -44,6 +49,8 @@ def main() -> None:
     ap.add_argument("--outages", default="60:180")
     ap.add_argument("--candidates", default="0.5,1,2,4", help="inflations, each optionally INFLATE/TAU (Gauss-Markov s)[/0: without the wheel IMU chains]")
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--method", default="graph_gnss", choices=["graph_gnss", "graph_gnss_isam2"],
+                    help="the smoothed (batch) or the online (iSAM2) graph")
     args = ap.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     from wmigraph.recording_io import list_recordings
@@ -51,19 +58,19 @@ def main() -> None:
 
     paths = [str(p) for p in list_recordings(args.data) if json.loads((p / "meta.json").read_text()).get("split") == "train"]
     cands = [tuple(float(x) for x in (c.split("/") + ["0", "1"][len(c.split("/")) - 1:])[:3]) for c in args.candidates.split(",")]
-    jobs = [(p, args.outages, (None, None, None), "gnss_odometry") for p in paths] + [(p, args.outages, c, "graph_gnss") for c in cands for p in paths]
+    jobs = [(p, args.outages, (None, None, None), "gnss_odometry") for p in paths] + [(p, args.outages, c, args.method) for c in cands for p in paths]
     with ProcessPoolExecutor(args.jobs) as pool:
         results = list(pool.map(_one, jobs))
     print(f"training recordings: {', '.join(os.path.basename(p) for p in paths)}; outages {args.outages}")
     print("| method | inflation / Gauss-Markov [s] | max error per outage [m], per recording | mean |")
     print("|---|---|---|---|")
     means = {}
-    for key in [("gnss_odometry", (None, None, None))] + [("graph_gnss", c) for c in cands]:
+    for key in [("gnss_odometry", (None, None, None))] + [(args.method, c) for c in cands]:
         per = [r[3] for r in results if (r[2], r[1]) == key]
         mean = float(np.mean(np.concatenate(per))) if per else float("nan")
         means[key] = mean
         print(f"| {key[0]} | {'' if key[1][0] is None else f'{key[1][0]:g} / {key[1][1]:g}' + ('' if key[1][2] else ' / no wheel IMU chains')} | {' / '.join(f'{np.mean(x):.2f}' for x in per)} | {mean:.3f} |")
-    best = min(cands, key=lambda c: means[("graph_gnss", c)])
+    best = min(cands, key=lambda c: means[(args.method, c)])
     print(f"chosen: inflation {best[0]:g}, Gauss-Markov {best[1]:g} s" + ("" if best[2] else ", without the wheel IMU chains"))
 
 

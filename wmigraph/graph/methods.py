@@ -149,10 +149,17 @@ def graph_gnss(rec: Recording, proto: Protocol, models: dict) -> Trajectory:
     return traj
 
 
+#: The online graph's Gauss-Markov time of the receiver's error, chosen for it on the outages
+#: preset's training runs (evaluation/gnss_settings.py --method graph_gnss_isam2): mean max error
+#: per outage 4.41 / 3.85 / 3.44 m at 30 / 60 / 120 s (x1; 3.82 / 4.15 m at x0.5 / x2 with 60 s).
+ONLINE_GNSS_CORRELATION_S = 120.0
+
+
 @_once_per_recording
 def _gnss_isam2(rec, proto, models):
     t0 = time.perf_counter()
-    sm = run_incremental(rec, proto, models, _gnss_config(rec), covariance=True, covariance_every=NEES_EVERY)
+    cfg = _gnss_config(rec, gnss_correlation_s=ONLINE_GNSS_CORRELATION_S)
+    sm = run_incremental(rec, proto, models, cfg, covariance=True, covariance_every=NEES_EVERY)
     cal = []
     if sm.vehicle_running:  # the physics family is on
         last = [(sm.k, np.asarray(sm.isam.marginalCovariance(VEHICLE(sm.k))))]
