@@ -96,7 +96,8 @@ class ChassisGraphConfig:
     #: D-Net's chords; off: an ordinary INS (states every epoch; with GNSS, a GNSS/INS).
     dnet: bool = True
     #: GNSS fixes of the antenna: ``GPSFactorArm`` at the nearest state (robust; sigma widened by the
-    #: distance the vehicle moves between fix and state), the receiver's sigma x ``gnss_sigma_inflate``.
+    #: distance the vehicle moves between fix and state), the receiver's sigma x ``gnss_sigma_inflate``
+    #: (3: a first figure, not yet chosen on training data; the fixes as independent).
     gnss: bool = False
     gnss_sigma_inflate: float = 3.0
     gnss_sigma_floor_m: float = 0.01
