@@ -198,3 +198,23 @@ def test_evaluate_under_the_outage_protocol_writes_outages_and_calibration(tmp_p
     config = yaml.safe_load((out / "config.yaml").read_text())
     assert "## GNSS outages" in report and config["gnss_outages"] == "20:40:25" and "--gnss-outages 20:40:25" in config["command"]
     assert (out / "figures" / f"{rtk_run.name}_envelope.png").is_file()
+
+
+def test_morpinet_restarted_restarts_at_the_gap(rtk_run, tiny_models):
+    from wmigraph.baselines.gnss_odometry import morpinet_restarted
+    from wmigraph.baselines.morpinet import morpinet
+    from wmigraph.training import load_model
+
+    models = {"dnet": load_model(tiny_models / "dnet.pt", expected_type="dnet")}
+    gt = rtk_run.ground_truth
+    iv = OutageSchedule.parse("20:40:25").intervals(gt.t_s[0], gt.t_s[-1])
+    rec, proto = withhold(rtk_run, iv), Protocol.from_recording(rtk_run)
+    plain, restarted = morpinet(rec, proto, models), morpinet_restarted(rec, proto, models)
+    # Where fixes come it is the fix (the antenna's lever arm is vertical here) ...
+    t_fix = rec.gnss.t_s
+    at_fix = np.isin(np.round(gt.t_s, 6), np.round(t_fix, 6))
+    fix_xy = np.column_stack([np.interp(gt.t_s[at_fix], t_fix, rec.gnss.pos_n_m[:, a]) for a in (0, 1)])
+    assert np.allclose(restarted.xy_n_m[at_fix], fix_xy, atol=1e-9)
+    # ... and across the outage it starts again from the last fix: better than from the start.
+    err = lambda tr: outage_errors(gt.t_s, gt.score_xy_n_m, tr.xy_n_m, iv)[0]["max_err_m"]  # noqa: E731
+    assert err(restarted) < err(plain)

@@ -26,7 +26,7 @@ from tqdm import tqdm
 import wmigraph
 from wmigraph.atomic import atomic_dir
 from wmigraph.baselines import Protocol
-from wmigraph.baselines.gnss_odometry import gnss_odometry, gnss_odometry_closed
+from wmigraph.baselines.gnss_odometry import gnss_odometry, gnss_odometry_closed, morpinet_restarted
 from wmigraph.baselines.morpinet import morpinet
 from wmigraph.baselines.networks import wminet, wminet_hi, wminet_wc
 from wmigraph.baselines.odometry import wheel_odometry, wheel_odometry_diff
@@ -65,6 +65,7 @@ METHODS = {
     "graph_chassis_isam2_final": (graph.graph_chassis_isam2_final, ("dnet",)),
     "gnss_odometry": (gnss_odometry, ()),
     "gnss_odometry_closed": (gnss_odometry_closed, ()),
+    "morpinet_restarted": (morpinet_restarted, ("dnet",)),
     "graph_gnss": (graph.graph_gnss, ()),
     "graph_gnss_isam2": (graph.graph_gnss_isam2, ()),
     "graph_chassis_gnss": (graph.graph_chassis_gnss, ("dnet",)),
@@ -73,7 +74,7 @@ METHODS = {
     "gnss_ins_chassis_isam2": (graph.gnss_ins_chassis_isam2, ()),
 }
 #: Methods that read GNSS fixes: the default list has them only under the outage protocol.
-GNSS_METHODS = [m for m in METHODS if "gnss" in m]
+GNSS_METHODS = [m for m in METHODS if "gnss" in m or m == "morpinet_restarted"]
 
 
 def default_methods(gnss_outages: bool) -> list[str]:

@@ -15,7 +15,8 @@ import numpy as np
 from evo.core.geometry import umeyama_alignment
 
 from wmigraph.baselines import Protocol
-from wmigraph.baselines.odometry import chassis_yaw_at, rolled_distance_m
+from wmigraph.baselines.morpinet import morpinet
+from wmigraph.baselines.odometry import wheel_odometry
 from wmigraph.errors import DataError
 from wmigraph.frames import rot_z
 from wmigraph.recording import Recording
@@ -38,58 +39,53 @@ def _reference_fixes(rec: Recording, yaw_rad_at):
     return f.t_s, f.pos_n_m[:, :2] - lever
 
 
-def _odometry_track(t_s, dist_m, yaw_rad, x0, scale, dyaw) -> np.ndarray:
-    """Dead reckoning from x0 at t_s[0] with distances x ``scale`` along heading + ``dyaw``."""
-    steps = np.diff(dist_m) * scale
-    mid = 0.5 * (yaw_rad[1:] + yaw_rad[:-1]) + dyaw
-    return np.vstack([x0, x0 + np.cumsum(np.column_stack([steps * np.cos(mid), steps * np.sin(mid)]), axis=0)])
-
-
-def _fit(t_fix, ref_fix, t_s, dist_m, yaw_rad, t_end_s):
-    """(heading offset [rad], distance scale) of odometry against the fixes in the FIT_S before t_end_s."""
+def _fit(t_fix, ref_fix, t_s, track_xy, t_end_s):
+    """(rotation [rad], scale) that map ``track_xy``'s motion onto the fixes in the FIT_S before
+    t_end_s (2-D similarity, least squares); (0, 1) with too few fixes or metres."""
     sel = (t_fix >= t_end_s - FIT_S) & (t_fix <= t_end_s)
     if sel.sum() < 3:
         return 0.0, 1.0
-    d = np.interp(t_fix[sel], t_s, dist_m)
-    if d[-1] - d[0] < MIN_FIT_M:
+    track = np.column_stack([np.interp(t_fix[sel], t_s, track_xy[:, a]) for a in (0, 1)])
+    if np.linalg.norm(np.diff(track, axis=0), axis=1).sum() < MIN_FIT_M:
         return 0.0, 1.0
-    y = np.interp(t_fix[sel], t_s, yaw_rad)
-    track = _odometry_track(t_fix[sel], d, y, np.zeros(2), 1.0, 0.0)
     R, _, c = umeyama_alignment(track.T, ref_fix[sel].T, with_scale=True)
     return float(np.arctan2(R[1, 0], R[0, 0])), float(np.clip(c, 0.8, 1.25))
 
 
+def restarted(rec: Recording, t_s: np.ndarray, track_xy: np.ndarray, yaw_rad: np.ndarray, closed: bool) -> np.ndarray:
+    """A dead-reckoned reference-point track restarted at every gap in the fixes: the fix itself
+    where fixes come (antenna moved back by the lever arm), across a gap the track's motion from the
+    last fix, turned and scaled as fitted to the preceding FIT_S of fixes; ``closed``: the error
+    left at the gap's end spread back linearly over the distance travelled in it. Before the first
+    fix, the track as it is."""
+    t_fix, ref_fix = _reference_fixes(rec, lambda ts: np.interp(ts, t_s, yaw_rad))
+    at = lambda ts: np.column_stack([np.interp(ts, t_s, track_xy[:, a]) for a in (0, 1)])  # noqa: E731
+    xy = np.column_stack([np.interp(t_s, t_fix, ref_fix[:, a]) for a in (0, 1)])
+    before = t_s < t_fix[0]
+    xy[before] = track_xy[before]
+    gaps = np.flatnonzero(np.diff(t_fix) > GAP_S)
+    for a, b, nxt in [(t_fix[i], t_fix[i + 1], i + 1) for i in gaps] + [(t_fix[-1], np.inf, None)]:
+        sel = np.flatnonzero((t_s > a) & (t_s < b))  # at a and b the fixes themselves
+        if not len(sel):
+            continue
+        turn, scale = _fit(t_fix, ref_fix, t_s, track_xy, a)
+        R = scale * rot_z(turn)[:2, :2]
+        x0, p0 = ref_fix[np.searchsorted(t_fix, a)], at([a])[0]
+        moved = x0 + (track_xy[sel] - p0) @ R.T
+        if closed and nxt is not None:
+            miss = ref_fix[nxt] - (x0 + (at([b])[0] - p0) @ R.T)
+            step = np.linalg.norm(np.diff(np.vstack([p0, track_xy[sel], at([b])]), axis=0), axis=1)
+            travelled = np.cumsum(step)[:-1]
+            w = travelled / step.sum() if step.sum() > 1e-6 else (t_s[sel] - a) / (b - a)
+            moved = moved + w[:, None] * miss
+        xy[sel] = moved
+    return xy
+
+
 def _run(rec: Recording, proto: Protocol, closed: bool) -> Trajectory:
     t = proto.t_s
-    yaw = chassis_yaw_at(rec, t, proto.yaw0_rad)
-    dist = rolled_distance_m(rec, t)
-    t_fix, ref_fix = _reference_fixes(rec, lambda ts: np.interp(ts, t, yaw))
-    xy = np.column_stack([np.interp(t, t_fix, ref_fix[:, a]) for a in (0, 1)])
-    # Before the first fix: odometry from the protocol's start.
-    before = t < t_fix[0]
-    if before.any():
-        n = int(before.sum()) + 1
-        xy[:n] = _odometry_track(t[:n], dist[:n], yaw[:n], proto.xy0_n_m, 1.0, 0.0)
-    gaps = np.flatnonzero(np.diff(t_fix) > GAP_S)
-    bounds = [(t_fix[i], t_fix[i + 1], i + 1) for i in gaps] + [(t_fix[-1], np.inf, None)]
-    for a, b, nxt in bounds:
-        sel = np.flatnonzero((t >= a) & (t <= b))
-        if len(sel) < 2:
-            continue
-        dyaw, scale = _fit(t_fix, ref_fix, t, dist, yaw, a)
-        x0 = ref_fix[np.searchsorted(t_fix, a)]
-        ts = np.concatenate([[a], t[sel]])
-        track = _odometry_track(ts, np.interp(ts, t, dist), np.interp(ts, t, yaw), x0, scale, dyaw)[1:]
-        if closed and nxt is not None:
-            end = np.concatenate([[a], t[sel], [b]])
-            full = _odometry_track(end, np.interp(end, t, dist), np.interp(end, t, yaw), x0, scale, dyaw)
-            miss = ref_fix[nxt] - full[-1]
-            travelled = np.interp(t[sel], t, dist) - np.interp(a, t, dist)
-            total = np.interp(b, t, dist) - np.interp(a, t, dist)
-            w = travelled / total if abs(total) > 1e-6 else (t[sel] - a) / (b - a)
-            track = track + w[:, None] * miss
-        xy[sel] = track
-    return Trajectory(t, xy, yaw)
+    odo = wheel_odometry(rec, proto)
+    return Trajectory(t, restarted(rec, t, odo.xy_n_m, odo.yaw_rad, closed), odo.yaw_rad)
 
 
 def gnss_odometry(rec: Recording, proto: Protocol, models=None) -> Trajectory:
@@ -98,3 +94,9 @@ def gnss_odometry(rec: Recording, proto: Protocol, models=None) -> Trajectory:
 
 def gnss_odometry_closed(rec: Recording, proto: Protocol, models=None) -> Trajectory:
     return _run(rec, proto, closed=True)
+
+
+def morpinet_restarted(rec: Recording, proto: Protocol, models: dict) -> Trajectory:
+    """MoRPINet (D-Net distance, AHRS heading) restarted at every gap in the fixes as above."""
+    track = morpinet(rec, proto, models)
+    return Trajectory(proto.t_s, restarted(rec, proto.t_s, track.xy_n_m, track.yaw_rad, closed=False), track.yaw_rad)
