@@ -107,7 +107,7 @@ def _gnss_config(rec: Recording, **overrides) -> GraphConfig:
     """graph_gnss's configuration. Without the wheel IMU chains: with them the smoother held the
     heading near the chassis gyro's (up to 18 deg off on a training run, its scale error) against
     the fixes; chosen on the outages preset's training runs, mean max error per outage 3.75 m with
-    the chains, 1.40 m without (evaluation/gnss_settings.py). QR: Cholesky called the first epochs'
+    the chains, 1.52 m without (x1, 60 s; 1.34 m with the chosen 120 s; evaluation/gnss_settings.py). QR: Cholesky called the first epochs'
     wheel poses indeterminate (with the chains). Diagonal damping: the heading state's bias and
     scale trade off in a long, narrow valley that plain LM left 18 % above its minimum."""
     return GraphConfig.for_recording(rec, **{"gnss": True, "nn": False, "imu": False, "isam2_qr": True,
@@ -149,17 +149,10 @@ def graph_gnss(rec: Recording, proto: Protocol, models: dict) -> Trajectory:
     return traj
 
 
-#: The online graph's Gauss-Markov time of the receiver's error, chosen for it on the outages
-#: preset's training runs (evaluation/gnss_settings.py --method graph_gnss_isam2): mean max error
-#: per outage 4.41 / 3.85 / 3.44 m at 30 / 60 / 120 s (x1; 3.82 / 4.15 m at x0.5 / x2 with 60 s).
-ONLINE_GNSS_CORRELATION_S = 120.0
-
-
 @_once_per_recording
 def _gnss_isam2(rec, proto, models):
     t0 = time.perf_counter()
-    cfg = _gnss_config(rec, gnss_correlation_s=ONLINE_GNSS_CORRELATION_S)
-    sm = run_incremental(rec, proto, models, cfg, covariance=True, covariance_every=NEES_EVERY)
+    sm = run_incremental(rec, proto, models, _gnss_config(rec), covariance=True, covariance_every=NEES_EVERY)
     cal = []
     if sm.vehicle_running:  # the physics family is on
         last = [(sm.k, np.asarray(sm.isam.marginalCovariance(VEHICLE(sm.k))))]
