@@ -107,9 +107,10 @@ def _gnss_config(rec: Recording, **overrides) -> GraphConfig:
     """graph_gnss's configuration. Without the wheel IMU chains: with them the smoother held the
     heading near the chassis gyro's (up to 18 deg off on a training run, its scale error) against
     the fixes; chosen on the outages preset's training runs, mean max error per outage 3.75 m with
-    the chains, 1.52 m without (x1, 60 s; 1.34 m with the chosen 120 s; evaluation/gnss_settings.py). QR: Cholesky called the first epochs'
-    wheel poses indeterminate (with the chains). Diagonal damping: the heading state's bias and
-    scale trade off in a long, narrow valley that plain LM left 18 % above its minimum."""
+    the chains, 1.52 m without (x1, 60 s; 1.34 m with the chosen 120 s; evaluation/gnss_settings.py).
+    QR: Cholesky called the first epochs' wheel poses indeterminate (with the chains). Diagonal
+    damping: the heading state's bias and scale trade off in a long, narrow valley that plain LM
+    left 18 % above its minimum."""
     return GraphConfig.for_recording(rec, **{"gnss": True, "nn": False, "imu": False, "isam2_qr": True,
                                              "lm_diagonal_damping": True, **overrides})
 
@@ -175,18 +176,22 @@ INS_CONFIG = {"dnet": False, "gnss": True, "acc_noise_inflate": 3.0, "gyro_noise
 
 
 def graph_chassis_gnss(rec, proto, models):
+    """The chassis graph (D-Net chords) with GNSS fixes, LM (smoothed)."""
     return ChassisSmoother(rec, proto, models, ChassisGraphConfig(gnss=True)).solve()
 
 
 def graph_chassis_gnss_isam2(rec, proto, models):
+    """... its iSAM2 estimate of each state as it arrived (online)."""
     return ChassisSmoother(rec, proto, models, ChassisGraphConfig(gnss=True)).solve_incremental()[0]
 
 
 def gnss_ins_chassis(rec, proto, models):
+    """The chassis IMU and GNSS only (no D-Net, no wheels): an ordinary GNSS/INS, LM."""
     return ChassisSmoother(rec, proto, models, ChassisGraphConfig(**INS_CONFIG)).solve()
 
 
 def gnss_ins_chassis_isam2(rec, proto, models):
+    """... online (iSAM2, each state as it arrived)."""
     return ChassisSmoother(rec, proto, models, ChassisGraphConfig(**INS_CONFIG)).solve_incremental()[0]
 
 
