@@ -84,8 +84,7 @@ def withhold(rec: Recording, intervals_s: np.ndarray) -> Recording:
     the cached per-recording analysis included, shared)."""
     if rec.gnss is None:
         return rec
-    kept = rec.gnss.select(~in_outage(rec.gnss.t_s, intervals_s))
-    return dataclasses.replace(rec, gnss=kept, meta={**rec.meta, "gnss_outages_s": np.asarray(intervals_s).tolist()})
+    return dataclasses.replace(rec, gnss=rec.gnss.select(~in_outage(rec.gnss.t_s, intervals_s)))
 
 
 def outage_errors(t_s: np.ndarray, truth_xy_n_m: np.ndarray, est_xy_n_m: np.ndarray, intervals_s: np.ndarray) -> list[dict]:

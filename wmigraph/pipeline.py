@@ -199,14 +199,13 @@ class EvaluationPipeline:
                 tqdm.write(f"{name}: {_quality_line(q)}", file=sys.stderr)
         models = load_models(self.models_dir, {k for m in self.methods for k in METHODS[m][1]})
         rows, trajectories, outage_rows, calibration = [], {}, [], []
+        outage_s = {r.name: self._outages(r) for r in recs}  # recording -> (n, 2) intervals, or None
         jobs = [(r, m) for r in recs for m in self.methods]
-        seen = {}  # recording -> (the recording as methods see it, its outages)
+        given = None  # the recording as methods see it (withheld fixes), made once per recording
         for rec, method in tqdm(jobs, desc="evaluate", unit="run", disable=not self.progress):
-            if rec.name not in seen:
-                seen.clear()
-                iv = self._outages(rec)
-                seen[rec.name] = (rec if iv is None else withhold(rec, iv), iv)
-            given, iv = seen[rec.name]
+            iv = outage_s[rec.name]
+            if given is None or given.name != rec.name:
+                given = rec if iv is None else withhold(rec, iv)
             row, traj = self._run_one(given, method, models)
             rows.append(row)
             if traj is not None:
@@ -237,8 +236,7 @@ class EvaluationPipeline:
                     if (rec.name, method) in trajectories:
                         write_tum(folder / f"{method}.tum", trajectories[(rec.name, method)])
             write_report(tmp / "report.md", table, self.methods, self.refused, outages)
-            write_figures(tmp / "figures", recs, trajectories, table, self.methods,
-                          {r.name: self._outages(r) for r in recs} if self.schedule else None)
+            write_figures(tmp / "figures", recs, trajectories, table, self.methods, outage_s if self.schedule else None)
             (tmp / "config.yaml").write_text(yaml.safe_dump({
                 "wmigraph_version": wmigraph.__version__,
                 "command": f"wmigraph evaluate --data {self.data} --models {self.models_dir} --out {self.out} "

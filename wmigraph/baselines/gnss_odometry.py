@@ -20,7 +20,7 @@ from wmigraph.baselines.odometry import wheel_odometry
 from wmigraph.errors import DataError
 from wmigraph.frames import rot_z
 from wmigraph.recording import Recording
-from wmigraph.trajectory import Trajectory
+from wmigraph.trajectory import Trajectory, point_to_reference
 
 #: A pause between fixes longer than this is bridged by odometry [s] (fixes come at 1-10 Hz).
 GAP_S = 2.5
@@ -34,9 +34,7 @@ def _reference_fixes(rec: Recording, yaw_rad_at):
     f = rec.gnss
     if f is None or not len(f):
         raise DataError(rec.name, "gnss.csv", "missing: gnss_odometry needs GNSS fixes")
-    yaw = yaw_rad_at(f.t_s)
-    lever = np.array([rot_z(y)[:2, :2] @ f.lever_arm_b_m[:2] for y in yaw])
-    return f.t_s, f.pos_n_m[:, :2] - lever
+    return f.t_s, point_to_reference(f.pos_n_m[:, :2], yaw_rad_at(f.t_s), f.lever_arm_b_m)
 
 
 def _fit(t_fix, ref_fix, t_s, track_xy, t_end_s):

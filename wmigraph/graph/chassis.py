@@ -33,7 +33,8 @@ import torch
 from wmigraph.baselines import Protocol
 from wmigraph.errors import WmigraphError
 from wmigraph.graph.preintegration import Preintegrator, imu_params
-from wmigraph.graph.smoother import Estimate, GraphSolveError, _check_constrained, _explain, isam2_params, lm_params
+from wmigraph.graph.smoother import (Estimate, GraphSolveError, _check_constrained, _explain, isam2_params, lm_params,
+                                     qr_bayes_tree, qr_marginal)
 from wmigraph.inertial import cumulative_trapezoid, level_body_attitude, mean_body_stream, same_clock
 from wmigraph.recording import ImuStream, Recording
 from wmigraph.rest import rests_of
@@ -211,7 +212,7 @@ class ChassisSmoother:
             return
         cfg, fixes = self.cfg, self.rec.gnss
         lever = fixes.lever_arm_b_m - np.asarray(self.imu.mounting.lever_arm_m, float)
-        for i, dt in self.fixes_at.get(j, []):
+        for i, dt in self.fixes_at[j]:
             sh = np.hypot(max(fixes.sigma_h_m[i] * cfg.gnss_sigma_inflate, cfg.gnss_sigma_floor_m), speed_mps * dt)
             sv = max(fixes.sigma_v_m[i] * cfg.gnss_sigma_inflate, cfg.gnss_sigma_floor_m)
             noise = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(cfg.gnss_huber_k),
@@ -375,11 +376,9 @@ class ChassisSmoother:
         elimination: GTSAM's Cholesky-based Marginals calls these well-posed systems indeterminate
         (the gyro-stiff rotations beside the loose accelerometers, measured on mission l)."""
         try:
-            lin = graph.linearize(est)
-            tree = lin.eliminateMultifrontal(gtsam.Ordering.ColamdGaussianFactorGraph(lin), gtsam.EliminateQR)
+            tree = qr_bayes_tree(graph, est)
             # Pose3 tangent order is (rotation, translation), the translation in the body frame.
-            return np.array([(R @ np.linalg.inv(tree.marginalFactor(X(i), gtsam.EliminateQR).information())[3:, 3:]
-                              @ R.T)[:2, :2] for i, R in enumerate(rot)])
+            return np.array([(R @ qr_marginal(tree, X(i))[3:, 3:] @ R.T)[:2, :2] for i, R in enumerate(rot)])
         except (RuntimeError, np.linalg.LinAlgError) as exc:
             raise _explain(exc, f"{name} marginals", _KEY_ROLES) from None
 

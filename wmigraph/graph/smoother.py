@@ -89,7 +89,7 @@ class SmootherResult:
     vehicle: np.ndarray | None
     stats: dict
     #: (K, dim) the vehicle vector at every epoch (batch only): [radius scale, over-spin] and, with
-    #: GNSS, [yaw correction [rad], residual chassis gyro z bias [rad/s]].
+    #: GNSS, [yaw correction [rad], residual chassis gyro z bias [rad/s], its z scale error].
     vehicle_series: np.ndarray | None = None
 
 
@@ -228,10 +228,22 @@ def _hub_joints_cholesky(graph, est, epochs) -> list[np.ndarray]:
     return [marg.jointMarginalCovariance(gtsam.KeyVector(list(_hub_pair(k)))).fullMatrix() for k in epochs]
 
 
+def qr_bayes_tree(graph, estimate):
+    """``graph`` linearised at ``estimate`` and eliminated by QR (COLAMD ordering): GTSAM's
+    Cholesky-based Marginals calls some of these well-posed systems indeterminate (stiff ties, or
+    gyro-stiff rotations, beside loose measurements)."""
+    lin = graph.linearize(estimate)
+    return lin.eliminateMultifrontal(gtsam.Ordering.ColamdGaussianFactorGraph(lin), gtsam.EliminateQR)
+
+
+def qr_marginal(tree, key) -> np.ndarray:
+    """One key's marginal covariance from a :func:`qr_bayes_tree`."""
+    return np.linalg.inv(tree.marginalFactor(key, gtsam.EliminateQR).information())
+
+
 def _hub_joints_qr(graph, est, epochs) -> list[np.ndarray]:
     """The same by QR elimination (the Bayes tree's joint of the two hub keys)."""
-    lin = graph.linearize(est)
-    tree = lin.eliminateMultifrontal(gtsam.Ordering.ColamdGaussianFactorGraph(lin), gtsam.EliminateQR)
+    tree = qr_bayes_tree(graph, est)
     out = []
     for k in epochs:
         kf, kr = _hub_pair(k)
@@ -244,12 +256,10 @@ def _hub_joints_qr(graph, est, epochs) -> list[np.ndarray]:
 
 
 def marginal_covariances(graph, estimate, keys) -> list[np.ndarray]:
-    """Marginal covariances of a few keys, QR elimination (GTSAM's Cholesky-based Marginals may
-    call these graphs' stiff ties beside loose fixes indeterminate)."""
+    """Marginal covariances of a few keys (:func:`qr_bayes_tree`)."""
     try:
-        lin = graph.linearize(estimate)
-        tree = lin.eliminateMultifrontal(gtsam.Ordering.ColamdGaussianFactorGraph(lin), gtsam.EliminateQR)
-        return [np.linalg.inv(tree.marginalFactor(key, gtsam.EliminateQR).information()) for key in keys]
+        tree = qr_bayes_tree(graph, estimate)
+        return [qr_marginal(tree, key) for key in keys]
     except (RuntimeError, np.linalg.LinAlgError) as exc:
         raise _explain(exc, "marginal covariance") from None
 
@@ -325,7 +335,7 @@ class IncrementalSmoother:
         self.latency_s: list[float] = []
         self.running: list[Estimate] = []
         #: The vehicle vector as it was estimated online, per epoch, and its covariance every
-        #: VEHICLE_COV_EVERY epochs (and at the last one pushed: ``vehicle_cov_last``).
+        #: VEHICLE_COV_EVERY epochs.
         self.vehicle_running: list[np.ndarray] = []
         self.vehicle_cov_running: dict[int, np.ndarray] = {}
         # Fixed lag: each epoch's last estimate before it is marginalised, {k: {role: hub (3,)}}.
