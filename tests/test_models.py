@@ -6,6 +6,7 @@ import torch
 
 from conftest import SAMPLE
 from wmigraph.errors import WmigraphError
+from wmigraph.execution import call_unit
 from wmigraph.models import DNet, Ensemble, WMINet, WMINetConfig, gaussian_nll, wc_loss, wheelbase_residual
 from wmigraph.recording_io import read_recording
 from wmigraph.training import TrainConfig, load_model, train, train_ensemble
@@ -124,7 +125,10 @@ def test_ensemble_is_the_members_average_with_their_spread_as_variance(tiny_data
     cfg = TrainConfig(model="wminet_hi", epochs=2, batch_size=64, val_fraction=0.34)
     ckpt = train_ensemble(cfg, tiny_data, tmp_path / "e.pt", members=2, progress=False)
     assert [m["train_config"]["seed"] for m in ckpt["members"]] == [0, 1]
-    train(cfg, tiny_data, tmp_path / "s0.pt", progress=False)  # member 0 is the plain seed-0 training
+    # Member 0 is the plain seed-0 training, run as every unit of work runs (one torch thread: a
+    # convolution split over more threads differs in the last bits).
+    status, _ = call_unit(train, (cfg, tiny_data, tmp_path / "s0.pt", False, False))
+    assert status == "ok"
     ens, loaded = load_model(tmp_path / "e.pt", expected_type="wminet_hi")
     single, _ = load_model(tmp_path / "s0.pt")
     assert isinstance(ens, Ensemble) and len(ens.members) == 2 and loaded["metrics"]["members"] == 2

@@ -20,8 +20,8 @@ def cache_dir() -> Path:
     return Path(base) / "wmigraph"
 
 
-def cached_simulation(preset: str, seed: int | None = None) -> Path:
-    """Folder of the simulated ``preset``; simulated on first use."""
+def cached_simulation(preset: str, seed: int | None = None, executor=None) -> Path:
+    """Folder of the simulated ``preset``; simulated on first use (by ``executor``'s workers)."""
     cfg = SimConfig.load(preset, seed)
     # The key covers the resolved preset (vehicle and sensor included) and the simulator version.
     sensor = {k: float(v) for k, v in vars(cfg.sensor).items()}
@@ -29,5 +29,5 @@ def cached_simulation(preset: str, seed: int | None = None) -> Path:
     key = hashlib.sha256(blob.encode()).hexdigest()[:12]
     folder = cache_dir() / "sim" / f"{cfg.name}-{key}"
     if not (folder / "simulation.yaml").is_file():
-        simulate_preset(preset, folder, seed=seed, overwrite=True)
+        simulate_preset(preset, folder, seed=seed, overwrite=True, executor=executor)
     return folder

@@ -17,6 +17,17 @@ from wmigraph.errors import PartialRun, WmigraphError
 
 EXIT_PARTIAL = 3
 
+# Where independent units of work run (wmigraph.execution): the same options on every command that has them.
+WORKERS = typer.Option(None, "--workers", help="Local worker processes (default: one per core; 0: everything in this process, for debugging).")
+RAY = typer.Option(None, "--ray", help="Run the units on Ray: a cluster address (auto, HOST:PORT, ray://HOST:PORT) or 'local' for a local runtime "
+                                       "(RAY_ADDRESS in the environment does the same; needs wmigraph[ray]).")
+
+
+def _executor(workers, ray):
+    from wmigraph.execution import make_executor
+
+    return make_executor(workers, ray)
+
 app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
@@ -34,12 +45,15 @@ def simulate(
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it exists."),
     defects: bool = typer.Option(True, "--defects/--no-defects", help="Apply the preset's sensor defects (robust preset); --no-defects: the same runs without them."),
     gnss: Optional[str] = typer.Option(None, "--gnss", help="GNSS receiver for gnss.csv: rtk or standard (the same runs; default: the preset's, if any)."),
+    workers: Optional[int] = WORKERS,
+    ray: Optional[str] = RAY,
 ):
     """Simulate a preset's recordings (wheel IMUs, chassis IMU, 5 Hz RTK ground truth, GNSS fixes if asked)."""
     from wmigraph.sim.simulator import simulate_preset
 
-    written = simulate_preset(config if config is not None else preset, out, seed=seed, overwrite=overwrite, defects=defects,
-                              gnss_receiver=gnss)
+    with _executor(workers, ray) as executor:
+        written = simulate_preset(config if config is not None else preset, out, seed=seed, overwrite=overwrite,
+                                  defects=defects, gnss_receiver=gnss, executor=executor)
     typer.echo(f"wrote {len(written)} recordings to {out}")
 
 
@@ -94,6 +108,8 @@ def train(
     epochs: Optional[int] = typer.Option(None, "--epochs", help="Override the config's epoch count."),
     device: Optional[str] = typer.Option(None, "--device", help="cpu (default) or cuda."),
     ensemble: int = typer.Option(1, "--ensemble", help="Train this many members per model (seeds seed, seed+1, ...; each holds out its own validation recordings) and save their average."),
+    workers: Optional[int] = WORKERS,
+    ray: Optional[str] = RAY,
 ):
     """Train displacement networks; validation holds out whole recordings."""
     from wmigraph.training import TrainConfig, configs_for, train_ensemble
@@ -111,7 +127,11 @@ def train(
             cfg.epochs = epochs
         if device is not None:
             cfg.device = device
-        ckpt = run_training(cfg, data, target, resume=resume) if ensemble == 1 else train_ensemble(cfg, data, target, ensemble)
+        if ensemble == 1:
+            ckpt = run_training(cfg, data, target, resume=resume)
+        else:
+            with _executor(workers, ray) as executor:
+                ckpt = train_ensemble(cfg, data, target, ensemble, executor=executor)
         m = ckpt["metrics"]
         typer.echo(
             f"wrote {target}: {ckpt['model_type']}{f' x{ensemble} (means over members)' if ensemble > 1 else ''}, "
@@ -161,6 +181,9 @@ def evaluate(
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it exists."),
     segment_m: Optional[float] = typer.Option(None, "--segment-m", help="Evaluate consecutive pieces of this many metres travelled, each from its own start."),
     gnss_outages: Optional[str] = typer.Option(None, "--gnss-outages", help="GNSS outages LEN:PERIOD[:FIRST] (s) or START-END,... : methods get the fixes outside them, scored inside (outages.csv)."),
+    resume: bool = typer.Option(False, "--resume", help="Reuse the (recording, method) results an interrupted run of this command left beside OUT (same data, checkpoints and code)."),
+    workers: Optional[int] = WORKERS,
+    ray: Optional[str] = RAY,
 ):
     """Run every comparison method on the recordings; write metrics, TUM trajectories, report, figures."""
     from wmigraph.pipeline import EvaluationPipeline, default_methods
@@ -168,8 +191,10 @@ def evaluate(
 
     chosen = [m.strip() for m in methods.split(",")] if methods else default_methods(gnss_outages is not None)
     data = _wid_trials(data, trials, train=False)
-    pipeline = EvaluationPipeline(data, out, models, chosen, overwrite, segment_m=segment_m, gnss_outages=gnss_outages)
-    table = pipeline.run()
+    with _executor(workers, ray) as executor:
+        pipeline = EvaluationPipeline(data, out, models, chosen, overwrite, segment_m=segment_m, gnss_outages=gnss_outages,
+                                      executor=executor, resume=resume)
+        table = pipeline.run()
     summary = table.groupby("method", sort=False)[["prmse_m", "tde_pct", "final_err_pct"]].mean()
     typer.echo(summary.to_string(float_format=summary_number))
     if gnss_outages is not None:
@@ -190,11 +215,14 @@ def smooth(
     y0: float = typer.Option(0.0, "--y0", help="Start north [m] when the recording has no ground truth."),
     yaw0: float = typer.Option(0.0, "--yaw0", help="Start heading [rad, from east] when there is no ground truth."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it exists."),
+    workers: Optional[int] = WORKERS,
+    ray: Optional[str] = RAY,
 ):
     """Smooth recordings with the two-chain factor graph (chassis-only ones with the chassis graph); write TUM and CSV (with covariance)."""
     from wmigraph.smooth import smooth as run_smooth
 
-    table = run_smooth(data, models, out, incremental, lag, (x0, y0), yaw0, overwrite)
+    with _executor(workers, ray) as executor:
+        table = run_smooth(data, models, out, incremental, lag, (x0, y0), yaw0, overwrite, executor=executor)
     typer.echo(table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
     typer.echo(f"wrote {out}")
 
@@ -204,11 +232,13 @@ def demo(
     out: Path = typer.Option(Path("results/demo"), "--out", help="Results folder."),
     overwrite: bool = typer.Option(True, "--overwrite/--no-overwrite", help="Replace OUT if it exists."),
     preset: str = typer.Option("paper", "--preset", help="paper (the main job) or robust (real logs' defects, beside it)."),
+    workers: Optional[int] = WORKERS,
+    ray: Optional[str] = RAY,
 ):
     """The main job on the built-in simulator: simulate the paper preset (cached), evaluate every method."""
     from wmigraph.demo import run_demo
 
-    run_demo(out, overwrite=overwrite, preset=preset)
+    run_demo(out, overwrite=overwrite, preset=preset, workers=workers, ray=ray)
 
 
 def main() -> None:

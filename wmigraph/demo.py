@@ -12,7 +12,8 @@ import time
 from pathlib import Path
 
 from wmigraph.cache import cached_simulation
-from wmigraph.errors import WmigraphError
+from wmigraph.errors import PartialRun, WmigraphError
+from wmigraph.execution import make_executor
 from wmigraph.pipeline import EvaluationPipeline, default_methods
 from wmigraph.presets import data_dir
 from wmigraph.report import summary_number
@@ -30,13 +31,18 @@ def shipped_checkpoints() -> Path:
     return folder
 
 
-def run_demo(out: str | Path, overwrite: bool = True, preset: str = PRESET) -> Path:
+def run_demo(out: str | Path, overwrite: bool = True, preset: str = PRESET, workers: int | None = None,
+             ray: str | None = None) -> Path:
+    """Simulate (once, cached) and evaluate, both on one executor (``workers`` local processes,
+    default one per core; ``ray``: a Ray cluster; :func:`wmigraph.execution.make_executor`)."""
     if preset not in DEMO_PRESETS:
         raise WmigraphError(f"demo preset {preset!r}: one of {', '.join(DEMO_PRESETS)}")
     t0 = time.perf_counter()
-    data = cached_simulation(preset)
-    pipeline = EvaluationPipeline(str(data), Path(out), shipped_checkpoints(), default_methods(False), overwrite)
-    table = pipeline.run()
+    with make_executor(workers, ray) as executor:
+        data = cached_simulation(preset, executor=executor)
+        pipeline = EvaluationPipeline(str(data), Path(out), shipped_checkpoints(), default_methods(False), overwrite,
+                                      executor=executor)
+        table = pipeline.run()
     summary = table.pivot_table(index="method", columns="recording", values="prmse_m", sort=False)
     summary["mean PRMSE [m]"] = summary.mean(axis=1)
     summary["mean TDE [%]"] = table.groupby("method", sort=False).tde_pct.mean()

@@ -5,6 +5,11 @@ from __future__ import annotations
 from pathlib import Path
 
 
+def reason_of(exc: BaseException, limit: int = 300) -> str:
+    """An exception as one line (type and message, whitespace folded), for reports and stderr."""
+    return " ".join(f"{type(exc).__name__}: {exc}".split())[:limit]
+
+
 class WmigraphError(Exception):
     """Base class for errors the CLI reports as a single line with exit code 2."""
 

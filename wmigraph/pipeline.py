@@ -33,11 +33,13 @@ from wmigraph.baselines.odometry import wheel_odometry, wheel_odometry_diff
 from wmigraph.baselines.wmin import wmin_2d, wmin_3d
 from wmigraph.datasets import load_recordings
 from wmigraph.graph import methods as graph
-from wmigraph.errors import WmigraphError
+from wmigraph.errors import WmigraphError, reason_of
+from wmigraph.execution import Executor, Unit, make_executor, run_units
 from wmigraph.metrics import distance_segments, position_nees, prmse_m, trajectory_metrics
 from wmigraph.outages import OUTAGE_COLUMNS, OutageSchedule, outage_errors, withhold
 from wmigraph.recording import slice_recording
 from wmigraph.report import write_figures, write_report
+from wmigraph.resume import ResultStore, file_fingerprint
 from wmigraph.rest import rests_of
 from wmigraph.trajectory import Trajectory, write_tum
 
@@ -153,6 +155,11 @@ class EvaluationPipeline:
     #: GNSS outage protocol (``LEN:PERIOD[:FIRST]`` or ``A-B,C-D``; :mod:`wmigraph.outages`):
     #: methods are handed the fixes outside the outages only and scored on the epochs inside them.
     gnss_outages: str | None = None
+    #: Where the units of work run (:mod:`wmigraph.execution`); None: in this process.
+    executor: Executor | None = None
+    #: Reuse the (recording, method) results an interrupted run of the same command left beside
+    #: ``out`` (same recording data, checkpoints and code; :mod:`wmigraph.resume`).
+    resume: bool = False
 
     def __post_init__(self):
         self.refused: list[tuple[str, str]] = []  # (recording, reason): not evaluated
@@ -198,24 +205,39 @@ class EvaluationPipeline:
             if q.get("defects") or q.get("missing_files") or q.get("dropped_imus"):
                 tqdm.write(f"{name}: {_quality_line(q)}", file=sys.stderr)
         models = load_models(self.models_dir, {k for m in self.methods for k in METHODS[m][1]})
-        rows, trajectories, outage_rows, calibration = [], {}, [], []
         outage_s = {r.name: self._outages(r) for r in recs}  # recording -> (n, 2) intervals, or None
-        jobs = [(r, m) for r in recs for m in self.methods]
-        given = None  # the recording as methods see it (withheld fixes), made once per recording
-        for rec, method in tqdm(jobs, desc="evaluate", unit="run", disable=not self.progress):
-            iv = outage_s[rec.name]
-            if given is None or given.name != rec.name:
-                given = rec if iv is None else withhold(rec, iv)
-            row, traj = self._run_one(given, method, models)
-            rows.append(row)
-            if traj is not None:
-                trajectories[(rec.name, method)] = traj
-                calibration += [{"recording": rec.name, "method": method, **c} for c in traj.calibration or []]
-                if iv is not None:
-                    outage_rows += [{"recording": rec.name, "method": method, **o}
-                                    for o in outage_errors(rec.ground_truth.t_s, rec.ground_truth.score_xy_n_m, traj.xy_n_m, iv)]
-            else:
-                tqdm.write(f"{rec.name}: {method} failed: {row['reason']}", file=sys.stderr)
+        store = ResultStore.beside(self.out, resume=self.resume)
+        keys = {(r.name, m): store.key(r, m, self._model_fingerprints(m), outage_s[r.name]) for r in recs for m in self.methods}
+        results = {rm: store.get(k) for rm, k in keys.items()} if self.resume else {}
+        results = {rm: v for rm, v in results.items() if v is not None}
+        if results:
+            tqdm.write(f"resume: {len(results)} of {len(keys)} (recording, method) results reused from {store.folder}",
+                       file=sys.stderr)
+        todo = sorted(((r, g) for r in recs for g in unit_groups([m for m in self.methods if (r.name, m) not in results])),
+                      key=lambda rg: -cost_hint(rg[1]))  # stable: recordings and methods in order within a cost
+        units = [Unit(f"{r.name}/{'+'.join(g)}", evaluate_methods, (r, outage_s[r.name], g, models)) for r, g in todo]
+
+        def save(outcome):
+            rec_name = outcome.key.rsplit("/", 1)[0]
+            for res in outcome.value if outcome.ok else []:
+                if res.row["status"] == "ok":
+                    store.put(keys[(rec_name, res.row["method"])], res)
+                else:
+                    tqdm.write(f"{rec_name}: {res.row['method']} failed: {res.row['reason']}", file=sys.stderr)
+            if not outcome.ok:
+                tqdm.write(f"{outcome.key} failed: {outcome.error}", file=sys.stderr)
+
+        executor = self.executor or make_executor(0)
+        for outcome, (rec, group) in zip(run_units(executor, units, "evaluate", self.progress, save), todo):
+            for i, method in enumerate(group):
+                results[(rec.name, method)] = outcome.value[i] if outcome.ok else MethodResult(
+                    {"recording": rec.name, "method": method, "runtime_s": np.nan, "status": "failed",
+                     "reason": outcome.error, "notes": ""})
+        ordered = [results[(r.name, m)] for r in recs for m in self.methods]
+        rows = [res.row for res in ordered]
+        trajectories = {(res.row["recording"], res.row["method"]): res.trajectory for res in ordered if res.trajectory is not None}
+        outage_rows = [o for res in ordered for o in res.outages]
+        calibration = [c for res in ordered for c in res.calibration]
         table = pd.DataFrame(rows, columns=METRIC_COLUMNS)
         outages = pd.DataFrame(outage_rows, columns=OUTAGE_COLUMNS) if self.schedule else None
         self.failed = [(r["recording"], r["method"], r["reason"]) for r in rows if r["status"] == "failed"]
@@ -258,7 +280,11 @@ class EvaluationPipeline:
                 "protocol": "initial position and yaw from the ground truth's first epoch; metrics on the reference point "
                             "(against the simulator's noise-free truth where a recording has one; prmse_rtk_m: gt.csv)",
             }, sort_keys=False))
+        store.clear()  # the results folder is complete: nothing left to resume
         return table
+
+    def _model_fingerprints(self, method: str) -> dict:
+        return {k: file_fingerprint(Path(self.models_dir) / f"{k}.pt") for k in METHODS[method][1]}
 
     def _outages(self, rec):
         """(n, 2) absolute outage intervals [s] for ``rec`` under the protocol, else None."""
@@ -267,30 +293,78 @@ class EvaluationPipeline:
         t = rec.ground_truth.t_s
         return self.schedule.intervals(float(t[0]), float(t[-1]))
 
-    def _run_one(self, rec, method: str, models: dict):
-        """One method on one recording: (metrics row, trajectory), or a row marked failed with its
-        reason and no trajectory when the method raises or gives a non-finite trajectory (one
-        failing method never stops the run)."""
-        proto = Protocol.from_recording(rec)
-        gt = rec.ground_truth
-        t0 = time.perf_counter()
-        row = {"recording": rec.name, "method": method}
-        try:
-            traj = METHODS[method][0](rec, proto, models)
-            runtime = time.perf_counter() - t0 if traj.runtime_s is None else traj.runtime_s
-            bad = int(np.sum(~np.isfinite(traj.xy_n_m).all(axis=1)))
-            if bad:
-                raise ValueError(f"non-finite position at {bad} of {len(traj.xy_n_m)} epochs")
-            nees, inside, _ = position_nees(gt.score_xy_n_m, traj.xy_n_m, traj.cov_xy_m2)
-            row.update(trajectory_metrics(proto.t_s, gt.score_xy_n_m, traj.xy_n_m), runtime_s=runtime,
-                       nees_mean=nees, nees_inside_99=inside,
-                       prmse_rtk_m=prmse_m(gt.pos_n_m[:, :2], traj.xy_n_m), status="ok", reason="",
-                       notes=method_notes(rec, method, METHODS[method][1]))
-            return row, traj
-        except Exception as exc:  # noqa: BLE001 -- any method's failure is recorded, never a traceback
-            reason = " ".join(f"{type(exc).__name__}: {exc}".split())[:300]
-            row.update(runtime_s=time.perf_counter() - t0, status="failed", reason=reason, notes="")
-            return row, None
+@dataclass
+class MethodResult:
+    """One method on one recording: its metrics row, and when it succeeded its trajectory, its
+    errors in each GNSS outage and what it estimated of the vehicle (calibration rows)."""
+
+    row: dict
+    trajectory: Trajectory | None = None
+    outages: list = field(default_factory=list)
+    calibration: list = field(default_factory=list)
+
+
+def cost_hint(methods: tuple[str, ...]) -> float:
+    """Relative cost of a unit, to start the long ones first (only the run's makespan depends on
+    it): the graph without physics iterates longest, the other graphs next."""
+    return sum(4.0 if m == "graph_no_physics" else 1.0 if m.startswith("graph") else 0.1 for m in methods)
+
+
+def unit_groups(methods: list[str]) -> list[tuple[str, ...]]:
+    """The methods as units of work, in their order: each alone, except those that read one
+    memoised solve (``graph.SHARED_SOLVES``), which go together."""
+    groups, seen = [], set()
+    for m in methods:
+        if m in seen:
+            continue
+        shared = next((g for g in graph.SHARED_SOLVES if m in g), (m,))
+        group = tuple(x for x in methods if x in shared)
+        seen.update(group)
+        groups.append(group)
+    return groups
+
+
+def evaluate_methods(rec, intervals_s, methods: tuple[str, ...], models: dict) -> list[MethodResult]:
+    """The unit of work of an evaluation: ``methods`` on one recording (under the GNSS outage
+    protocol when ``intervals_s`` is given: they see the fixes outside the outages only)."""
+    given = rec if intervals_s is None else withhold(rec, intervals_s)
+    out = []
+    for method in methods:
+        row, traj = run_method(given, method, models)
+        res = MethodResult(row, traj)
+        if traj is not None:
+            res.calibration = [{"recording": rec.name, "method": method, **c} for c in traj.calibration or []]
+            if intervals_s is not None:
+                gt = rec.ground_truth
+                res.outages = [{"recording": rec.name, "method": method, **o}
+                               for o in outage_errors(gt.t_s, gt.score_xy_n_m, traj.xy_n_m, intervals_s)]
+        out.append(res)
+    return out
+
+
+def run_method(rec, method: str, models: dict):
+    """One method on one recording: (metrics row, trajectory), or a row marked failed with its
+    reason and no trajectory when the method raises or gives a non-finite trajectory (one
+    failing method never stops the run)."""
+    proto = Protocol.from_recording(rec)
+    gt = rec.ground_truth
+    t0 = time.perf_counter()
+    row = {"recording": rec.name, "method": method}
+    try:
+        traj = METHODS[method][0](rec, proto, models)
+        runtime = time.perf_counter() - t0 if traj.runtime_s is None else traj.runtime_s
+        bad = int(np.sum(~np.isfinite(traj.xy_n_m).all(axis=1)))
+        if bad:
+            raise ValueError(f"non-finite position at {bad} of {len(traj.xy_n_m)} epochs")
+        nees, inside, _ = position_nees(gt.score_xy_n_m, traj.xy_n_m, traj.cov_xy_m2)
+        row.update(trajectory_metrics(proto.t_s, gt.score_xy_n_m, traj.xy_n_m), runtime_s=runtime,
+                   nees_mean=nees, nees_inside_99=inside,
+                   prmse_rtk_m=prmse_m(gt.pos_n_m[:, :2], traj.xy_n_m), status="ok", reason="",
+                   notes=method_notes(rec, method, METHODS[method][1]))
+        return row, traj
+    except Exception as exc:  # noqa: BLE001 -- any method's failure is recorded, never a traceback
+        row.update(runtime_s=time.perf_counter() - t0, status="failed", reason=reason_of(exc), notes="")
+        return row, None
 
 
 def method_notes(rec, method: str, kinds) -> str:

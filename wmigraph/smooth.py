@@ -30,6 +30,7 @@ from wmigraph.atomic import atomic_dir
 from wmigraph.baselines import Protocol
 from wmigraph.datasets import load_recordings
 from wmigraph.errors import DataError, WmigraphError
+from wmigraph.execution import InProcess, Unit, run_units
 from wmigraph.graph.builder import GraphConfig, wheel_pair
 from wmigraph.graph.chassis import ChassisSmoother
 from wmigraph.graph.smoother import BatchSmoother, SmootherResult, latency_percentiles_ms, run_incremental
@@ -61,8 +62,47 @@ def write_smoothed(folder: Path, res: SmootherResult) -> None:
     pd.DataFrame(cols).to_csv(folder / "trajectory.csv", index=False, float_format="%.6f")
 
 
+def smooth_recording(rec, models: dict, incremental: bool, fixed_lag_s: float | None, xy0, yaw0_rad: float,
+                     chassis_only: bool, progress: bool = False) -> tuple[dict, dict, SmootherResult]:
+    """The unit of work of :func:`smooth`: one recording's (summary row, graph configuration,
+    result with each epoch's covariance)."""
+    proto = protocol_for(rec, xy0, yaw0_rad)
+    bar = (lambda unit: (lambda it: tqdm(it, desc=f"iSAM2 {rec.name}", unit=unit, leave=False))) if progress else (lambda unit: None)
+    t0 = time.perf_counter()
+    if chassis_only:  # chassis IMUs only (the MoRPINet car): graph_chassis's smoother
+        sm = ChassisSmoother(rec, proto, models)
+        extra = {}
+        if incremental:
+            online, traj, latency_s = sm.solve_incremental(covariance=True, progress=bar("state"))
+            traj.cov_xy_m2 = online.cov_xy_m2  # each state's online covariance
+            extra = latency_percentiles_ms(latency_s)
+        else:
+            traj = sm.solve(covariance=True)
+        res = SmootherResult(traj.t_s, {}, traj.xy_n_m, traj.yaw_rad, traj.cov_xy_m2, {}, None, {})
+        row = {"recording": rec.name, "epochs": len(traj.t_s), "seconds": time.perf_counter() - t0,
+               "gyro_bias_z_radps": float(sm.gyro_bias_radps[-1, 2]), **extra}
+        return row, {"chassis_graph": sm.cfg.to_dict()}, res
+    cfg = GraphConfig.for_recording(rec, fixed_lag_s=fixed_lag_s)
+    if incremental:
+        sm = run_incremental(rec, proto, models, cfg, covariance=True, progress=bar("epoch"))
+        res = sm.final()
+        res.cov_xy_m2 = sm.running_result().cov_xy_m2  # each epoch's online covariance
+        extra = {"isam2_p50_ms": res.stats["isam2_p50_ms"], "isam2_p99_ms": res.stats["isam2_p99_ms"]}
+    else:
+        res = BatchSmoother(rec, proto, models, cfg, covariance=True).solve()
+        extra = {"lm_iterations": res.stats["iterations"]}
+    veh = res.vehicle if res.vehicle is not None else [np.nan, np.nan]
+    row = {"recording": rec.name, "epochs": len(res.t_s), "seconds": time.perf_counter() - t0,
+           "radius_scale": veh[0], "slip_per_radps": veh[1], **extra}
+    return row, cfg.to_dict(), res
+
+
 def smooth(data: str, models_dir: Path, out: Path, incremental: bool = False, fixed_lag_s: float | None = None,
-           xy0=(0.0, 0.0), yaw0_rad: float = 0.0, overwrite: bool = False, progress: bool = True) -> pd.DataFrame:
+           xy0=(0.0, 0.0), yaw0_rad: float = 0.0, overwrite: bool = False, progress: bool = True,
+           executor=None) -> pd.DataFrame:
+    """Every recording of ``data`` smoothed, one unit of work each (``executor``, default in this
+    process; :mod:`wmigraph.execution`). A recording whose smoothing fails is an error naming it:
+    ``smooth`` writes a trajectory for every recording or nothing."""
     from wmigraph.pipeline import load_models
 
     base = GraphConfig(fixed_lag_s=fixed_lag_s)
@@ -73,45 +113,21 @@ def smooth(data: str, models_dir: Path, out: Path, incremental: bool = False, fi
                             "smoother has no fixed-lag mode: leave out --lag")
     kinds = ({base.nn_model} if base.nn and len(chassis_only) < len(recs) else set()) | ({"dnet"} if chassis_only else set())
     models = load_models(models_dir, kinds)
+    alone = executor is None or isinstance(executor, InProcess)
+    units = [Unit(r.name, smooth_recording, (r, models, incremental, fixed_lag_s, tuple(xy0), yaw0_rad, r.name in chassis_only,
+                                             progress and alone and len(recs) == 1)) for r in recs]
+    outcomes = run_units(executor or InProcess(), units, "smooth", progress and len(recs) > 1)
+    failed = [o for o in outcomes if not o.ok]
+    if failed:
+        raise WmigraphError(f"{failed[0].key}: smoothing failed: {failed[0].error}"
+                            + (f" (and {len(failed) - 1} more recording(s))" if len(failed) > 1 else ""))
     rows, configs = [], {}
-
-    def bar(rec, unit):
-        """iSAM2's progress bar over one recording's updates (None: no bar)."""
-        return (lambda it: tqdm(it, desc=f"iSAM2 {rec.name}", unit=unit, leave=False)) if progress else None
-
     with atomic_dir(out, overwrite=overwrite) as tmp:
-        for rec in tqdm(recs, desc="smooth", unit="rec", disable=not progress or len(recs) < 2):
-            proto = protocol_for(rec, xy0, yaw0_rad)
-            t0 = time.perf_counter()
-            if rec.name in chassis_only:  # chassis IMUs only (the MoRPINet car): graph_chassis's smoother
-                sm = ChassisSmoother(rec, proto, models)
-                configs[rec.name] = {"chassis_graph": sm.cfg.to_dict()}
-                extra = {}
-                if incremental:
-                    online, traj, latency_s = sm.solve_incremental(covariance=True, progress=bar(rec, "state"))
-                    traj.cov_xy_m2 = online.cov_xy_m2  # each state's online covariance
-                    extra = latency_percentiles_ms(latency_s)
-                else:
-                    traj = sm.solve(covariance=True)
-                write_smoothed(tmp / rec.name, SmootherResult(traj.t_s, {}, traj.xy_n_m, traj.yaw_rad, traj.cov_xy_m2,
-                                                              {}, None, {}))
-                rows.append({"recording": rec.name, "epochs": len(traj.t_s), "seconds": time.perf_counter() - t0,
-                             "gyro_bias_z_radps": float(sm.gyro_bias_radps[-1, 2]), **extra})
-                continue
-            cfg = GraphConfig.for_recording(rec, fixed_lag_s=fixed_lag_s)
-            configs[rec.name] = cfg.to_dict()
-            if incremental:
-                sm = run_incremental(rec, proto, models, cfg, covariance=True, progress=bar(rec, "epoch"))
-                res = sm.final()
-                res.cov_xy_m2 = sm.running_result().cov_xy_m2  # each epoch's online covariance
-                extra = {"isam2_p50_ms": res.stats["isam2_p50_ms"], "isam2_p99_ms": res.stats["isam2_p99_ms"]}
-            else:
-                res = BatchSmoother(rec, proto, models, cfg, covariance=True).solve()
-                extra = {"lm_iterations": res.stats["iterations"]}
-            write_smoothed(tmp / rec.name, res)
-            veh = res.vehicle if res.vehicle is not None else [np.nan, np.nan]
-            rows.append({"recording": rec.name, "epochs": len(res.t_s), "seconds": time.perf_counter() - t0,
-                         "radius_scale": veh[0], "slip_per_radps": veh[1], **extra})
+        for o in outcomes:
+            row, config, res = o.value
+            write_smoothed(tmp / o.key, res)
+            rows.append(row)
+            configs[o.key] = config
         table = pd.DataFrame(rows)
         table.to_csv(tmp / "summary.csv", index=False, float_format="%.6g")
         (tmp / "config.yaml").write_text(yaml.safe_dump({

@@ -365,19 +365,37 @@ def calibrate_checkpoint(path: str | Path, data: str | Path, out: str | Path | N
     return cal
 
 
-def train_ensemble(cfg: TrainConfig, data: str | Path, out: str | Path, members: int, progress: bool = True) -> dict:
+def train_member(cfg: TrainConfig, data: str | Path, progress: bool = False) -> dict:
+    """One ensemble member (the unit of work of :func:`train_ensemble`): trained in a folder of its
+    own, returned as the checkpoint fields an ensemble keeps."""
+    with tempfile.TemporaryDirectory() as tmp:
+        ck = train(cfg, data, Path(tmp) / "member.pt", progress=progress)
+    return {k: ck[k] for k in ("train_config", "state_dict", "epoch", "recordings", "metrics", "data_fingerprint")}
+
+
+def train_ensemble(cfg: TrainConfig, data: str | Path, out: str | Path, members: int, progress: bool = True,
+                   executor=None) -> dict:
     """``members`` trainings of ``cfg`` with seeds ``cfg.seed``, ``cfg.seed + 1``, ... (each its own
     shuffles, initial weights and validation recordings), written as one checkpoint that
     :func:`load_model` turns into a :class:`wmigraph.models.Ensemble`. Members' metrics are kept;
-    the ensemble's ``metrics`` are their means (validation: each on its own held-out recordings)."""
+    the ensemble's ``metrics`` are their means (validation: each on its own held-out recordings).
+    ``executor`` (:mod:`wmigraph.execution`; default in this process) trains the members, each
+    with one torch thread, so the checkpoint is the same whatever the backend."""
+    from wmigraph.execution import InProcess, Unit, run_units
+
     if members < 1:
         raise WmigraphError(f"--ensemble must be at least 1, got {members}")
     out = Path(out)
-    trained = []
-    with tempfile.TemporaryDirectory() as tmp:
-        for i in range(members):
-            ck = train(replace(cfg, seed=cfg.seed + i), data, Path(tmp) / f"member{i}.pt", progress=progress)
-            trained.append({k: ck[k] for k in ("train_config", "state_dict", "epoch", "recordings", "metrics", "data_fingerprint")})
+    executor = executor or InProcess()
+    units = [Unit(f"member{i}", train_member, (replace(cfg, seed=cfg.seed + i), str(data),
+                                               progress and isinstance(executor, InProcess)))
+             for i in range(members)]
+    outcomes = run_units(executor, units, f"train {cfg.model} x{members}", progress)
+    failed = [o for o in outcomes if not o.ok]
+    if failed:
+        raise WmigraphError(f"{cfg.model} {failed[0].key} (seed {cfg.seed + int(failed[0].key[6:])}): training failed: "
+                            f"{failed[0].error}")
+    trained = [o.value for o in outcomes]
     mean = lambda key: float(np.mean([m["metrics"][key] for m in trained]))  # noqa: E731
     ckpt = {
         "format": CHECKPOINT_FORMAT, "model_type": cfg.model, "net_config": cfg.net, "train_config": cfg.to_dict(),

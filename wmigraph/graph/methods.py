@@ -31,17 +31,21 @@ from wmigraph.trajectory import Trajectory
 NEES_EVERY = 25
 
 
+#: Methods that read one memoised solve (an iSAM2 run's online and final estimates): run them in
+#: one unit of work, or the solve is repeated.
+SHARED_SOLVES = [("graph_isam2", "graph_isam2_final"), ("graph_chassis_isam2", "graph_chassis_isam2_final")]
+
+
 def _once_per_recording(solve):
     """``solve(rec, proto, models)``, run once for the recording asked last: an iSAM2 run serves
     both its online and its final method."""
-    memo: dict = {}
+    memo: dict = {"rec": None}
 
     def get(rec, proto, models):
-        key = (id(rec), rec.name)
-        if key not in memo:
-            memo.clear()
-            memo[key] = solve(rec, proto, models)
-        return memo[key]
+        # Held by reference, not by id(): a later recording may reuse a freed one's address.
+        if memo["rec"] is not rec:
+            memo["rec"], memo["value"] = rec, solve(rec, proto, models)
+        return memo["value"]
 
     return get
 

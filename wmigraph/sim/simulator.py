@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 import yaml
 from scipy.signal import lfilter
-from tqdm import tqdm
 
 from wmigraph.atomic import atomic_dir
 from wmigraph.errors import ConfigError
+from wmigraph.execution import InProcess, Unit, run_units
 from wmigraph.frames import rot_x, rot_y, rot_z
 from wmigraph.presets import load_preset
 from wmigraph.recording import CHASSIS_NAME, WHEEL_NAMES, GroundTruth, ImuStream, Mounting, Recording, VehicleGeometry
@@ -258,25 +258,38 @@ def _rpy_of(R: np.ndarray) -> tuple[float, float, float]:
     return roll, pitch, yaw
 
 
+def simulate_recording(cfg: SimConfig, spec: RunSpec, seed_seq: np.random.SeedSequence):
+    """One run's recording (the unit of work of :func:`simulate_preset`; its seed is its own, so
+    the recording is the same whichever worker simulates it and in whatever order)."""
+    return simulate_run(cfg, spec, seed_seq).recording
+
+
 def simulate_preset(
     preset: str | Path, out_dir: str | Path, seed: int | None = None, overwrite: bool = False, progress: bool = True,
-    defects: bool = True, gnss_receiver: str | None = None,
+    defects: bool = True, gnss_receiver: str | None = None, executor=None,
 ) -> list[Path]:
     """Simulate every recording of ``preset`` into ``out_dir`` (atomically); return the folders.
     ``defects=False``: the same runs (same seed, same motion) without the preset's sensor defects;
-    ``gnss_receiver``: the same runs with that GNSS receiver."""
+    ``gnss_receiver``: the same runs with that GNSS receiver. ``executor``
+    (:mod:`wmigraph.execution`; default in this process) simulates the runs, this process writes
+    each as it arrives."""
     cfg = SimConfig.load(preset, seed, defects, gnss_receiver)
     runs = cfg.runs()
-    written = []
+    units = [Unit(spec.name, simulate_recording, (cfg, spec, ss)) for spec, ss in runs]
     with atomic_dir(out_dir, overwrite=overwrite) as tmp:
-        for spec, ss in tqdm(runs, desc=f"simulate {cfg.name}", unit="rec", disable=not progress):
-            run = simulate_run(cfg, spec, ss)
-            folder = tmp / spec.name
-            folder.mkdir()
-            write_recording_into(run.recording, folder)
-            written.append(Path(out_dir) / spec.name)
+        def write(outcome):
+            if outcome.ok:
+                folder = tmp / outcome.key
+                folder.mkdir()
+                write_recording_into(outcome.value, folder)
+
+        outcomes = run_units(executor or InProcess(), units, f"simulate {cfg.name}", progress, write)
+        failed = [o for o in outcomes if not o.ok]
+        if failed:  # a simulation that fails is a bug or a bad preset: nothing is written
+            raise ConfigError(f"{preset}: simulating {failed[0].key} failed: {failed[0].error}"
+                              + (f" (and {len(failed) - 1} more)" if len(failed) > 1 else ""))
         raw = cfg.raw if defects else {k: v for k, v in cfg.raw.items() if k != "defects"}
         if cfg.gnss is not None:
             raw = {**raw, "gnss": cfg.gnss}
         (tmp / "simulation.yaml").write_text(yaml.safe_dump(raw, sort_keys=False))
-    return written
+    return [Path(out_dir) / spec.name for spec, _ in runs]
