@@ -62,12 +62,17 @@ class Outcome:
         return self.error is None
 
 
-def call_unit(fn: Callable[..., Any], args: tuple) -> tuple[str, Any]:
-    """Run one unit: ``("ok", value)`` or ``("error", reason)``. One torch intra-op thread while it
+def call_unit(fn: Callable[..., Any], args) -> tuple[str, Any]:
+    """Run one unit: ``("ok", value)`` or ``("error", reason)``. ``args``: a sequence, whose
+    elements may be Ray object refs (resolved here). One torch intra-op thread while it
     runs: results then do not depend on the worker count (a reduction split over threads can
     differ in the last bit) and N workers keep N cores busy, not N x threads."""
     import torch
 
+    if any(type(a).__name__ == "ObjectRef" for a in args):
+        import ray
+
+        args = [ray.get(a) if isinstance(a, ray.ObjectRef) else a for a in args]
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
@@ -117,9 +122,9 @@ def _worker_loop(conn) -> None:
         msg = conn.recv()
         if msg is None:
             return
-        key, blob = msg
+        key, fn_blob, arg_blobs = msg
         try:
-            fn, args = pickle.loads(blob)
+            fn, args = pickle.loads(fn_blob), tuple(pickle.loads(b) for b in arg_blobs)
         except Exception as exc:  # noqa: BLE001
             conn.send((key, "error", f"could not load the unit in the worker: {reason_of(exc)}"))
             continue
@@ -155,6 +160,7 @@ class LocalProcesses(Executor):
 
     def run(self, units):
         pending = deque(units)
+        pickled: dict[int, bytes] = {}  # id(argument) -> its pickle: a recording shared by units is pickled once
         idle: list = []
         busy: dict = {}  # connection -> (process, key)
         try:
@@ -165,12 +171,14 @@ class LocalProcesses(Executor):
                     proc, conn = idle.pop()
                     u = pending.popleft()
                     try:
-                        blob = pickle.dumps((u.fn, u.args))
+                        blobs = [pickled[id(a)] if id(a) in pickled else pickled.setdefault(id(a), pickle.dumps(a))
+                                 for a in u.args]
+                        message = (u.key, pickle.dumps(u.fn), blobs)
                     except Exception as exc:  # noqa: BLE001
                         idle.append((proc, conn))
                         yield Outcome(u.key, error=f"could not send the unit to a worker: {reason_of(exc)}")
                         continue
-                    conn.send((u.key, blob))
+                    conn.send(message)
                     busy[conn] = (proc, u.key)
                 if not busy:
                     continue
@@ -238,7 +246,14 @@ class RayCluster(Executor):
 
     def run(self, units):
         ray = self._ray
-        refs = {self._task.remote(u.fn, u.args): u.key for u in units}
+        stored: dict[int, Any] = {}  # id(argument) -> its object ref: a recording shared by units is sent once
+
+        def ref(a):
+            if id(a) not in stored:
+                stored[id(a)] = ray.put(a)
+            return stored[id(a)]
+
+        refs = {self._task.remote(u.fn, [ref(a) for a in u.args]): u.key for u in units}
         try:
             while refs:
                 done, _ = ray.wait(list(refs), num_returns=1)

@@ -173,7 +173,7 @@ class EvaluationPipeline:
         """The recordings to evaluate; those that cannot be used go to ``self.refused`` as (name,
         reason), and the run goes on without them (an error only when none is left)."""
         self.refused = []
-        recs = load_recordings(self.data, refused=self.refused)
+        recs = load_recordings(self.data, refused=self.refused, tests_only=True)
         tests = [r for r in recs if r.split == "test"]
         chosen = tests if tests else recs  # unlabelled data: evaluate everything
         usable = []
@@ -258,7 +258,9 @@ class EvaluationPipeline:
                     if (rec.name, method) in trajectories:
                         write_tum(folder / f"{method}.tum", trajectories[(rec.name, method)])
             write_report(tmp / "report.md", table, self.methods, self.refused, outages)
-            write_figures(tmp / "figures", recs, trajectories, table, self.methods, outage_s if self.schedule else None)
+            for problem in write_figures(tmp / "figures", recs, trajectories, table, self.methods,
+                                         outage_s if self.schedule else None, executor):
+                tqdm.write(problem, file=sys.stderr)
             (tmp / "config.yaml").write_text(yaml.safe_dump({
                 "wmigraph_version": wmigraph.__version__,
                 "command": f"wmigraph evaluate --data {self.data} --models {self.models_dir} --out {self.out} "

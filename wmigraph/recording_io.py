@@ -70,6 +70,15 @@ def list_recordings(root: str | Path) -> list[Path]:
     return found
 
 
+def peek_split(folder: str | Path) -> str | None:
+    """A recording folder's ``split`` from its meta.json alone (None when absent or unreadable:
+    :func:`read_recording` is what validates), to skip the recordings a run does not need."""
+    try:
+        return json.loads((Path(folder) / "meta.json").read_text()).get("split")
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
 def _require(mapping: dict, key: str, path: Path, where: str):
     if key not in mapping:
         raise DataError(path, f"{where}{key}", "missing")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import matplotlib
@@ -106,14 +107,21 @@ def write_report(path: Path, table: pd.DataFrame, methods: list[str], refused=()
     path.write_text("\n".join(lines))
 
 
-def _envelope_figure(folder: Path, rec, trajectories: dict, methods, outages) -> None:
+def _png(fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def _envelope_figure(rec, trajectories: dict, methods, outages) -> bytes | None:
     """Horizontal error of each method that reports a covariance, with its 3-sigma envelope (3 x the
     square root of the covariance's larger eigenvalue, at the epochs where it was sampled)."""
     gt = rec.ground_truth
     with_cov = [m for m in methods if (rec.name, m) in trajectories and trajectories[(rec.name, m)].cov_xy_m2 is not None
                 and np.isfinite(trajectories[(rec.name, m)].cov_xy_m2).all(axis=(1, 2)).any()]
     if not with_cov:
-        return
+        return None
     fig, axes = plt.subplots(len(with_cov), 1, figsize=(10, 2.6 * len(with_cov)), sharex=True, squeeze=False)
     for ax, m in zip(axes[:, 0], with_cov):
         traj = trajectories[(rec.name, m)]
@@ -130,7 +138,7 @@ def _envelope_figure(folder: Path, rec, trajectories: dict, methods, outages) ->
                          + ("; GNSS outages shaded" if outages is not None and len(outages) else ""))
     axes[-1, 0].set(xlabel="time [s]")
     fig.tight_layout()
-    fig.savefig(folder / f"{rec.name}_envelope.png", dpi=110)
+    return _png(fig)
     plt.close(fig)
 
 
@@ -196,43 +204,63 @@ def _ablation_lines(table, methods, mean) -> list[str]:
     return lines
 
 
+def recording_figures(rec, trajectories: dict, methods: list[str], outages=None) -> dict[str, bytes]:
+    """One recording's figures as PNG bytes by file name (a unit of work: drawn in any worker,
+    written by the caller): trajectories and error over time; with a covariance-reporting method,
+    its error against its 3-sigma envelope (``outages``: (n, 2) intervals [s], shaded)."""
+    out = {}
+    envelope = _envelope_figure(rec, trajectories, methods, outages)
+    if envelope is not None:
+        out[f"{rec.name}_envelope.png"] = envelope
+    gt = rec.ground_truth
+    span = np.ptp(gt.score_xy_n_m, axis=0).max()
+    centre = gt.score_xy_n_m.mean(axis=0)
+    fig, (ax, ax_err) = plt.subplots(1, 2, figsize=(13, 5))
+    ax.plot(gt.score_xy_n_m[:, 0], gt.score_xy_n_m[:, 1], "k-", lw=2, label="ground truth")
+    left_off = []
+    colors = plt.get_cmap("tab10")
+    for i, m in enumerate(methods):
+        if (rec.name, m) not in trajectories:  # failed: listed in the report
+            continue
+        xy = trajectories[(rec.name, m)].xy_n_m
+        err = np.linalg.norm(xy - gt.score_xy_n_m, axis=1)
+        ax_err.semilogy(gt.t_s, np.maximum(err, 1e-4), lw=1, label=m, color=colors(i % 10))
+        if np.abs(xy - centre).max() > OVERLAY_LIMIT_FACTOR * span:
+            left_off.append(m)
+            continue
+        ax.plot(xy[:, 0], xy[:, 1], lw=1, label=m, color=colors(i % 10))
+    title = f"{rec.name}: trajectories"
+    if left_off:
+        title += f"\n(off the chart: {', '.join(left_off)})"
+    ax.set(title=title, xlabel="east [m]", ylabel="north [m]")
+    ax.axis("equal")
+    ax.legend(fontsize=7)
+    ax_err.set(title="horizontal position error", xlabel="time [s]", ylabel="error [m]")
+    ax_err.legend(fontsize=7)
+    fig.tight_layout()
+    out[f"{rec.name}.png"] = _png(fig)
+    return out
+
+
 def write_figures(folder: Path, recs, trajectories: dict, table: pd.DataFrame, methods: list[str],
-                  outages: dict | None = None) -> None:
-    """Per recording: trajectories and error over time; per recording with a covariance-reporting
-    method: error against its 3-sigma envelope (outages shaded); PRMSE bars. ``outages``:
-    recording -> (n, 2) outage intervals [s]."""
+                  outages: dict | None = None, executor=None) -> list[str]:
+    """Every recording's figures (:func:`recording_figures`, drawn by ``executor``'s workers;
+    default in this process) and the PRMSE bars. ``outages``: recording -> (n, 2) outage
+    intervals [s]. Returns one line per recording whose figures could not be drawn (the other
+    outputs do not depend on them)."""
+    from wmigraph.execution import InProcess, Unit, run_units
+
     folder.mkdir(parents=True, exist_ok=True)
     outages = outages or {}
-    for rec in recs:
-        _envelope_figure(folder, rec, trajectories, methods, outages.get(rec.name))
-        gt = rec.ground_truth
-        span = np.ptp(gt.score_xy_n_m, axis=0).max()
-        centre = gt.score_xy_n_m.mean(axis=0)
-        fig, (ax, ax_err) = plt.subplots(1, 2, figsize=(13, 5))
-        ax.plot(gt.score_xy_n_m[:, 0], gt.score_xy_n_m[:, 1], "k-", lw=2, label="ground truth")
-        left_off = []
-        colors = plt.get_cmap("tab10")
-        for i, m in enumerate(methods):
-            if (rec.name, m) not in trajectories:  # failed: listed in the report
-                continue
-            xy = trajectories[(rec.name, m)].xy_n_m
-            err = np.linalg.norm(xy - gt.score_xy_n_m, axis=1)
-            ax_err.semilogy(gt.t_s, np.maximum(err, 1e-4), lw=1, label=m, color=colors(i % 10))
-            if np.abs(xy - centre).max() > OVERLAY_LIMIT_FACTOR * span:
-                left_off.append(m)
-                continue
-            ax.plot(xy[:, 0], xy[:, 1], lw=1, label=m, color=colors(i % 10))
-        title = f"{rec.name}: trajectories"
-        if left_off:
-            title += f"\n(off the chart: {', '.join(left_off)})"
-        ax.set(title=title, xlabel="east [m]", ylabel="north [m]")
-        ax.axis("equal")
-        ax.legend(fontsize=7)
-        ax_err.set(title="horizontal position error", xlabel="time [s]", ylabel="error [m]")
-        ax_err.legend(fontsize=7)
-        fig.tight_layout()
-        fig.savefig(folder / f"{rec.name}.png", dpi=110)
-        plt.close(fig)
+    units = [Unit(rec.name, recording_figures, (rec, {k: v for k, v in trajectories.items() if k[0] == rec.name}, methods,
+                                                 outages.get(rec.name))) for rec in recs]
+    problems = []
+    for o in run_units(executor or InProcess(), units, "figures", progress=False):
+        if not o.ok:
+            problems.append(f"{o.key}: figures not drawn: {o.error}")
+            continue
+        for name, png in o.value.items():
+            (folder / name).write_bytes(png)
     mean = table.groupby("method", sort=False).prmse_m.mean().reindex(methods)
     fig, ax = plt.subplots(figsize=(8, 4))
     ax.bar(mean.index, mean.values)
@@ -240,5 +268,5 @@ def write_figures(folder: Path, recs, trajectories: dict, table: pd.DataFrame, m
     ax.set(title="PRMSE per method (mean over recordings)", ylabel="PRMSE [m]")
     plt.setp(ax.get_xticklabels(), rotation=30, ha="right")
     fig.tight_layout()
-    fig.savefig(folder / "prmse_by_method.png", dpi=110)
-    plt.close(fig)
+    (folder / "prmse_by_method.png").write_bytes(_png(fig))
+    return problems

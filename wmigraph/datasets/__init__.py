@@ -15,12 +15,15 @@ from typing import Callable
 
 from wmigraph.errors import DataError, WmigraphError
 from wmigraph.recording import Recording
-from wmigraph.recording_io import list_recordings, read_recording
+from wmigraph.recording_io import list_recordings, peek_split, read_recording
 
 
-def recording_loaders(spec: str | Path) -> list[tuple[str, Callable[[], Recording]]]:
+def recording_loaders(spec: str | Path, tests_only: bool = False) -> list[tuple[str, Callable[[], Recording]]]:
     """(name, loader) for every recording named by ``spec`` (see module docstring); a loader
-    raises :class:`wmigraph.errors.DataError` for a recording it must refuse."""
+    raises :class:`wmigraph.errors.DataError` for a recording it must refuse. ``tests_only``: of
+    a folder of recordings in the wmigraph format, when any meta.json says ``"split": "test"``,
+    leave out those that say another split (adapters load every recording: their split is known
+    after)."""
     text = str(spec)
     if ":" in text and not Path(text).exists():
         kind, path = text.split(":", 1)
@@ -40,15 +43,18 @@ def recording_loaders(spec: str | Path) -> list[tuple[str, Callable[[], Recordin
             return [(f"wid_{p.name}", partial(load_trial, p, test=p.name in tests or p.name.replace("trial", "") in tests))
                     for p in list_trials(path)]
         raise WmigraphError(f"unknown dataset {kind!r} in {text!r}; known: morpinet, morpinet-dots, wid")
-    return [(p.name, partial(read_recording, p)) for p in list_recordings(text)]
+    folders = list_recordings(text)
+    if tests_only and any(peek_split(p) == "test" for p in folders):
+        folders = [p for p in folders if peek_split(p) in ("test", None)]  # unreadable: read_recording says why
+    return [(p.name, partial(read_recording, p)) for p in folders]
 
 
-def load_recordings(spec: str | Path, refused: list | None = None) -> list[Recording]:
+def load_recordings(spec: str | Path, refused: list | None = None, tests_only: bool = False) -> list[Recording]:
     """All recordings named by ``spec``, validated. With ``refused`` (a list), a recording that
     cannot be used is appended to it as (name, one-line reason) and the others still load;
-    without it, the first refusal raises."""
+    without it, the first refusal raises. ``tests_only``: see :func:`recording_loaders`."""
     recs = []
-    for name, load in recording_loaders(spec):
+    for name, load in recording_loaders(spec, tests_only):
         try:
             recs.append(load())
         except DataError as exc:

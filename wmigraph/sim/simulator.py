@@ -275,7 +275,10 @@ def simulate_preset(
     each as it arrives."""
     cfg = SimConfig.load(preset, seed, defects, gnss_receiver)
     runs = cfg.runs()
-    units = [Unit(spec.name, simulate_recording, (cfg, spec, ss)) for spec, ss in runs]
+    # Longest runs first (a simulation's cost is linear in its duration): the last worker to finish
+    # then waits on a short run. Only the order of work changes, never a recording.
+    longest_first = sorted(runs, key=lambda r: -r[0].speed.t_end_s)
+    units = [Unit(spec.name, simulate_recording, (cfg, spec, ss)) for spec, ss in longest_first]
     with atomic_dir(out_dir, overwrite=overwrite) as tmp:
         def write(outcome):
             if outcome.ok:
