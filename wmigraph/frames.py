@@ -40,6 +40,8 @@ def rot_x(angle_rad):
     """Rotation matrix (or stack) about x by ``angle_rad``."""
     a = np.asarray(angle_rad, dtype=float)
     c, s = np.cos(a), np.sin(a)
+    if a.ndim == 0:  # one angle: the graph builder's per-epoch case, 10x cheaper than the stacks
+        return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
     o, z = np.ones_like(a), np.zeros_like(a)
     return np.stack([np.stack([o, z, z], -1), np.stack([z, c, -s], -1), np.stack([z, s, c], -1)], -2)
 
@@ -48,6 +50,8 @@ def rot_y(angle_rad):
     """Rotation matrix (or stack) about y by ``angle_rad``."""
     a = np.asarray(angle_rad, dtype=float)
     c, s = np.cos(a), np.sin(a)
+    if a.ndim == 0:  # one angle: the graph builder's per-epoch case, 10x cheaper than the stacks
+        return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
     o, z = np.ones_like(a), np.zeros_like(a)
     return np.stack([np.stack([c, z, s], -1), np.stack([z, o, z], -1), np.stack([-s, z, c], -1)], -2)
 
@@ -56,6 +60,8 @@ def rot_z(angle_rad):
     """Rotation matrix (or stack) about z by ``angle_rad``."""
     a = np.asarray(angle_rad, dtype=float)
     c, s = np.cos(a), np.sin(a)
+    if a.ndim == 0:  # one angle: the graph builder's per-epoch case, 10x cheaper than the stacks
+        return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     o, z = np.ones_like(a), np.zeros_like(a)
     return np.stack([np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)], -2)
 
