@@ -17,15 +17,14 @@ import json
 import time
 from pathlib import Path
 
-
 REPO = Path(__file__).resolve().parents[1]
 
 
 def row(rec, models) -> dict:
-    from wmigraph.baselines import Protocol
     from wmigraph.graph.chassis import ChassisSmoother
     from wmigraph.graph.smoother import latency_percentiles_ms
     from wmigraph.metrics import prmse_m
+    from wmigraph.protocol import Protocol
 
     proto = Protocol.from_recording(rec)
     truth = rec.ground_truth.score_xy_n_m

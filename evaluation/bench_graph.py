@@ -39,10 +39,14 @@ def _recording(minutes: float):
 
 
 def one(minutes: float) -> dict:
-    from wmigraph.baselines import Protocol
     from wmigraph.graph.builder import GraphConfig
-    from wmigraph.graph.smoother import BatchSmoother, latency_percentiles_ms, run_incremental
+    from wmigraph.graph.smoother import (
+        BatchSmoother,
+        latency_percentiles_ms,
+        run_incremental,
+    )
     from wmigraph.pipeline import load_models
+    from wmigraph.protocol import Protocol
 
     rec = _recording(minutes)
     proto = Protocol.from_recording(rec)

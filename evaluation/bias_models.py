@@ -22,8 +22,9 @@ import argparse
 import numpy as np
 
 import wmigraph.baselines.odometry as odometry
-from wmigraph.baselines import Protocol
+import wmigraph.heading as heading
 from wmigraph.metrics import prmse_m
+from wmigraph.protocol import Protocol
 from wmigraph.rest import bias_nodes, gyro_bias_radps, rests_of
 from wmigraph.sim.simulator import SimConfig, simulate_run
 
@@ -62,11 +63,12 @@ def main() -> None:
         proto = Protocol.from_recording(rec)
         for name, way in WAYS.items():
             rec.derived.clear()
-            odometry.gyro_bias_radps = way  # the one place odometry takes its biases from
-            err = odometry.chassis_yaw_at(rec, proto.t_s, proto.yaw0_rad) - rec.ground_truth.exact_yaw_rad
+            # the two places odometry takes its biases from: the wheels' and the chassis heading's
+            odometry.gyro_bias_radps = heading.gyro_bias_radps = way
+            err = heading.chassis_yaw_at(rec, proto.t_s, proto.yaw0_rad) - rec.ground_truth.exact_yaw_rad
             yaw[name].append(np.rad2deg(np.sqrt(np.mean(err**2))))
             pos[name].append(prmse_m(rec.ground_truth.score_xy_n_m, odometry.wheel_odometry(rec, proto).xy_n_m))
-    odometry.gyro_bias_radps = gyro_bias_radps
+    odometry.gyro_bias_radps = heading.gyro_bias_radps = gyro_bias_radps
     print(f"{args.runs} runs like {args.preset}'s test group, seed {args.seed}")
     print("| bias from | heading RMS mean [deg] | median | worst | wheel odometry PRMSE mean [m] |")
     print("|---|---|---|---|---|")

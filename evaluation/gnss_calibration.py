@@ -23,9 +23,9 @@ WHEELS = ("front_left", "front_right", "rear_left", "rear_right")
 
 def _one(args):
     path, outages = args
-    from wmigraph.baselines import Protocol
     from wmigraph.graph.methods import graph_gnss, graph_gnss_isam2
     from wmigraph.outages import OutageSchedule, withhold
+    from wmigraph.protocol import Protocol
     from wmigraph.recording_io import read_recording
 
     rec = read_recording(path)

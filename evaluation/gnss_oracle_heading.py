@@ -17,12 +17,12 @@ import argparse
 
 import numpy as np
 
-from wmigraph.baselines import Protocol
 from wmigraph.baselines.gnss_odometry import gnss_odometry
-from wmigraph.baselines.odometry import chassis_yaw_at
 from wmigraph.graph.methods import _gnss_config
 from wmigraph.graph.smoother import BatchSmoother
+from wmigraph.heading import chassis_yaw_at
 from wmigraph.outages import OutageSchedule, outage_errors, withhold
+from wmigraph.protocol import Protocol
 from wmigraph.recording_io import read_recording
 
 

@@ -21,11 +21,11 @@ import numpy as np
 
 def _one(args):
     path, outages, (inflate, tau, imu), method = args
-    from wmigraph.baselines import Protocol
     from wmigraph.baselines.gnss_odometry import gnss_odometry
     from wmigraph.graph import methods
     from wmigraph.graph.smoother import BatchSmoother, run_incremental
     from wmigraph.outages import OutageSchedule, outage_errors, withhold
+    from wmigraph.protocol import Protocol
     from wmigraph.recording_io import read_recording
 
     rec = read_recording(path)
@@ -53,8 +53,9 @@ def main() -> None:
                     help="the smoothed (batch) or the online (iSAM2) graph")
     args = ap.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    from wmigraph.recording_io import list_recordings
     import json
+
+    from wmigraph.recording_io import list_recordings
 
     paths = [str(p) for p in list_recordings(args.data) if json.loads((p / "meta.json").read_text()).get("split") == "train"]
     cands = [tuple(float(x) for x in (c.split("/") + ["0", "1"][len(c.split("/")) - 1:])[:3]) for c in args.candidates.split(",")]

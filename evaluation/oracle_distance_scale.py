@@ -19,16 +19,17 @@ import argparse
 
 import numpy as np
 
-from wmigraph.baselines import Protocol
-from wmigraph.baselines.odometry import chassis_imu, rolled_distance_m, wheel_odometry
+from wmigraph.baselines.odometry import rolled_distance_m, wheel_odometry
 from wmigraph.cache import cached_simulation
 from wmigraph.datasets import load_recordings
 from wmigraph.graph.builder import GraphConfig
 from wmigraph.graph.methods import batch
+from wmigraph.heading import chassis_imu
 from wmigraph.inertial import R_b_s
-from wmigraph.rest import gyro_bias_radps, rest_specific_force_mps2
 from wmigraph.metrics import path_length_m, prmse_m
 from wmigraph.pipeline import load_models
+from wmigraph.protocol import Protocol
+from wmigraph.rest import gyro_bias_radps, rest_specific_force_mps2
 
 
 def true_distance_scale(rec, proto) -> float:

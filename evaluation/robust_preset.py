@@ -17,10 +17,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from wmigraph.baselines import Protocol
-from wmigraph.baselines.odometry import chassis_yaw_at
 from wmigraph.datasets import load_recordings
+from wmigraph.heading import chassis_yaw_at
 from wmigraph.pipeline import EvaluationPipeline
+from wmigraph.protocol import Protocol
 from wmigraph.rest import rests_of
 from wmigraph.sim.simulator import simulate_preset
 

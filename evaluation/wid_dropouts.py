@@ -18,13 +18,12 @@ import sys
 import tempfile
 from pathlib import Path
 
-
-from wmigraph.baselines import Protocol
 from wmigraph.baselines.odometry import wheel_odometry
 from wmigraph.datasets.wid import load_trial
 from wmigraph.errors import WmigraphError
 from wmigraph.graph.methods import graph_batch
 from wmigraph.metrics import trajectory_metrics
+from wmigraph.protocol import Protocol
 from wmigraph.training import TrainConfig, load_model, train
 
 ROOT = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "wid-car"

@@ -23,13 +23,14 @@ from pathlib import Path
 
 import numpy as np
 
-from wmigraph.baselines import Protocol
-from wmigraph.baselines.odometry import chassis_imu, chassis_yaw_at, rolled_distance_m
+from wmigraph.baselines.odometry import rolled_distance_m
 from wmigraph.datasets.wid import list_trials, load_trial
 from wmigraph.errors import DataError
+from wmigraph.heading import chassis_imu, chassis_yaw_at
 from wmigraph.inertial import R_b_s, cumulative_trapezoid
-from wmigraph.rest import gyro_bias_radps, rest_specific_force_mps2
 from wmigraph.metrics import trajectory_metrics
+from wmigraph.protocol import Protocol
+from wmigraph.rest import gyro_bias_radps, rest_specific_force_mps2
 from wmigraph.trajectory import dead_reckon
 
 

@@ -32,13 +32,13 @@ from pathlib import Path
 
 import numpy as np
 
-from wmigraph.baselines import Protocol
 from wmigraph.baselines.networks import wminet_hi
 from wmigraph.baselines.odometry import wheel_odometry
 from wmigraph.datasets.wid import load_trial
 from wmigraph.graph.builder import GraphConfig
 from wmigraph.graph.methods import batch
 from wmigraph.metrics import trajectory_metrics
+from wmigraph.protocol import Protocol
 from wmigraph.training import TrainConfig, load_model, train
 
 REPO = Path(__file__).resolve().parents[1]

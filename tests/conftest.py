@@ -71,7 +71,7 @@ def tiny_models(tiny_data, tmp_path_factory):
 @pytest.fixture(scope="session")
 def sample():
     """The shipped sample recording and its evaluation protocol."""
-    from wmigraph.baselines import Protocol
+    from wmigraph.protocol import Protocol
     from wmigraph.recording_io import read_recording
 
     rec = read_recording(SAMPLE)

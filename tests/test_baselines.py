@@ -2,12 +2,12 @@
 
 import numpy as np
 import pytest
-
 from conftest import SAMPLE, sim_config
-from wmigraph.baselines import Protocol
+
 from wmigraph.baselines.odometry import wheel_odometry, wheel_odometry_diff
 from wmigraph.baselines.wmin import wmin_2d, wmin_3d
 from wmigraph.errors import DataError
+from wmigraph.protocol import Protocol
 from wmigraph.recording_io import read_recording
 from wmigraph.sim.simulator import simulate_run
 

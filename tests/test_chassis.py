@@ -5,14 +5,18 @@ import dataclasses
 import numpy as np
 import pandas as pd
 import pytest
-
 from conftest import SAMPLE, SHARED_DATA
-from wmigraph.baselines import Protocol
+
 from wmigraph.baselines.morpinet import morpinet
 from wmigraph.frames import wrap_angle_rad
-from wmigraph.graph.chassis import ChassisGraphConfig, ChassisSmoother, IncrementalChassisSmoother
+from wmigraph.graph.chassis import (
+    ChassisGraphConfig,
+    ChassisSmoother,
+    IncrementalChassisSmoother,
+)
 from wmigraph.metrics import distance_segments, path_length_m, prmse_m
 from wmigraph.pipeline import EvaluationPipeline, load_models
+from wmigraph.protocol import Protocol
 from wmigraph.recording import slice_recording
 from wmigraph.rest import Rests
 

@@ -5,12 +5,12 @@ import dataclasses
 import gtsam
 import numpy as np
 import pytest
-
 from conftest import sim_config
-from wmigraph.baselines import Protocol
+
 from wmigraph.errors import DataError, WmigraphError
 from wmigraph.metrics import prmse_m
 from wmigraph.outages import OutageSchedule, in_outage, outage_errors, withhold
+from wmigraph.protocol import Protocol
 from wmigraph.recording import GnssFixes
 from wmigraph.recording_io import read_recording, write_recording
 from wmigraph.sim.simulator import simulate_run

@@ -9,13 +9,13 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
-
 from conftest import SAMPLE, sim_config
-from wmigraph.baselines import Protocol
+
 from wmigraph.baselines.odometry import chassis_yaw_at, wheel_odometry
 from wmigraph.errors import WmigraphError
 from wmigraph.gaps import gaps_of
 from wmigraph.pipeline import EvaluationPipeline, load_models
+from wmigraph.protocol import Protocol
 from wmigraph.recording_io import read_recording, write_recording
 from wmigraph.rest import rests_of
 from wmigraph.sim.simulator import simulate_run
@@ -210,7 +210,6 @@ def test_gate_drops_steps_that_contradict_rolling(tiny_models, calibrated):
     the gate must not use) and drops them all; with an uncalibrated checkpoint's raw variance x300
     (sigma 17 cm) most of the same steps pass."""
     from wmigraph.calibration import VarianceCalibration
-
     from wmigraph.graph.builder import GraphConfig
     from wmigraph.graph.methods import batch
     from wmigraph.metrics import prmse_m

@@ -25,22 +25,31 @@ from tqdm import tqdm
 
 import wmigraph
 from wmigraph.atomic import atomic_dir
-from wmigraph.baselines import Protocol
-from wmigraph.baselines.gnss_odometry import gnss_odometry, gnss_odometry_closed, morpinet_restarted
+from wmigraph.baselines.gnss_odometry import (
+    gnss_odometry,
+    gnss_odometry_closed,
+    morpinet_restarted,
+)
 from wmigraph.baselines.morpinet import morpinet
 from wmigraph.baselines.networks import wminet, wminet_hi, wminet_wc
 from wmigraph.baselines.odometry import wheel_odometry, wheel_odometry_diff
 from wmigraph.baselines.wmin import wmin_2d, wmin_3d
 from wmigraph.datasets import load_recordings
-from wmigraph.graph import methods as graph
 from wmigraph.errors import WmigraphError, reason_of
 from wmigraph.execution import Executor, Unit, make_executor, run_units
-from wmigraph.metrics import distance_segments, position_nees, prmse_m, trajectory_metrics
+from wmigraph.graph import methods as graph
+from wmigraph.metrics import (
+    distance_segments,
+    position_nees,
+    prmse_m,
+    trajectory_metrics,
+)
 from wmigraph.outages import OUTAGE_COLUMNS, OutageSchedule, outage_errors, withhold
+from wmigraph.protocol import Protocol
 from wmigraph.recording import slice_recording
 from wmigraph.report import write_figures, write_report
-from wmigraph.resume import ResultStore, file_fingerprint
 from wmigraph.rest import rests_of
+from wmigraph.resume import ResultStore, file_fingerprint
 from wmigraph.trajectory import Trajectory, write_tum
 
 #: method name -> (function, checkpoint types it needs)

@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from wmigraph.errors import DataError
 from wmigraph.frames import R_B_W, rotation_between
 
 WHEEL_NAMES = ("front_left", "front_right", "rear_left", "rear_right")
@@ -227,3 +228,11 @@ def slice_recording(rec: Recording, i0: int, i1: int, preroll_s: float = 0.0, na
     meta = {**rec.meta, "segment_of": rec.name, "segment_epochs": [int(i0), int(i1)], "preroll_s": float(preroll_s)}
     gnss = None if rec.gnss is None else rec.gnss.between(t0, t1)
     return Recording(name or f"{rec.name}_{i0}", imus, rec.geometry, part, rec.split, meta, gnss=gnss)
+
+
+def pick_imu(rec: Recording, preferred: tuple[str, ...]):
+    """The first of ``preferred`` IMUs the recording has."""
+    for name in preferred:
+        if name in rec.imus:
+            return rec.imus[name]
+    raise DataError(rec.name, "imus", f"needs one of {list(preferred)}, has {sorted(rec.imus)}")

@@ -27,13 +27,18 @@ from tqdm import tqdm
 
 import wmigraph
 from wmigraph.atomic import atomic_dir
-from wmigraph.baselines import Protocol
 from wmigraph.datasets import load_recordings
 from wmigraph.errors import DataError, WmigraphError
 from wmigraph.execution import InProcess, Unit, run_units
 from wmigraph.graph.builder import GraphConfig, wheel_pair
 from wmigraph.graph.chassis import ChassisSmoother
-from wmigraph.graph.smoother import BatchSmoother, SmootherResult, latency_percentiles_ms, run_incremental
+from wmigraph.graph.smoother import (
+    BatchSmoother,
+    SmootherResult,
+    latency_percentiles_ms,
+    run_incremental,
+)
+from wmigraph.protocol import Protocol
 from wmigraph.trajectory import Trajectory, write_tum
 
 EPOCH_RATE_HZ = 5.0

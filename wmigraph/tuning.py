@@ -15,13 +15,13 @@ import numpy as np
 import torch
 
 from wmigraph.atomic import atomic_file
-from wmigraph.baselines import Protocol
 from wmigraph.calibration import VarianceCalibration, with_graph_inflate
 from wmigraph.errors import WmigraphError
 from wmigraph.graph.builder import GraphConfig
 from wmigraph.graph.methods import batch
 from wmigraph.metrics import prmse_m
 from wmigraph.predictions import calibration_of
+from wmigraph.protocol import Protocol
 from wmigraph.training import load_model, validation_recordings
 
 #: Candidate inflations (x the calibrated per-step variance).

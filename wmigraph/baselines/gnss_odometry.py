@@ -14,11 +14,11 @@ from __future__ import annotations
 import numpy as np
 from evo.core.geometry import umeyama_alignment
 
-from wmigraph.baselines import Protocol
 from wmigraph.baselines.morpinet import morpinet
 from wmigraph.baselines.odometry import wheel_odometry
 from wmigraph.errors import DataError
 from wmigraph.frames import rot_z
+from wmigraph.protocol import Protocol
 from wmigraph.recording import Recording
 from wmigraph.trajectory import Trajectory, point_to_reference
 

@@ -14,11 +14,11 @@ import imufusion
 import numpy as np
 import torch
 
-from wmigraph.baselines import Protocol, pick_imu
 from wmigraph.errors import WmigraphError
 from wmigraph.frames import G_MPS2
 from wmigraph.inertial import R_b_s
-from wmigraph.recording import Recording
+from wmigraph.protocol import Protocol
+from wmigraph.recording import Recording, pick_imu
 from wmigraph.trajectory import Trajectory, dead_reckon, point_to_reference
 from wmigraph.windows import make_windows
 

@@ -7,12 +7,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from wmigraph.baselines import Protocol
-from wmigraph.baselines.odometry import chassis_yaw_at
 from wmigraph.errors import WmigraphError
+from wmigraph.heading import chassis_yaw_at
 from wmigraph.predictions import step_predictions
+from wmigraph.protocol import Protocol
 from wmigraph.recording import Recording
-from wmigraph.trajectory import Trajectory, heading_of_travel, pair_to_reference, point_to_reference
+from wmigraph.trajectory import (
+    Trajectory,
+    heading_of_travel,
+    pair_to_reference,
+    point_to_reference,
+)
 
 
 def _model(models: dict, kind: str):

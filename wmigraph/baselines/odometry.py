@@ -11,10 +11,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from wmigraph.baselines import Protocol, pick_imu
 from wmigraph.errors import DataError
 from wmigraph.gaps import covered, mean_where_covered
-from wmigraph.inertial import R_b_s, cumulative_trapezoid, spin_rate_radps
+from wmigraph.heading import chassis_yaw_at
+from wmigraph.inertial import cumulative_trapezoid, spin_rate_radps
+from wmigraph.protocol import Protocol
 from wmigraph.recording import Recording
 from wmigraph.rest import gyro_bias_radps
 from wmigraph.trajectory import Trajectory, dead_reckon
@@ -42,19 +43,6 @@ def rolled_distance_m(rec: Recording, t_s: np.ndarray) -> np.ndarray:
     steps = np.array([np.diff(wheel_distance_at(rec, imu, t_s, r)) + dyaw * imu.mounting.lever_arm_m[1] for imu in wheels])
     has = np.array([covered(imu, t_s[:-1], t_s[1:]) for imu in wheels])
     return np.concatenate([[0.0], np.cumsum(mean_where_covered(steps, has))])
-
-
-def chassis_imu(rec: Recording):
-    """The chassis IMU (``chassis``, else the first ``chassis_*``); a clear error when there is none."""
-    return pick_imu(rec, ("chassis",) + tuple(n for n in rec.imus if n.startswith("chassis")))
-
-
-def chassis_yaw_at(rec: Recording, t_s: np.ndarray, yaw0_rad: float) -> np.ndarray:
-    """Heading at ``t_s`` from the chassis gyro's body-frame z rate, starting at ``yaw0_rad``."""
-    imu = chassis_imu(rec)
-    rate_b = (imu.gyr_radps - gyro_bias_radps(rec, imu)) @ R_b_s(imu).T
-    yaw = cumulative_trapezoid(imu.t_s, rate_b[:, 2])
-    return yaw0_rad + np.interp(t_s, imu.t_s, yaw) - np.interp(t_s[0], imu.t_s, yaw)
 
 
 def _mid(x):

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from wmigraph.baselines import Protocol, pick_imu
 from wmigraph.frames import rot_z
 from wmigraph.inertial import (
     cumulative_trapezoid,
@@ -21,7 +20,8 @@ from wmigraph.inertial import (
     strapdown,
     wheel_spin_angle0_rad,
 )
-from wmigraph.recording import Recording
+from wmigraph.protocol import Protocol
+from wmigraph.recording import Recording, pick_imu
 from wmigraph.rest import gyro_bias_radps, rest_specific_force_mps2
 from wmigraph.trajectory import Trajectory, point_to_reference
 

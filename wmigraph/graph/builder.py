@@ -41,15 +41,27 @@ import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import B, C, G, H, P, Q, U, V, X, Y
 
-from wmigraph.baselines import Protocol
-from wmigraph.baselines.odometry import chassis_imu, chassis_yaw_at
 from wmigraph.errors import DataError, WmigraphError
 from wmigraph.frames import rot_z
 from wmigraph.gaps import covered, mean_where_covered
-from wmigraph.graph.gnss_factors import ANTENNA, N, R_ERR, SEEN, antenna_weights, fix_noise, fix_slots
+from wmigraph.graph.gnss_factors import (
+    ANTENNA,
+    R_ERR,
+    SEEN,
+    N,
+    antenna_weights,
+    fix_noise,
+    fix_slots,
+)
 from wmigraph.graph.preintegration import Preintegrator, imu_params
-from wmigraph.inertial import cumulative_trapezoid, spin_rate_radps, wheel_spin_angle0_rad
+from wmigraph.heading import chassis_imu, chassis_yaw_at
+from wmigraph.inertial import (
+    cumulative_trapezoid,
+    spin_rate_radps,
+    wheel_spin_angle0_rad,
+)
 from wmigraph.predictions import calibration_of, step_predictions
+from wmigraph.protocol import Protocol
 from wmigraph.recording import Recording
 from wmigraph.rest import gyro_bias_radps, rest_specific_force_mps2, rests_of
 from wmigraph.trajectory import point_to_reference

@@ -30,12 +30,25 @@ import gtsam
 import numpy as np
 import torch
 
-from wmigraph.baselines import Protocol
 from wmigraph.errors import WmigraphError
 from wmigraph.graph.preintegration import Preintegrator, imu_params
-from wmigraph.graph.smoother import (Estimate, GraphSolveError, _check_constrained, _explain, isam2_params, lm_params,
-                                     qr_bayes_tree, qr_marginal)
-from wmigraph.inertial import cumulative_trapezoid, level_body_attitude, mean_body_stream, same_clock
+from wmigraph.graph.smoother import (
+    Estimate,
+    GraphSolveError,
+    _check_constrained,
+    _explain,
+    isam2_params,
+    lm_params,
+    qr_bayes_tree,
+    qr_marginal,
+)
+from wmigraph.inertial import (
+    cumulative_trapezoid,
+    level_body_attitude,
+    mean_body_stream,
+    same_clock,
+)
+from wmigraph.protocol import Protocol
 from wmigraph.recording import ImuStream, Recording
 from wmigraph.rest import rests_of
 from wmigraph.trajectory import Trajectory, point_to_reference

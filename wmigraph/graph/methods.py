@@ -16,15 +16,19 @@ import time
 
 import numpy as np
 
-from wmigraph.baselines import Protocol
 from wmigraph.graph.builder import VEHICLE, GraphConfig, GraphInputs
 from wmigraph.graph.chassis import ChassisGraphConfig, ChassisSmoother
-from wmigraph.graph.smoother import BatchSmoother, SmootherResult, marginal_covariances, run_incremental
+from wmigraph.graph.smoother import (
+    BatchSmoother,
+    SmootherResult,
+    marginal_covariances,
+    run_incremental,
+)
 from wmigraph.inertial import R_b_s
-from wmigraph.rest import gyro_bias_radps
+from wmigraph.protocol import Protocol
 from wmigraph.recording import Recording
+from wmigraph.rest import gyro_bias_radps
 from wmigraph.trajectory import Trajectory
-
 
 #: The graphs' position covariance is sampled every this many epochs (5 s at 5 Hz) for the
 #: consistency check (NEES in metrics.csv): a marginal per epoch would cost more than the solve.

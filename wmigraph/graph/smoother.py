@@ -15,9 +15,9 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
-from wmigraph.baselines import Protocol
 from wmigraph.errors import WmigraphError
 from wmigraph.graph.builder import KEYS, VEHICLE, EpochInputs, GraphConfig, GraphInputs
+from wmigraph.protocol import Protocol
 from wmigraph.recording import Recording
 from wmigraph.trajectory import pair_to_reference
 
