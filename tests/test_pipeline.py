@@ -5,6 +5,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import matplotlib.colors
 import numpy as np
 import pandas as pd
 import pytest
@@ -31,7 +32,8 @@ def test_results_folder_layout(results):
     assert set(table.recording) == {"sample_test_00"}
     assert np.isfinite(table.prmse_m).all() and (table.distance_m > 3).all()
     for name in ("report.md", "config.yaml", "figures/sample_test_00.png", "figures/prmse_by_method.png",
-                 "figures/sample_test_00_envelope.png"):
+                 "figures/sample_test_00_envelope.png", "figures/sample_test_00_ablations.png",
+                 "figures/sample_test_00_others.png"):
         assert (results / name).is_file(), name
     report = (results / "report.md").read_text()
     assert "Table 3 layout" in report and "Table 4 layout" in report and "177.49" in report
@@ -39,6 +41,43 @@ def test_results_folder_layout(results):
     nees = table.set_index("method").nees_mean
     assert np.isfinite(nees[["graph_batch", "graph_isam2", "graph_no_nn"]]).all() and np.isnan(nees["wheel_odometry"])
     assert "Consistency of the reported covariance" in report
+
+
+def test_figures_a_reader_can_read_and_the_report_links_them(results):
+    from wmigraph.recording_io import read_recording
+    from wmigraph.report import headline_figure, headline_methods
+    from wmigraph.trajectory import Trajectory
+
+    def read_tum(path):
+        t = file_interface.read_tum_trajectory_file(path)
+        return Trajectory(t.timestamps, t.positions_xyz[:, :2], np.zeros(len(t.timestamps)))
+
+    report = (results / "report.md").read_text()
+    for name in ("sample_test_00", "sample_test_00_ablations", "sample_test_00_envelope", "sample_test_00_others",
+                 "prmse_by_method"):
+        assert f"(figures/{name}.png)" in report, name
+    # Each link sits under the table it belongs to.
+    assert report.index("figures/sample_test_00.png") > report.index("## Every method, averaged")
+    assert report.index("figures/sample_test_00_ablations.png") > report.index("## What each factor family contributes")
+    assert report.index("figures/sample_test_00_envelope.png") > report.index("## Consistency of the reported covariance")
+    rec = read_recording(SAMPLE)
+    table = pd.read_csv(results / "metrics.csv")
+    trajs = {("sample_test_00", m): read_tum(results / "trajectories" / "sample_test_00" / f"{m}.tum") for m in PLAIN}
+    roles = headline_methods("sample_test_00", trajs, table, PLAIN)
+    ok = table.set_index("method").prmse_m
+    baselines = [m for m in PLAIN if not m.startswith("graph") and m != "wminet_wc"]
+    assert roles == {"baseline": min(baselines, key=lambda m: ok[m]), "wminet_wc": "wminet_wc",
+                     "smoothed": "graph_batch", "online": "graph_isam2"}
+    fig = headline_figure(rec, trajs, table, PLAIN)
+    ax_traj, ax_err = fig.axes[:2]
+    lines = [ln for ln in ax_traj.lines if ln.get_linestyle() not in ("None", "none", "")]
+    assert 2 <= len(lines) <= 6
+    styles = [(tuple(np.round(matplotlib.colors.to_rgba(ln.get_color()), 3)), ln.get_linestyle()) for ln in lines]
+    assert len(set(styles)) == len(styles), styles  # no two alike
+    assert ax_traj.get_aspect() == 1.0  # equal axes
+    assert lines[-1].get_label() == "ground truth" and lines[-1].get_zorder() > max(ln.get_zorder() for ln in lines[:-1])
+    assert not ax_traj.get_legend() and not ax_err.get_legend() and fig.legends  # the legend is outside the data
+    assert ax_err.get_xlabel() == "distance travelled [m]"
 
 
 def test_tum_files_read_back_with_evo(results):

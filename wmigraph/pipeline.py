@@ -266,10 +266,11 @@ class EvaluationPipeline:
                 for method in self.methods:
                     if (rec.name, method) in trajectories:
                         write_tum(folder / f"{method}.tum", trajectories[(rec.name, method)])
-            write_report(tmp / "report.md", table, self.methods, self.refused, outages)
-            for problem in write_figures(tmp / "figures", recs, trajectories, table, self.methods,
-                                         outage_s if self.schedule else None, executor):
+            figures, problems = write_figures(tmp / "figures", recs, trajectories, table, self.methods,
+                                              outage_s if self.schedule else None, executor)
+            for problem in problems:
                 tqdm.write(problem, file=sys.stderr)
+            write_report(tmp / "report.md", table, self.methods, self.refused, outages, figures)
             (tmp / "config.yaml").write_text(yaml.safe_dump({
                 "wmigraph_version": wmigraph.__version__,
                 "command": f"wmigraph evaluate --data {self.data} --models {self.models_dir} --out {self.out} "

@@ -22,6 +22,8 @@ PAPER_TABLE4 = {"WMINet": [1.37, 1.71, 1.54], "WMINet+WC": [0.94, 1.35, 1.16]}
 TABLE3_METHODS = {"wmin_2d": "WMIN (model-based)", "morpinet": "MoRPINet (baseline)", "wminet": "WMINet"}
 #: Methods whose error runs to kilometres are left off the trajectory overlay (as in the paper's figure).
 OVERLAY_LIMIT_FACTOR = 3.0
+#: Error curves are drawn on a log axis, from this floor [m].
+ERROR_FLOOR_M = 1e-3
 
 
 def summary_number(v: float) -> str:
@@ -43,7 +45,19 @@ def _paper_ref(values, i, rec, n_recs):
     return (_fmt(v[0]), _fmt(v[1])) if isinstance(v, tuple) else _fmt(v)
 
 
-def write_report(path: Path, table: pd.DataFrame, methods: list[str], refused=(), outages: pd.DataFrame | None = None) -> None:
+def _figure_links(figures, suffix: str, recs, caption: str) -> list[str]:
+    """Markdown links to ``figures/<recording><suffix>.png`` that were written, under a caption."""
+    names = [f"{r}{suffix}.png" for r in recs if f"{r}{suffix}.png" in set(figures)]
+    if not names:
+        return []
+    return ["", caption, ""] + [f"![{n[:-4]}](figures/{n})" for n in names]
+
+
+def write_report(path: Path, table: pd.DataFrame, methods: list[str], refused=(), outages: pd.DataFrame | None = None,
+                 figures=()) -> None:
+    """``report.md``: the paper's table layouts, every method's means, the ablations, consistency,
+    outages and failures, each with the figures (``figures``: file names under ``figures/``) that
+    belong to it linked under its table."""
     recs = list(dict.fromkeys(table["recording"]))
     by = table.set_index(["method", "recording"])
     lines = ["# wmigraph evaluation report", "",
@@ -88,8 +102,17 @@ def write_report(path: Path, table: pd.DataFrame, methods: list[str], refused=()
         lines.append(f"| {method} | {_fmt(r.prmse_m, 3)} | {_fmt(r.tde_pct)} | {_fmt(r.ate_m, 3)} | {_fmt(r.ate_aligned_m, 3)} | "
                      f"{_fmt(r.rpe_1m_m, 3)} | {_fmt(r.rpe_10m_m, 3)} | {_fmt(r.final_err_m, 3)} | {_fmt(r.final_err_pct)} | "
                      f"{_fmt(r.runtime_s)} | {_fmt(r.prmse_rtk_m, 3)} |")
+    lines += _figure_links(figures, "", recs, "Per recording: the ground truth, the best comparison method on it, WMINet+WC and "
+                           "the graph (smoothed and online); beside it the error over the distance travelled with the "
+                           "smoothed graph's 3-sigma envelope.")
     lines += _ablation_lines(table, methods, mean)
-    lines += _nees_lines(table, methods)
+    if "graph_batch" in methods:
+        lines += _figure_links(figures, "_ablations", recs, "The graph against its ablations, error over the distance travelled:")
+    nees = _nees_lines(table, methods)
+    lines += nees
+    if nees:
+        lines += _figure_links(figures, "_envelope", recs, "Each covariance-reporting method's error against its own 3-sigma "
+                               "envelope" + ("; GNSS outages shaded:" if outages is not None else ":"))
     if outages is not None:
         lines += _outage_lines(outages, methods)
     failed = table[table.status == "failed"] if "status" in table else table.iloc[:0]
@@ -103,6 +126,10 @@ def write_report(path: Path, table: pd.DataFrame, methods: list[str], refused=()
     if len(notes):
         lines += ["", "## Network inputs: clamped variances, gated steps", "", "| recording | method | note |", "|---|---|---|"]
         lines += [f"| {r.recording} | {r.method} | {r.notes} |" for r in notes.itertuples()]
+    lines += _figure_links(figures, "_others", recs, "## The other methods\n\nTrajectories and error over the distance "
+                           "travelled of the methods not in the figures above:")
+    if "prmse_by_method.png" in set(figures):
+        lines += ["", "![PRMSE per method](figures/prmse_by_method.png)"]
     lines += ["", "Per-recording values: `metrics.csv`. Trajectories (TUM): `trajectories/`. Figures: `figures/`.", ""]
     path.write_text("\n".join(lines))
 
@@ -139,7 +166,6 @@ def _envelope_figure(rec, trajectories: dict, methods, outages) -> bytes | None:
     axes[-1, 0].set(xlabel="time [s]")
     fig.tight_layout()
     return _png(fig)
-    plt.close(fig)
 
 
 def _nees_lines(table: pd.DataFrame, methods) -> list[str]:
@@ -204,63 +230,168 @@ def _ablation_lines(table, methods, mean) -> list[str]:
     return lines
 
 
-def recording_figures(rec, trajectories: dict, methods: list[str], outages=None) -> dict[str, bytes]:
+#: The graph pairs (smoothed, online) a headline figure shows: the first present in a recording's results.
+HEADLINE_GRAPHS = [("graph_batch", "graph_isam2"), ("graph_gnss", "graph_gnss_isam2"),
+                   ("graph_chassis", "graph_chassis_isam2"), ("graph_chassis_gnss", "graph_chassis_gnss_isam2")]
+#: Styles of the headline figure's lines: no two alike (colour and dash both differ).
+HEADLINE_STYLES = {"ground truth": ("black", "-"), "baseline": ("tab:blue", "-."), "wminet_wc": ("tab:purple", ":"),
+                   "smoothed": ("tab:red", "-"), "online": ("tab:orange", "--")}
+#: For figures with more methods: colour x dash pairs, never repeating within a figure of up to 40 lines.
+_COLOURS = list(plt.get_cmap("tab10").colors)
+_DASHES = ["-", "--", "-.", ":"]
+
+
+def _style(i: int) -> tuple:
+    return _COLOURS[i % 10], _DASHES[(i // 10) % 4]
+
+
+def headline_methods(rec_name: str, trajectories: dict, table: pd.DataFrame, methods: list[str]) -> dict[str, str]:
+    """Role -> method of a recording's headline figure: the best comparison method on it (lowest
+    PRMSE among those that are neither a graph nor WMINet+WC), WMINet+WC, and the first graph pair
+    of :data:`HEADLINE_GRAPHS` (smoothed and online) that succeeded; roles without one are left out."""
+    done = [m for m in methods if (rec_name, m) in trajectories]
+    rows = table[(table.recording == rec_name) & table.method.isin(done)].set_index("method").prmse_m
+    baselines = [m for m in done if not m.startswith("graph") and m != "wminet_wc" and np.isfinite(rows.get(m, np.nan))]
+    roles = {}
+    if baselines:
+        roles["baseline"] = min(baselines, key=lambda m: rows[m])
+    if "wminet_wc" in done:
+        roles["wminet_wc"] = "wminet_wc"
+    pair = next((p for p in HEADLINE_GRAPHS if p[0] in done or p[1] in done), None)
+    if pair:
+        roles.update({role: m for role, m in zip(("smoothed", "online"), pair) if m in done})
+    return roles
+
+
+def _distance_along(xy: np.ndarray) -> np.ndarray:
+    return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))])
+
+
+def headline_figure(rec, trajectories: dict, table: pd.DataFrame, methods: list[str]):
+    """Trajectories (ground truth on top, start and end marked, equal axes) and the error over the
+    distance travelled, with the smoothed graph's 3-sigma envelope when it reports a covariance."""
+    gt = rec.ground_truth
+    truth = gt.score_xy_n_m
+    dist = _distance_along(truth)
+    roles = headline_methods(rec.name, trajectories, table, methods)
+    span = max(np.ptp(truth, axis=0).max(), 1e-3)
+    centre = truth.mean(axis=0)
+    fig, (ax, ax_err) = plt.subplots(1, 2, figsize=(13, 5.6))
+    left_off = []
+    for role, m in roles.items():
+        colour, dash = HEADLINE_STYLES[role]
+        traj = trajectories[(rec.name, m)]
+        err = np.linalg.norm(traj.xy_n_m - truth, axis=1)
+        label = f"{m} (best baseline)" if role == "baseline" else m
+        # Log scale: centimetre-level graphs and metre-level networks on one axis, floored at 1 mm.
+        ax_err.semilogy(dist, np.maximum(err, ERROR_FLOOR_M), color=colour, ls=dash, lw=1.3, label=label)
+        if role == "smoothed" and traj.cov_xy_m2 is not None:
+            ok = np.isfinite(traj.cov_xy_m2).all(axis=(1, 2))
+            if ok.any():
+                sigma = np.sqrt(np.maximum(np.linalg.eigvalsh(traj.cov_xy_m2[ok])[:, -1], 0.0))
+                ax_err.fill_between(dist[ok], ERROR_FLOOR_M, np.maximum(3 * sigma, ERROR_FLOOR_M), color=colour, alpha=0.15,
+                                    lw=0, label=f"{m}: 3 sigma")
+        if np.abs(traj.xy_n_m - centre).max() > OVERLAY_LIMIT_FACTOR * span:
+            left_off.append(m)
+            continue
+        ax.plot(traj.xy_n_m[:, 0], traj.xy_n_m[:, 1], color=colour, ls=dash, lw=1.3)
+        ax.plot(*traj.xy_n_m[-1], marker="x", color=colour, ms=7, ls="none")
+    colour, dash = HEADLINE_STYLES["ground truth"]
+    ax.plot(truth[:, 0], truth[:, 1], color=colour, ls=dash, lw=1.0, zorder=10, label="ground truth")
+    ax.plot(*truth[0], marker="o", color="tab:green", ms=8, ls="none", zorder=11, label="start")
+    ax.plot(*truth[-1], marker="s", color=colour, ms=7, ls="none", zorder=11, label="end (x: each method's end)")
+    ax.set(title=f"{rec.name}" + (f" (off the chart: {', '.join(left_off)})" if left_off else ""),
+           xlabel="east [m]", ylabel="north [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax_err.set(title="horizontal error over the distance travelled", xlabel="distance travelled [m]", ylabel="error [m]")
+    h1, l1 = ax.get_legend_handles_labels()
+    h2, l2 = ax_err.get_legend_handles_labels()
+    fig.legend(h1 + h2, l1 + l2, loc="lower center", ncol=4, fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.12, 1, 1))
+    return fig
+
+
+def _error_figure(rec, trajectories: dict, chosen: list[str], title: str, with_tracks: bool) -> bytes:
+    """Error over the distance travelled of ``chosen`` (and with ``with_tracks`` their trajectories
+    beside the ground truth), each line its own colour x dash, the legend outside the data."""
+    truth = rec.ground_truth.score_xy_n_m
+    dist = _distance_along(truth)
+    span = max(np.ptp(truth, axis=0).max(), 1e-3)
+    centre = truth.mean(axis=0)
+    fig, axes = plt.subplots(1, 2 if with_tracks else 1, figsize=(13 if with_tracks else 9, 5.6), squeeze=False)
+    ax_err = axes[0, -1]
+    left_off = []
+    for i, m in enumerate(chosen):
+        colour, dash = _style(i)
+        xy = trajectories[(rec.name, m)].xy_n_m
+        ax_err.semilogy(dist, np.maximum(np.linalg.norm(xy - truth, axis=1), ERROR_FLOOR_M), color=colour, ls=dash, lw=1.1, label=m)
+        if with_tracks:
+            if np.abs(xy - centre).max() > OVERLAY_LIMIT_FACTOR * span:
+                left_off.append(m)
+            else:
+                axes[0, 0].plot(xy[:, 0], xy[:, 1], color=colour, ls=dash, lw=1.1)
+    if with_tracks:
+        ax = axes[0, 0]
+        ax.plot(truth[:, 0], truth[:, 1], "k-", lw=1.0, zorder=10, label="ground truth")
+        ax.plot(*truth[0], marker="o", color="tab:green", ms=8, ls="none", zorder=11)
+        ax.plot(*truth[-1], marker="s", color="black", ms=7, ls="none", zorder=11)
+        ax.set(title=f"{rec.name}: {title}" + (f"\n(off the chart: {', '.join(left_off)})" if left_off else ""),
+               xlabel="east [m]", ylabel="north [m]")
+        ax.set_aspect("equal", adjustable="datalim")
+    ax_err.set(title="horizontal error over the distance travelled" if with_tracks else f"{rec.name}: {title}",
+               xlabel="distance travelled [m]", ylabel="error [m]")
+    handles, labels = ax_err.get_legend_handles_labels()
+    if with_tracks:
+        h, lab = axes[0, 0].get_legend_handles_labels()
+        handles, labels = h + handles, lab + labels
+    fig.legend(handles, labels, loc="lower center", ncol=5, fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.06 + 0.035 * ((len(labels) + 4) // 5), 1, 1))
+    return _png(fig)
+
+
+def recording_figures(rec, trajectories: dict, table: pd.DataFrame, methods: list[str], outages=None) -> dict[str, bytes]:
     """One recording's figures as PNG bytes by file name (a unit of work: drawn in any worker,
-    written by the caller): trajectories and error over time; with a covariance-reporting method,
-    its error against its 3-sigma envelope (``outages``: (n, 2) intervals [s], shaded)."""
-    out = {}
+    written by the caller): ``<rec>.png`` the headline (:func:`headline_methods`),
+    ``<rec>_ablations.png`` the graph against its ablations, ``<rec>_others.png`` every other
+    method, ``<rec>_envelope.png`` the error of each method that reports a covariance against its
+    3-sigma envelope (``outages``: (n, 2) intervals [s], shaded)."""
+    done = [m for m in methods if (rec.name, m) in trajectories]
+    out = {f"{rec.name}.png": _png(headline_figure(rec, trajectories, table, methods))}
+    shown = set(headline_methods(rec.name, trajectories, table, methods).values())
+    ablations = [m for m in done if m in ABLATIONS]
+    if ablations:
+        base = [m for m in ("graph_batch",) if m in done]
+        out[f"{rec.name}_ablations.png"] = _error_figure(rec, trajectories, base + ablations, "the graph and its ablations", False)
+    others = [m for m in done if m not in shown and m not in ablations]
+    if others:
+        out[f"{rec.name}_others.png"] = _error_figure(rec, trajectories, others, "the other methods", True)
     envelope = _envelope_figure(rec, trajectories, methods, outages)
     if envelope is not None:
         out[f"{rec.name}_envelope.png"] = envelope
-    gt = rec.ground_truth
-    span = np.ptp(gt.score_xy_n_m, axis=0).max()
-    centre = gt.score_xy_n_m.mean(axis=0)
-    fig, (ax, ax_err) = plt.subplots(1, 2, figsize=(13, 5))
-    ax.plot(gt.score_xy_n_m[:, 0], gt.score_xy_n_m[:, 1], "k-", lw=2, label="ground truth")
-    left_off = []
-    colors = plt.get_cmap("tab10")
-    for i, m in enumerate(methods):
-        if (rec.name, m) not in trajectories:  # failed: listed in the report
-            continue
-        xy = trajectories[(rec.name, m)].xy_n_m
-        err = np.linalg.norm(xy - gt.score_xy_n_m, axis=1)
-        ax_err.semilogy(gt.t_s, np.maximum(err, 1e-4), lw=1, label=m, color=colors(i % 10))
-        if np.abs(xy - centre).max() > OVERLAY_LIMIT_FACTOR * span:
-            left_off.append(m)
-            continue
-        ax.plot(xy[:, 0], xy[:, 1], lw=1, label=m, color=colors(i % 10))
-    title = f"{rec.name}: trajectories"
-    if left_off:
-        title += f"\n(off the chart: {', '.join(left_off)})"
-    ax.set(title=title, xlabel="east [m]", ylabel="north [m]")
-    ax.axis("equal")
-    ax.legend(fontsize=7)
-    ax_err.set(title="horizontal position error", xlabel="time [s]", ylabel="error [m]")
-    ax_err.legend(fontsize=7)
-    fig.tight_layout()
-    out[f"{rec.name}.png"] = _png(fig)
     return out
 
 
 def write_figures(folder: Path, recs, trajectories: dict, table: pd.DataFrame, methods: list[str],
-                  outages: dict | None = None, executor=None) -> list[str]:
+                  outages: dict | None = None, executor=None) -> tuple[list[str], list[str]]:
     """Every recording's figures (:func:`recording_figures`, drawn by ``executor``'s workers;
     default in this process) and the PRMSE bars. ``outages``: recording -> (n, 2) outage
-    intervals [s]. Returns one line per recording whose figures could not be drawn (the other
-    outputs do not depend on them)."""
+    intervals [s]. Returns the file names written, and one line per recording whose figures could
+    not be drawn (the other outputs do not depend on them)."""
     from wmigraph.execution import InProcess, Unit, run_units
 
     folder.mkdir(parents=True, exist_ok=True)
     outages = outages or {}
-    units = [Unit(rec.name, recording_figures, (rec, {k: v for k, v in trajectories.items() if k[0] == rec.name}, methods,
-                                                 outages.get(rec.name))) for rec in recs]
-    problems = []
+    units = [Unit(rec.name, recording_figures, (rec, {k: v for k, v in trajectories.items() if k[0] == rec.name},
+                                                 table[table.recording == rec.name], methods, outages.get(rec.name)))
+             for rec in recs]
+    problems, written = [], []
     for o in run_units(executor or InProcess(), units, "figures", progress=False):
         if not o.ok:
             problems.append(f"{o.key}: figures not drawn: {o.error}")
             continue
         for name, png in o.value.items():
             (folder / name).write_bytes(png)
+            written.append(name)
     mean = table.groupby("method", sort=False).prmse_m.mean().reindex(methods)
     fig, ax = plt.subplots(figsize=(8, 4))
     ax.bar(mean.index, mean.values)
@@ -269,4 +400,4 @@ def write_figures(folder: Path, recs, trajectories: dict, table: pd.DataFrame, m
     plt.setp(ax.get_xticklabels(), rotation=30, ha="right")
     fig.tight_layout()
     (folder / "prmse_by_method.png").write_bytes(_png(fig))
-    return problems
+    return written + ["prmse_by_method.png"], problems
