@@ -33,9 +33,17 @@ def row(rec, models) -> dict:
     lm = sm.solve()
     lm_s = time.perf_counter() - t0
     online, final, latency_s = sm.solve_incremental()  # the same D-Net distances and factors
-    return {"recording": rec.name, "duration_s": float(proto.t_s[-1] - proto.t_s[0]), "states": int(len(sm.knots)),
-            "lm_s": lm_s, **latency_percentiles_ms(latency_s), "isam2_max_ms": float(latency_s.max() * 1e3), "prmse_lm_m": prmse_m(truth, lm.xy_n_m),
-            "prmse_isam2_online_m": prmse_m(truth, online.xy_n_m), "prmse_isam2_final_m": prmse_m(truth, final.xy_n_m)}
+    return {
+        "recording": rec.name,
+        "duration_s": float(proto.t_s[-1] - proto.t_s[0]),
+        "states": int(len(sm.knots)),
+        "lm_s": lm_s,
+        **latency_percentiles_ms(latency_s),
+        "isam2_max_ms": float(latency_s.max() * 1e3),
+        "prmse_lm_m": prmse_m(truth, lm.xy_n_m),
+        "prmse_isam2_online_m": prmse_m(truth, online.xy_n_m),
+        "prmse_isam2_final_m": prmse_m(truth, final.xy_n_m),
+    }
 
 
 def main() -> None:
@@ -60,14 +68,19 @@ def main() -> None:
     default = "morpinet" if args.data and args.data.startswith("morpinet:") else "paper"
     models = load_models(args.models or REPO / "data" / "checkpoints" / default, {"dnet"})
     rows = []
-    print(f"{'recording':<16} {'s':>6} {'states':>6} {'LM s':>6} {'iSAM2 p50 / p99 / max ms':>26} "
-          f"{'PRMSE LM / online / final m':>30}")
+    print(
+        f"{'recording':<16} {'s':>6} {'states':>6} {'LM s':>6} {'iSAM2 p50 / p99 / max ms':>26} "
+        f"{'PRMSE LM / online / final m':>30}"
+    )
     for rec in recs:
         r = row(rec, models)
         rows.append(r)
-        print(f"{r['recording']:<16} {r['duration_s']:6.0f} {r['states']:6d} {r['lm_s']:6.2f} "
-              f"{r['isam2_p50_ms']:8.2f} / {r['isam2_p99_ms']:6.1f} / {r['isam2_max_ms']:6.1f} "
-              f"{r['prmse_lm_m']:10.2f} / {r['prmse_isam2_online_m']:6.2f} / {r['prmse_isam2_final_m']:6.2f}", flush=True)
+        print(
+            f"{r['recording']:<16} {r['duration_s']:6.0f} {r['states']:6d} {r['lm_s']:6.2f} "
+            f"{r['isam2_p50_ms']:8.2f} / {r['isam2_p99_ms']:6.1f} / {r['isam2_max_ms']:6.1f} "
+            f"{r['prmse_lm_m']:10.2f} / {r['prmse_isam2_online_m']:6.2f} / {r['prmse_isam2_final_m']:6.2f}",
+            flush=True,
+        )
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1))
 

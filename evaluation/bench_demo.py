@@ -28,8 +28,13 @@ HERE = Path(__file__).resolve().parents[1]
 def cold_demo(checkout: Path, out: Path) -> float:
     env = dict(os.environ, WMIGRAPH_CACHE=tempfile.mkdtemp(prefix="cache-"), PYTHONPATH=str(checkout))
     t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "wmigraph.cli", "demo", "--out", str(out)], cwd=checkout, env=env,
-                          capture_output=True, text=True)
+    proc = subprocess.run(
+        [sys.executable, "-m", "wmigraph.cli", "demo", "--out", str(out)],
+        cwd=checkout,
+        env=env,
+        capture_output=True,
+        text=True,
+    )
     wall = time.perf_counter() - t0
     if proc.returncode != 0:
         raise SystemExit(f"{checkout}: demo exited {proc.returncode}: {proc.stderr.strip().splitlines()[-1:]}")

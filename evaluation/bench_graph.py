@@ -32,9 +32,16 @@ def _recording(minutes: float):
     from wmigraph.sim.simulator import SimConfig, simulate_run
 
     cfg = SimConfig.load("varied")
-    cfg.groups = [dict(cfg.groups[0], name=f"bench_{minutes:g}min", count=1, split="test",
-                       duration_s=[60.0 * minutes, 60.0 * minutes])]
-    (spec, ss), = cfg.runs()
+    cfg.groups = [
+        dict(
+            cfg.groups[0],
+            name=f"bench_{minutes:g}min",
+            count=1,
+            split="test",
+            duration_s=[60.0 * minutes, 60.0 * minutes],
+        )
+    ]
+    ((spec, ss),) = cfg.runs()
     return simulate_run(cfg, spec, ss).recording
 
 
@@ -62,11 +69,17 @@ def one(minutes: float) -> dict:
     final = inc.final()
     lag_s = run_incremental(rec, proto, models, GraphConfig(fixed_lag_s=LAG_S)).latency_s
     rms = float(np.sqrt(np.mean(np.sum((final.xy_n_m - res.xy_n_m) ** 2, axis=1))))
-    return {"minutes": minutes, "epochs": len(proto.t_s), "build_s": build_s, "batch_solve_s": batch_s,
-            **latency_percentiles_ms(inc.latency_s),
-            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
-            **latency_percentiles_ms(lag_s, prefix="lag"),
-            "lm_iterations": res.stats["iterations"], "isam2_final_vs_batch_rms_m": rms}
+    return {
+        "minutes": minutes,
+        "epochs": len(proto.t_s),
+        "build_s": build_s,
+        "batch_solve_s": batch_s,
+        **latency_percentiles_ms(inc.latency_s),
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        **latency_percentiles_ms(lag_s, prefix="lag"),
+        "lm_iterations": res.stats["iterations"],
+        "isam2_final_vs_batch_rms_m": rms,
+    }
 
 
 def main() -> None:
@@ -81,18 +94,23 @@ def main() -> None:
         return
     env = dict(os.environ, OMP_NUM_THREADS=str(args.threads), MKL_NUM_THREADS=str(args.threads))
     rows = []
-    print(f"{'min':>4} {'epochs':>6} {'build s':>8} {'batch s':>8} {'iSAM2 p50 ms':>12} {'p99 ms':>7} "
-          f"{'peak MB':>8} | {'lag p50':>7} {'lag p99':>7} {'LM it':>5} {'final-batch m':>13}", flush=True)
+    print(
+        f"{'min':>4} {'epochs':>6} {'build s':>8} {'batch s':>8} {'iSAM2 p50 ms':>12} {'p99 ms':>7} "
+        f"{'peak MB':>8} | {'lag p50':>7} {'lag p99':>7} {'LM it':>5} {'final-batch m':>13}",
+        flush=True,
+    )
     for m in [float(x) for x in args.minutes.split(",")]:
         out = subprocess.run([sys.executable, __file__, "--one", str(m)], capture_output=True, text=True, env=env)
         if out.returncode != 0:
             sys.exit(f"bench_graph: {m:g} min failed:\n{out.stderr[-2000:]}")
         r = json.loads(out.stdout.strip().splitlines()[-1])
         rows.append(r)
-        print(f"{r['minutes']:>4g} {r['epochs']:>6d} {r['build_s']:>8.2f} {r['batch_solve_s']:>8.2f} "
-              f"{r['isam2_p50_ms']:>12.2f} {r['isam2_p99_ms']:>7.1f} {r['peak_rss_mb']:>8.0f} | "
-              f"{r['lag_p50_ms']:>7.2f} {r['lag_p99_ms']:>7.1f} {r['lm_iterations']:>5d} {r['isam2_final_vs_batch_rms_m']:>13.4f}",
-              flush=True)
+        print(
+            f"{r['minutes']:>4g} {r['epochs']:>6d} {r['build_s']:>8.2f} {r['batch_solve_s']:>8.2f} "
+            f"{r['isam2_p50_ms']:>12.2f} {r['isam2_p99_ms']:>7.1f} {r['peak_rss_mb']:>8.0f} | "
+            f"{r['lag_p50_ms']:>7.2f} {r['lag_p99_ms']:>7.1f} {r['lm_iterations']:>5d} {r['isam2_final_vs_batch_rms_m']:>13.4f}",
+            flush=True,
+        )
     if args.json:
         args.json.write_text(json.dumps([{k: r[k] for k in KEYS} for r in rows], indent=1) + "\n")
         print(f"wrote {args.json}")

@@ -27,8 +27,17 @@ def _batch(cfg: TrainConfig, n: int) -> dict:
         return {"x": torch.randn(n, cfg.window, 6, generator=g), "y": torch.rand(n, generator=g)}
     one = lambda *s: torch.randn(n, *s, generator=g)  # noqa: E731
     if cfg.model == "wminet_wc":
-        return {"acc1": one(120, 3), "gyr1": one(120, 3), "y1": one(5, 2), "acc2": one(120, 3), "gyr2": one(120, 3),
-                "y2": one(5, 2), "s1": one(2), "s2": one(2), "d": torch.full((n,), 0.17)}
+        return {
+            "acc1": one(120, 3),
+            "gyr1": one(120, 3),
+            "y1": one(5, 2),
+            "acc2": one(120, 3),
+            "gyr2": one(120, 3),
+            "y2": one(5, 2),
+            "s1": one(2),
+            "s2": one(2),
+            "d": torch.full((n,), 0.17),
+        }
     return {"acc": one(120, 3), "gyr": one(120, 3), "y": one(5, 2)}
 
 
@@ -55,7 +64,11 @@ def bench(model_type: str, seconds: float) -> dict:
         loss.backward()
         opt.step()
 
-    row = {"model": model_type, "train_batch": cfg.batch_size, "train_windows_per_s": _rate(step, cfg.batch_size * per_row, seconds)}
+    row = {
+        "model": model_type,
+        "train_batch": cfg.batch_size,
+        "train_windows_per_s": _rate(step, cfg.batch_size * per_row, seconds),
+    }
     model.eval()
     for n in (1, 1024):
         b = _batch(cfg, n)
@@ -81,8 +94,10 @@ def main() -> None:
     print(f"torch {torch.__version__}, {args.threads} threads")
     print(f"{'model':<10} {'train win/s':>12} {'(batch)':>8} {'infer b1 win/s':>15} {'infer b1024 win/s':>18}")
     for r in rows:
-        print(f"{r['model']:<10} {r['train_windows_per_s']:>12.0f} {r['train_batch']:>8d} {r['infer_b1_windows_per_s']:>15.0f} "
-              f"{r['infer_b1024_windows_per_s']:>18.0f}")
+        print(
+            f"{r['model']:<10} {r['train_windows_per_s']:>12.0f} {r['train_batch']:>8d} {r['infer_b1_windows_per_s']:>15.0f} "
+            f"{r['infer_b1024_windows_per_s']:>18.0f}"
+        )
     if args.json:
         args.json.write_text(json.dumps(rows, indent=2))
 

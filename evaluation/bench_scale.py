@@ -53,16 +53,28 @@ def main() -> None:
         with LocalProcesses() as ex:
             simulate_preset(bench_preset(root), data, executor=ex, progress=False)
     rows, tables = [], {}
-    cases = [("local", 1, lambda: LocalProcesses(1)), ("local", 2, lambda: LocalProcesses(2)),
-             ("ray", 2, lambda: RayCluster("local", 2))]
+    cases = [
+        ("local", 1, lambda: LocalProcesses(1)),
+        ("local", 2, lambda: LocalProcesses(2)),
+        ("ray", 2, lambda: RayCluster("local", 2)),
+    ]
     for backend, workers, make in cases:
         t0 = time.perf_counter()
         with make() as ex:
-            EvaluationPipeline(str(data), root / f"results-{backend}-{workers}", shipped_checkpoints(), methods, True,
-                               progress=False, executor=ex).run()
+            EvaluationPipeline(
+                str(data),
+                root / f"results-{backend}-{workers}",
+                shipped_checkpoints(),
+                methods,
+                True,
+                progress=False,
+                executor=ex,
+            ).run()
         wall = time.perf_counter() - t0
         rows.append({"backend": backend, "workers": workers, "recordings": RECORDINGS, "wall_s": round(wall, 2)})
-        tables[(backend, workers)] = pd.read_csv(root / f"results-{backend}-{workers}" / "metrics.csv").drop(columns="runtime_s")
+        tables[(backend, workers)] = pd.read_csv(root / f"results-{backend}-{workers}" / "metrics.csv").drop(
+            columns="runtime_s"
+        )
         print(f"{backend:6s} x{workers}: {wall:7.1f} s", flush=True)
     first = tables[("local", 1)]
     same = all(t.equals(first) for t in tables.values())

@@ -43,8 +43,12 @@ def linear(rec, imu):
     return np.column_stack([np.interp(imu.t_s, t, b[:, i]) for i in range(3)])
 
 
-WAYS = {"first 5 s": first_5s, "mean of all rests": mean_of_rests, "linear between rests": linear,
-        "smoother (used)": gyro_bias_radps}
+WAYS = {
+    "first 5 s": first_5s,
+    "mean of all rests": mean_of_rests,
+    "linear between rests": linear,
+    "smoother (used)": gyro_bias_radps,
+}
 
 
 def main() -> None:

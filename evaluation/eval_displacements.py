@@ -51,8 +51,13 @@ def _recordings(spec: str):
 
 def _row(model_type, name, errs, steps):
     err, step = np.concatenate(errs), np.concatenate(steps)
-    return {"model": model_type, "data": name, "windows": err.size, "rmse_m": float(np.sqrt(np.mean(err**2))),
-            "mean_step_m": float(step.mean())}
+    return {
+        "model": model_type,
+        "data": name,
+        "windows": err.size,
+        "rmse_m": float(np.sqrt(np.mean(err**2))),
+        "mean_step_m": float(step.mean()),
+    }
 
 
 def evaluate(models_dir: Path, specs: list[str], per_recording: bool = False) -> list[dict]:
@@ -69,12 +74,16 @@ def evaluate(models_dir: Path, specs: list[str], per_recording: bool = False) ->
                     pred, truth = _predict(model, ckpt, rec, imu)
                     e = pred - truth
                     rec_errs.append(np.abs(e).reshape(-1) if e.ndim == 1 else np.linalg.norm(e, axis=-1).reshape(-1))
-                    rec_steps.append(np.abs(truth).reshape(-1) if truth.ndim == 1 else np.linalg.norm(truth, axis=-1).reshape(-1))
+                    rec_steps.append(
+                        np.abs(truth).reshape(-1) if truth.ndim == 1 else np.linalg.norm(truth, axis=-1).reshape(-1)
+                    )
                 if per_recording and rec_errs:
                     rows.append(_row(ckpt["model_type"], rec.name, rec_errs, rec_steps))
                 errs += rec_errs
                 steps += rec_steps
-            rows.append(_row(ckpt["model_type"], Path(spec).name if ":" not in spec else spec.split(":")[0], errs, steps))
+            rows.append(
+                _row(ckpt["model_type"], Path(spec).name if ":" not in spec else spec.split(":")[0], errs, steps)
+            )
     return rows
 
 
@@ -85,10 +94,14 @@ def main() -> None:
     ap.add_argument("--per-recording", action="store_true")
     args = ap.parse_args()
     rows = evaluate(args.models, args.data.split(","), args.per_recording)
-    print(f"{'model':<10} {'test set':<16} {'steps':>7} {'RMSE per step [m]':>18} {'mean step [m]':>14} {'RMSE/step':>10}")
+    print(
+        f"{'model':<10} {'test set':<16} {'steps':>7} {'RMSE per step [m]':>18} {'mean step [m]':>14} {'RMSE/step':>10}"
+    )
     for r in rows:
-        print(f"{r['model']:<10} {r['data']:<16} {r['windows']:>7d} {r['rmse_m']:>18.4f} {r['mean_step_m']:>14.4f} "
-              f"{r['rmse_m'] / r['mean_step_m']:>9.0%}")
+        print(
+            f"{r['model']:<10} {r['data']:<16} {r['windows']:>7d} {r['rmse_m']:>18.4f} {r['mean_step_m']:>14.4f} "
+            f"{r['rmse_m'] / r['mean_step_m']:>9.0%}"
+        )
 
 
 if __name__ == "__main__":

@@ -34,8 +34,12 @@ def _one(args):
     given, proto = withhold(rec, iv), Protocol.from_recording(rec)
     truth = rec.meta["simulation"]["truth"]
     r_nom = rec.geometry.wheel_radius_m
-    true = {"radius_scale": float(np.mean([truth["imus"][w]["effective_radius_m"] for w in WHEELS if w in truth["imus"]]) / r_nom),
-            "chassis_gyro_z_bias": float(np.rad2deg(truth["imus"]["chassis"]["gyro_turn_on_bias_radps"][2]))}
+    true = {
+        "radius_scale": float(
+            np.mean([truth["imus"][w]["effective_radius_m"] for w in WHEELS if w in truth["imus"]]) / r_nom
+        ),
+        "chassis_gyro_z_bias": float(np.rad2deg(truth["imus"]["chassis"]["gyro_turn_on_bias_radps"][2])),
+    }
     out = {"name": rec.name, "true": true}
     for label, method in (("online", graph_gnss_isam2), ("smoothed", graph_gnss)):
         rows = method(given, proto, {}).calibration
@@ -55,19 +59,27 @@ def main() -> None:
 
     from wmigraph.recording_io import list_recordings
 
-    paths = [str(p) for p in list_recordings(args.data) if json.loads((p / "meta.json").read_text()).get("split") == args.split]
+    paths = [
+        str(p)
+        for p in list_recordings(args.data)
+        if json.loads((p / "meta.json").read_text()).get("split") == args.split
+    ]
     with ProcessPoolExecutor(args.jobs) as pool:
         results = list(pool.map(_one, [(p, args.outages) for p in paths]))
     print(f"{args.data} ({args.split}), outages {args.outages}")
-    print("| recording | quantity | truth | smoothed (end) +- std | online at the end +- std | online, largest error after 120 s |")
+    print(
+        "| recording | quantity | truth | smoothed (end) +- std | online at the end +- std | online, largest error after 120 s |"
+    )
     print("|---|---|---|---|---|---|")
     for res in results:
         for q, true in res["true"].items():
             sm = [r for r in res["smoothed"] if r["quantity"] == q][-1]
             on = [r for r in res["online"] if r["quantity"] == q]
             late = [abs(r["value"] - true) for r in on if r["t_s"] >= 120.0]
-            print(f"| {res['name']} | {q} | {true:.5f} | {sm['value']:.5f} +- {sm['std']:.5f} | "
-                  f"{on[-1]['value']:.5f} +- {on[-1]['std']:.5f} | {max(late) if late else float('nan'):.5f} |")
+            print(
+                f"| {res['name']} | {q} | {true:.5f} | {sm['value']:.5f} +- {sm['std']:.5f} | "
+                f"{on[-1]['value']:.5f} +- {on[-1]['std']:.5f} | {max(late) if late else float('nan'):.5f} |"
+            )
     print()
     print("Online convergence (estimate - truth, every minute):")
     for res in results:

@@ -35,13 +35,24 @@ def main() -> None:
     gt, proto = rec.ground_truth, Protocol.from_recording(rec)
     iv = OutageSchedule.parse(args.outages).intervals(gt.t_s[0], gt.t_s[-1])
     given = withhold(rec, iv)
-    cfg = _gnss_config(given, imu=True, gnss_sigma_inflate=0.5, gnss_correlation_s=0.0, heading0_sigma_rad=1e-5,
-                       heading_arw_radps=1e-6, heading_bias_sigma_radps=1e-7, heading_scale_sigma=1e-6)
+    cfg = _gnss_config(
+        given,
+        imu=True,
+        gnss_sigma_inflate=0.5,
+        gnss_correlation_s=0.0,
+        heading0_sigma_rad=1e-5,
+        heading_arw_radps=1e-6,
+        heading_bias_sigma_radps=1e-7,
+        heading_scale_sigma=1e-6,
+    )
     sm = BatchSmoother(given, proto, {}, cfg, covariance=False)
     sm.inputs.dpsi_ref = gt.exact_yaw_rad - chassis_yaw_at(rec, gt.t_s, proto.yaw0_rad)
     sm.graph, sm.initial = sm.build()
     oracle = sm.solve_built()
-    for name, xy in (("gnss_odometry", gnss_odometry(given, proto).xy_n_m), ("graph_gnss, true heading", oracle.xy_n_m)):
+    for name, xy in (
+        ("gnss_odometry", gnss_odometry(given, proto).xy_n_m),
+        ("graph_gnss, true heading", oracle.xy_n_m),
+    ):
         errs = [r["max_err_m"] for r in outage_errors(gt.t_s, gt.score_xy_n_m, xy, iv)]
         print(f"{rec.name} {name}: max error per outage " + " / ".join(f"{e:.2f}" for e in errs) + " m")
     true_dpsi = np.rad2deg(sm.inputs.dpsi_ref)
@@ -49,8 +60,10 @@ def main() -> None:
     for label, imu in (("with the wheel IMU chains", True), ("without (graph_gnss)", False)):
         res = BatchSmoother(given, proto, {}, _gnss_config(given, imu=imu), covariance=False).solve()
         est = np.rad2deg(res.vehicle_series[:, 2])
-        print(f"graph_gnss {label}: yaw correction {est.min():+.1f} .. {est.max():+.1f} deg, "
-              f"largest error against the truth {np.abs(est - true_dpsi).max():.1f} deg")
+        print(
+            f"graph_gnss {label}: yaw correction {est.min():+.1f} .. {est.max():+.1f} deg, "
+            f"largest error against the truth {np.abs(est - true_dpsi).max():.1f} deg"
+        )
 
 
 if __name__ == "__main__":

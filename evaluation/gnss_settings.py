@@ -33,7 +33,13 @@ def _one(args):
     iv = OutageSchedule.parse(outages).intervals(gt.t_s[0], gt.t_s[-1])
     given, proto = withhold(rec, iv), Protocol.from_recording(rec)
     if method == "graph_gnss":
-        res = BatchSmoother(given, proto, {}, methods._gnss_config(given, gnss_sigma_inflate=inflate, gnss_correlation_s=tau, imu=bool(imu)), covariance=False).solve()
+        res = BatchSmoother(
+            given,
+            proto,
+            {},
+            methods._gnss_config(given, gnss_sigma_inflate=inflate, gnss_correlation_s=tau, imu=bool(imu)),
+            covariance=False,
+        ).solve()
     elif method == "graph_gnss_isam2":
         cfg = methods._gnss_config(given, gnss_sigma_inflate=inflate, gnss_correlation_s=tau, imu=bool(imu))
         res = run_incremental(given, proto, {}, cfg).running_result()
@@ -47,19 +53,34 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", required=True, help="folder of recordings; its split 'train' ones are used")
     ap.add_argument("--outages", default="60:180")
-    ap.add_argument("--candidates", default="0.5,1,2,4", help="inflations, each optionally INFLATE/TAU (Gauss-Markov s)[/0: without the wheel IMU chains]")
+    ap.add_argument(
+        "--candidates",
+        default="0.5,1,2,4",
+        help="inflations, each optionally INFLATE/TAU (Gauss-Markov s)[/0: without the wheel IMU chains]",
+    )
     ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--method", default="graph_gnss", choices=["graph_gnss", "graph_gnss_isam2"],
-                    help="the smoothed (batch) or the online (iSAM2) graph")
+    ap.add_argument(
+        "--method",
+        default="graph_gnss",
+        choices=["graph_gnss", "graph_gnss_isam2"],
+        help="the smoothed (batch) or the online (iSAM2) graph",
+    )
     args = ap.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import json
 
     from wmigraph.recording_io import list_recordings
 
-    paths = [str(p) for p in list_recordings(args.data) if json.loads((p / "meta.json").read_text()).get("split") == "train"]
-    cands = [tuple(float(x) for x in (c.split("/") + ["0", "1"][len(c.split("/")) - 1:])[:3]) for c in args.candidates.split(",")]
-    jobs = [(p, args.outages, (None, None, None), "gnss_odometry") for p in paths] + [(p, args.outages, c, args.method) for c in cands for p in paths]
+    paths = [
+        str(p) for p in list_recordings(args.data) if json.loads((p / "meta.json").read_text()).get("split") == "train"
+    ]
+    cands = [
+        tuple(float(x) for x in (c.split("/") + ["0", "1"][len(c.split("/")) - 1 :])[:3])
+        for c in args.candidates.split(",")
+    ]
+    jobs = [(p, args.outages, (None, None, None), "gnss_odometry") for p in paths] + [
+        (p, args.outages, c, args.method) for c in cands for p in paths
+    ]
     with ProcessPoolExecutor(args.jobs) as pool:
         results = list(pool.map(_one, jobs))
     print(f"training recordings: {', '.join(os.path.basename(p) for p in paths)}; outages {args.outages}")
@@ -70,9 +91,14 @@ def main() -> None:
         per = [r[3] for r in results if (r[2], r[1]) == key]
         mean = float(np.mean(np.concatenate(per))) if per else float("nan")
         means[key] = mean
-        print(f"| {key[0]} | {'' if key[1][0] is None else f'{key[1][0]:g} / {key[1][1]:g}' + ('' if key[1][2] else ' / no wheel IMU chains')} | {' / '.join(f'{np.mean(x):.2f}' for x in per)} | {mean:.3f} |")
+        print(
+            f"| {key[0]} | {'' if key[1][0] is None else f'{key[1][0]:g} / {key[1][1]:g}' + ('' if key[1][2] else ' / no wheel IMU chains')} | {' / '.join(f'{np.mean(x):.2f}' for x in per)} | {mean:.3f} |"
+        )
     best = min(cands, key=lambda c: means[(args.method, c)])
-    print(f"chosen: inflation {best[0]:g}, Gauss-Markov {best[1]:g} s" + ("" if best[2] else ", without the wheel IMU chains"))
+    print(
+        f"chosen: inflation {best[0]:g}, Gauss-Markov {best[1]:g} s"
+        + ("" if best[2] else ", without the wheel IMU chains")
+    )
 
 
 if __name__ == "__main__":

@@ -44,8 +44,10 @@ def line(label: str, model, ckpt, recs) -> str:
     raw = consistency(r, v)
     cal = calibration_of(ckpt)
     after = consistency(r, cal.apply(v, d)) if cal else {"mean_nees": float("nan"), "inside_95": float("nan")}
-    return (f"| {label} | {raw['steps']} | {raw['mean_nees']:.3g} | {raw['inside_95']:.2f} | "
-            f"{after['mean_nees']:.3g} | {after['inside_95']:.2f} |")
+    return (
+        f"| {label} | {raw['steps']} | {raw['mean_nees']:.3g} | {raw['inside_95']:.2f} | "
+        f"{after['mean_nees']:.3g} | {after['inside_95']:.2f} |"
+    )
 
 
 def main() -> None:
@@ -58,11 +60,13 @@ def main() -> None:
     print("|---|---|---|---|---|---|")
     if args.models:
         model, ckpt = load_model(args.models / "wminet_hi.pt", expected_type="wminet_hi")
-        val = (calibration_of(ckpt).report.get("validation") if calibration_of(ckpt) else None)
+        val = calibration_of(ckpt).report.get("validation") if calibration_of(ckpt) else None
         if val:
-            print(f"| its validation recordings ({len(val['recordings'])}, overlapping windows) | {val['raw']['steps']} | "
-                  f"{val['raw']['mean_nees']:.3g} | {val['raw']['inside_95']:.2f} | {val['calibrated']['mean_nees']:.3g} | "
-                  f"{val['calibrated']['inside_95']:.2f} |")
+            print(
+                f"| its validation recordings ({len(val['recordings'])}, overlapping windows) | {val['raw']['steps']} | "
+                f"{val['raw']['mean_nees']:.3g} | {val['raw']['inside_95']:.2f} | {val['calibrated']['mean_nees']:.3g} | "
+                f"{val['calibrated']['inside_95']:.2f} |"
+            )
         for spec in args.data:
             recs = load_recordings(spec)
             print(line(spec, model, ckpt, [r for r in recs if r.split == "test"] or recs))
@@ -76,9 +80,11 @@ def main() -> None:
                 model, ckpt = load_model(ckpt_path, expected_type="wminet_hi")
             recs = load_recordings(spec)
             val = calibration_of(ckpt).report["validation"]
-            print(f"| WID {trial}: its validation trial {', '.join(val['recordings'])} | {val['raw']['steps']} | "
-                  f"{val['raw']['mean_nees']:.3g} | {val['raw']['inside_95']:.2f} | {val['calibrated']['mean_nees']:.3g} | "
-                  f"{val['calibrated']['inside_95']:.2f} |")
+            print(
+                f"| WID {trial}: its validation trial {', '.join(val['recordings'])} | {val['raw']['steps']} | "
+                f"{val['raw']['mean_nees']:.3g} | {val['raw']['inside_95']:.2f} | {val['calibrated']['mean_nees']:.3g} | "
+                f"{val['calibrated']['inside_95']:.2f} |"
+            )
             print(line(f"WID {trial} (held out)", model, ckpt, [r for r in recs if r.split == "test"]))
 
 

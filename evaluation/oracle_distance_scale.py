@@ -54,7 +54,9 @@ def accelerometer_distance_scale(rec) -> tuple[float, float]:
     A = np.column_stack([x, np.ones_like(x)])
     coef = np.linalg.lstsq(A, y, rcond=None)[0]
     resid_rms = np.sqrt(np.mean((y - A @ coef) ** 2))
-    return float(coef[0]), float(resid_rms / np.sqrt(np.sum((x - x.mean()) ** 2) / n))  # n samples per independent second
+    return float(coef[0]), float(
+        resid_rms / np.sqrt(np.sum((x - x.mean()) ** 2) / n)
+    )  # n samples per independent second
 
 
 def main() -> None:
@@ -67,20 +69,29 @@ def main() -> None:
         raise SystemExit("needs simulated test recordings (with truth.csv)")
     models = load_models(args.models, {"wminet_hi"})
     rows = []
-    print(f"{'recording':<16} {'scale':>8} {'acc. scale':>16} {'odometry':>9} {'graph':>9} {'graph, true scale':>18}   PRMSE [m]")
+    print(
+        f"{'recording':<16} {'scale':>8} {'acc. scale':>16} {'odometry':>9} {'graph':>9} {'graph, true scale':>18}   PRMSE [m]"
+    )
     for rec in recs:
         proto = Protocol.from_recording(rec)
         truth = rec.ground_truth.score_xy_n_m
         scale = true_distance_scale(rec, proto)
         acc_scale, acc_sigma = accelerometer_distance_scale(rec)
         oracle = GraphConfig.for_recording(rec, rho_prior=scale, slip_prior=0.0, rho_sigma=1e-5, slip_sigma=1e-4)
-        row = [prmse_m(truth, wheel_odometry(rec, proto).xy_n_m), prmse_m(truth, batch(rec, proto, models).xy_n_m),
-               prmse_m(truth, batch(rec, proto, models, oracle).xy_n_m)]
+        row = [
+            prmse_m(truth, wheel_odometry(rec, proto).xy_n_m),
+            prmse_m(truth, batch(rec, proto, models).xy_n_m),
+            prmse_m(truth, batch(rec, proto, models, oracle).xy_n_m),
+        ]
         rows.append(row)
-        print(f"{rec.name:<16} {scale:8.4f} {acc_scale:8.4f} +-{acc_sigma:.4f} {row[0]:9.4f} {row[1]:9.4f} {row[2]:18.4f}")
+        print(
+            f"{rec.name:<16} {scale:8.4f} {acc_scale:8.4f} +-{acc_sigma:.4f} {row[0]:9.4f} {row[1]:9.4f} {row[2]:18.4f}"
+        )
     mean = np.mean(rows, axis=0)
-    print(f"{'mean':<16} {'':>8} {'':>16} {mean[0]:9.4f} {mean[1]:9.4f} {mean[2]:18.4f}   "
-          f"(graph {mean[1] / mean[0]:.2f}x odometry; with the true scale {mean[2] / mean[0]:.2f}x)")
+    print(
+        f"{'mean':<16} {'':>8} {'':>16} {mean[0]:9.4f} {mean[1]:9.4f} {mean[2]:18.4f}   "
+        f"(graph {mean[1] / mean[0]:.2f}x odometry; with the true scale {mean[2] / mean[0]:.2f}x)"
+    )
 
 
 if __name__ == "__main__":

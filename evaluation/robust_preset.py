@@ -25,8 +25,17 @@ from wmigraph.rest import rests_of
 from wmigraph.sim.simulator import simulate_preset
 
 REPO = Path(__file__).resolve().parents[1]
-METHODS = ["wheel_odometry", "wminet_hi", "graph_batch", "graph_isam2", "graph_no_nn", "graph_chassis",
-           "wmin_2d", "wminet", "morpinet"]
+METHODS = [
+    "wheel_odometry",
+    "wminet_hi",
+    "graph_batch",
+    "graph_isam2",
+    "graph_no_nn",
+    "graph_chassis",
+    "wmin_2d",
+    "wminet",
+    "morpinet",
+]
 
 
 def evaluated(work: Path, defects: bool) -> tuple[Path, pd.DataFrame]:
@@ -34,7 +43,9 @@ def evaluated(work: Path, defects: bool) -> tuple[Path, pd.DataFrame]:
     if not data.is_dir():
         simulate_preset("robust", data, defects=defects, progress=False)
     if not (out / "metrics.csv").is_file():
-        EvaluationPipeline(str(data), out, REPO / "data" / "checkpoints" / "paper", METHODS, overwrite=True, progress=False).run()
+        EvaluationPipeline(
+            str(data), out, REPO / "data" / "checkpoints" / "paper", METHODS, overwrite=True, progress=False
+        ).run()
     return data, pd.read_csv(out / "metrics.csv")
 
 
@@ -60,7 +71,9 @@ def main() -> None:
                 i1 = min(i1, len(proto.t_s)) - 1
                 drift.append(abs(np.rad2deg(err[i1] - err[i0])) / ((proto.t_s[i1] - proto.t_s[i0]) / 60.0))
         gaps = sum(d.get("gaps", 0) for d in rec.meta.get("defects", {}).values())
-        print(f"| {rec.name} | {len(truth)} / {len(found)} | {edge:.3f} | {', '.join(f'{d:.3f}' for d in drift)} | {gaps} |")
+        print(
+            f"| {rec.name} | {len(truth)} / {len(found)} | {edge:.3f} | {', '.join(f'{d:.3f}' for d in drift)} | {gaps} |"
+        )
     print()
     print("| method | final error with defects [%] | without [%] | ratio of means | worst ratio of a run |")
     print("|---|---|---|---|---|")

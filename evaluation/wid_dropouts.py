@@ -27,8 +27,12 @@ from wmigraph.protocol import Protocol
 from wmigraph.training import TrainConfig, load_model, train
 
 ROOT = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "wid-car"
-README_OFFSETS = {"trial02": (-847.866, -715.120), "trial04": (-1892.982, -1760.306),
-                  "trial06": (-2299.670, -2166.973), "trial08": (-2600.801, -2468.089)}
+README_OFFSETS = {
+    "trial02": (-847.866, -715.120),
+    "trial04": (-1892.982, -1760.306),
+    "trial06": (-2299.670, -2166.973),
+    "trial08": (-2600.801, -2468.089),
+}
 CUT_S = 2.0
 CUT_AT_S = 70.0  # seconds into the file, as the held-back trial's 1.6 s dropout
 
@@ -37,7 +41,7 @@ def _cut(src: Path, dst: Path, at_s: float, length_s: float) -> None:
     lines = gzip.open(src, "rt").read().splitlines()
     first = 2 + int(at_s * 120)  # the sep= line and the header come first
     with gzip.open(dst, "wt") as fh:
-        fh.write("\n".join(lines[:first] + lines[first + int(length_s * 120):]) + "\n")
+        fh.write("\n".join(lines[:first] + lines[first + int(length_s * 120) :]) + "\n")
 
 
 def variant(trial: Path, root: Path, name: str, cut: tuple[str, ...] = (), leave_out: tuple[str, ...] = ()) -> Path:
@@ -74,15 +78,19 @@ def main() -> None:
     ap.add_argument("--models-root", type=Path, default=Path(tempfile.gettempdir()) / "wid_loo")
     args = ap.parse_args()
     work = Path(tempfile.mkdtemp(prefix="wid_dropouts_"))
-    print("| trial | variant | IMUs | clock B error [ms] | clock A error [ms] | wheel_odometry final [%] | graph_batch final [%] |")
+    print(
+        "| trial | variant | IMUs | clock B error [ms] | clock A error [ms] | wheel_odometry final [%] | graph_batch final [%] |"
+    )
     print("|---|---|---|---|---|---|---|")
     for t in args.trials.split(","):
         trial = ROOT / f"trial{t}"
         models = models_for(t, args.models_root)
-        variants = {"intact": variant(trial, work, "intact"),
-                    "2 s cut from IMU4 (rear left)": variant(trial, work, "cut1", cut=("IMU4",)),
-                    "2 s cut from every DOT": variant(trial, work, "cutall", cut=("CAR", "IMU1", "IMU2", "IMU3", "IMU4")),
-                    "no left-wheel DOTs": variant(trial, work, "right", leave_out=("IMU3", "IMU4"))}
+        variants = {
+            "intact": variant(trial, work, "intact"),
+            "2 s cut from IMU4 (rear left)": variant(trial, work, "cut1", cut=("IMU4",)),
+            "2 s cut from every DOT": variant(trial, work, "cutall", cut=("CAR", "IMU1", "IMU2", "IMU3", "IMU4")),
+            "no left-wheel DOTs": variant(trial, work, "right", leave_out=("IMU3", "IMU4")),
+        }
         for label, folder in variants.items():
             try:
                 rec = load_trial(folder, test=True)
@@ -98,8 +106,11 @@ def main() -> None:
                     cells.append(f"{final_pct(rec, method, models):.3f}")
                 except Exception as exc:  # noqa: BLE001 -- report, go on
                     cells.append(f"failed: {type(exc).__name__}: {exc}")
-            print(f"| {t} | {label} | {len(rec.imus)} | {(sync['offset_clock_b_s'] - b) * 1e3:+.1f} | {err_a} | "
-                  f"{cells[0]} | {cells[1]} |", flush=True)
+            print(
+                f"| {t} | {label} | {len(rec.imus)} | {(sync['offset_clock_b_s'] - b) * 1e3:+.1f} | {err_a} | "
+                f"{cells[0]} | {cells[1]} |",
+                flush=True,
+            )
     sys.exit(0)
 
 

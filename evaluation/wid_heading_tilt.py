@@ -52,8 +52,10 @@ def headings(rec, proto) -> dict[str, np.ndarray]:
         return proto.yaw0_rad + np.interp(proto.t_s, imu.t_s, yaw) - np.interp(proto.t_s[0], imu.t_s, yaw)
 
     up_rest = rest_specific_force_mps2(rec, imu, imu.t_s[0])
-    out = {"body_z": chassis_yaw_at(rec, proto.t_s, proto.yaw0_rad),
-           "up_rest": integrate(w_s @ (up_rest / np.linalg.norm(up_rest)))}
+    out = {
+        "body_z": chassis_yaw_at(rec, proto.t_s, proto.yaw0_rad),
+        "up_rest": integrate(w_s @ (up_rest / np.linalg.norm(up_rest))),
+    }
     # Kinematic acceleration from the wheels (body frame), moved into the sensor frame.
     rolled = rolled_distance_m(rec, imu.t_s)
     speed = _average(np.gradient(rolled, imu.t_s)[:, None], int(0.2 * imu.rate_hz))[:, 0]
@@ -85,8 +87,10 @@ def main() -> None:
             err_deg = np.degrees((yaw - gt.yaw_rad + np.pi) % (2 * np.pi) - np.pi)
             xy = dead_reckon(proto.xy0_n_m, np.diff(dist), 0.5 * (yaw[1:] + yaw[:-1]))
             m = trajectory_metrics(proto.t_s, gt.pos_n_m[:, :2], xy)
-            print(f"{Path(folder).name[-2:]:6s} {label:8s} {np.sqrt(np.mean(err_deg ** 2)):8.2f} {err_deg[-1]:+9.2f} "
-                  f"{m['final_err_pct']:11.2f} {m['prmse_m']:11.2f}")
+            print(
+                f"{Path(folder).name[-2:]:6s} {label:8s} {np.sqrt(np.mean(err_deg**2)):8.2f} {err_deg[-1]:+9.2f} "
+                f"{m['final_err_pct']:11.2f} {m['prmse_m']:11.2f}"
+            )
 
 
 if __name__ == "__main__":

@@ -97,16 +97,26 @@ def main() -> None:
             "graph_batch (nested choice)": scores(rec, graph(rec, models, settings[best])),
             "graph_no_nn (nested choice)": scores(rec, graph(rec, models, settings[best], nn=False)),
         }
-        print(f"trial {test}: chose {settings[best]} (inner final errors {np.round(table[best], 3).tolist()} %), "
-              f"{time.perf_counter() - t_start:.0f} s so far", flush=True)
+        print(
+            f"trial {test}: chose {settings[best]} (inner final errors {np.round(table[best], 3).tolist()} %), "
+            f"{time.perf_counter() - t_start:.0f} s so far",
+            flush=True,
+        )
     methods = list(next(iter(rows.values())))
     print()
-    print("| method | " + " | ".join(f"{t} final [%] / PRMSE [m]" for t in trials) + " | mean final [%] | mean PRMSE [m] |")
+    print(
+        "| method | "
+        + " | ".join(f"{t} final [%] / PRMSE [m]" for t in trials)
+        + " | mean final [%] | mean PRMSE [m] |"
+    )
     print("|---|" + "---|" * (len(trials) + 2))
     for m in methods:
         vals = [rows[t][m] for t in trials]
-        print(f"| {m} | " + " | ".join(f"{f:.3f} / {p:.2f}" for f, p in vals)
-              + f" | {np.mean([v[0] for v in vals]):.3f} | {np.mean([v[1] for v in vals]):.2f} |")
+        print(
+            f"| {m} | "
+            + " | ".join(f"{f:.3f} / {p:.2f}" for f, p in vals)
+            + f" | {np.mean([v[0] for v in vals]):.3f} | {np.mean([v[1] for v in vals]):.2f} |"
+        )
 
 
 if __name__ == "__main__":

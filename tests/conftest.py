@@ -12,7 +12,9 @@ SAMPLE = REPO / "data" / "sample"
 SHARED_DATA = REPO.parent / "shared" / "data"
 
 
-def sim_config(preset="sample", error_scale=None, rate_hz=None, duration_s=None, radial_m=None, roughness=True, **group):
+def sim_config(
+    preset="sample", error_scale=None, rate_hz=None, duration_s=None, radial_m=None, roughness=True, **group
+):
     """A simulator config derived from a preset, with the knobs the physics tests turn."""
     cfg = SimConfig.load(preset)
     cfg.vehicle = copy.deepcopy(cfg.vehicle)
@@ -61,10 +63,18 @@ def tiny_models(tiny_data, tmp_path_factory):
 
     folder = tmp_path_factory.mktemp("models")
     for model in ("wminet", "wminet_wc", "wminet_hi"):
-        train(TrainConfig(model=model, epochs=1, batch_size=64, val_fraction=0.34), tiny_data, folder / f"{model}.pt",
-              progress=False)
-    train(TrainConfig(model="dnet", imus=["chassis"], window=24, epochs=1, batch_size=256, val_fraction=0.34, loss="l1"),
-          tiny_data, folder / "dnet.pt", progress=False)
+        train(
+            TrainConfig(model=model, epochs=1, batch_size=64, val_fraction=0.34),
+            tiny_data,
+            folder / f"{model}.pt",
+            progress=False,
+        )
+    train(
+        TrainConfig(model="dnet", imus=["chassis"], window=24, epochs=1, batch_size=256, val_fraction=0.34, loss="l1"),
+        tiny_data,
+        folder / "dnet.pt",
+        progress=False,
+    )
     return folder
 
 

@@ -17,9 +17,16 @@ def clean_run():
     """Perfect sensors at 1200 Hz, no ground-truth noise, no slip: what the methods model."""
     cfg = sim_config(error_scale=0.0, rate_hz=1200, duration_s=40)
     sim = cfg.vehicle["simulation"]
-    sim.update(rtk_noise_m=0.0, rtk_noise_vertical_m=0.0, gt_yaw_noise_deg=0.0, effective_track_factor=1.0,
-               drive_slip_per_mps2=0.0, turn_slip_per_radps=0.0, effective_radius_run_spread=0.0,
-               effective_radius_wheel_spread=0.0)
+    sim.update(
+        rtk_noise_m=0.0,
+        rtk_noise_vertical_m=0.0,
+        gt_yaw_noise_deg=0.0,
+        effective_track_factor=1.0,
+        drive_slip_per_mps2=0.0,
+        turn_slip_per_radps=0.0,
+        effective_radius_run_spread=0.0,
+        effective_radius_wheel_spread=0.0,
+    )
     spec, ss = cfg.runs()[0]
     return simulate_run(cfg, spec, ss).recording
 
@@ -28,7 +35,9 @@ def _err(rec, traj):
     return np.linalg.norm(traj.xy_n_m - rec.ground_truth.pos_n_m[:, :2], axis=1).max()
 
 
-@pytest.mark.parametrize("method,tol_m", [(wmin_2d, 0.05), (wmin_3d, 0.05), (wheel_odometry, 0.01), (wheel_odometry_diff, 0.02)])
+@pytest.mark.parametrize(
+    "method,tol_m", [(wmin_2d, 0.05), (wmin_3d, 0.05), (wheel_odometry, 0.01), (wheel_odometry_diff, 0.02)]
+)
 def test_methods_follow_noise_free_truth(clean_run, method, tol_m):
     traj = method(clean_run, Protocol.from_recording(clean_run))
     assert traj.xy_n_m.shape == (len(clean_run.ground_truth), 2)

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 import torch
-
 from conftest import SAMPLE
+
 from wmigraph.calibration import VarianceCalibration, consistency, fit_variance_calibration
 from wmigraph.predictions import calibration_of, step_predictions, window_predictions
 from wmigraph.recording_io import read_recording
@@ -40,7 +40,9 @@ def test_fit_finds_a_floor_and_a_relative_term():
 
 
 def test_round_trip_and_too_little_data():
-    cal = VarianceCalibration(scale=(2.0, 3.0), floor_m2=(1e-6, 2e-6), rel=(0.01, 0.0), graph_inflate=10.0, report={"x": 1})
+    cal = VarianceCalibration(
+        scale=(2.0, 3.0), floor_m2=(1e-6, 2e-6), rel=(0.01, 0.0), graph_inflate=10.0, report={"x": 1}
+    )
     assert VarianceCalibration.from_dict(cal.to_dict()) == cal
     with pytest.raises(ValueError, match="at least 10"):
         fit_variance_calibration(np.full((5, 2), np.nan), np.ones((5, 2)), np.ones((5, 2)))
@@ -80,8 +82,14 @@ def test_graph_inflation_is_chosen_on_the_validation_recordings(tiny_data, tiny_
     before = calibration_of(load_model(path)[1])
     cal, table = choose_graph_inflate(path, tiny_data, candidates=(1.0, 100.0))
     _, ckpt = load_model(path)
-    assert set(table) == {1.0, 100.0, "no_nn"} and all(len(v) == len(ckpt["recordings"]["validation"]) for v in table.values())
+    assert set(table) == {1.0, 100.0, "no_nn"} and all(
+        len(v) == len(ckpt["recordings"]["validation"]) for v in table.values()
+    )
     assert cal.graph_inflate == min((1.0, 100.0), key=lambda c: np.mean(table[c]))
     stored = calibration_of(ckpt)
-    assert stored.graph_inflate == cal.graph_inflate and stored.scale == before.scale and stored.floor_m2 == before.floor_m2
+    assert (
+        stored.graph_inflate == cal.graph_inflate
+        and stored.scale == before.scale
+        and stored.floor_m2 == before.floor_m2
+    )
     assert stored.report["graph_inflate_choice"]["recordings"] == ckpt["recordings"]["validation"]

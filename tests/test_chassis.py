@@ -102,15 +102,15 @@ def test_distance_segments_and_slices(sample):
     rec, _ = sample
     xy = rec.ground_truth.score_xy_n_m
     segs = distance_segments(xy, 1.0)
-    run = lambda a, b: path_length_m(xy[a:b + 1], 0.25)  # noqa: E731  (as the metrics count it)
+    run = lambda a, b: path_length_m(xy[a : b + 1], 0.25)  # noqa: E731  (as the metrics count it)
     assert len(segs) >= 2 and segs[0][0] == 0
     assert all(b == c for (_, b), (c, _) in zip(segs, segs[1:]))  # consecutive, sharing an epoch
     assert all(run(a, b) >= 0.95 for a, b in segs[:-1]) and run(*segs[-1]) >= 0.75
     i0, i1 = segs[1]
     part = slice_recording(rec, i0, i1, preroll_s=2.0, name="piece")
     t0 = rec.ground_truth.t_s[i0]
-    np.testing.assert_array_equal(part.ground_truth.t_s, rec.ground_truth.t_s[i0:i1 + 1])
-    np.testing.assert_array_equal(part.ground_truth.exact_xy_n_m, rec.ground_truth.exact_xy_n_m[i0:i1 + 1])
+    np.testing.assert_array_equal(part.ground_truth.t_s, rec.ground_truth.t_s[i0 : i1 + 1])
+    np.testing.assert_array_equal(part.ground_truth.exact_xy_n_m, rec.ground_truth.exact_xy_n_m[i0 : i1 + 1])
     imu = part.imus["chassis"]
     assert t0 - 2.0 - 1.0 / imu.rate_hz <= imu.t_s[0] <= t0 - 2.0 + 1.0 / imu.rate_hz
     assert part.meta["segment_of"] == rec.name and part.name == "piece"
@@ -168,15 +168,29 @@ def test_smooth_command_uses_the_chassis_graph_for_a_chassis_only_recording(tmp_
     assert len(table) == 151 and np.isfinite(table[["x_m", "y_m"]].to_numpy()).all() and (cov > 0).all()
     assert np.all(np.diff(cov[:, 0])[-20:] >= -1e-9)  # uncertainty grows towards the end of a dead-reckoned run
     online = tmp_path / "online"
-    result = CliRunner().invoke(app, ["smooth", "--data", str(rec), "--models", str(tiny_models), "--out", str(online),
-                                      "--incremental"])
+    result = CliRunner().invoke(
+        app, ["smooth", "--data", str(rec), "--models", str(tiny_models), "--out", str(online), "--incremental"]
+    )
     assert result.exit_code == 0, result.output
     inc = pd.read_csv(online / "sample_test_00" / "trajectory.csv")
     assert np.sqrt(np.mean((inc[["x_m", "y_m"]].to_numpy() - table[["x_m", "y_m"]].to_numpy()) ** 2)) < 0.05
     assert (inc[["cov_xx_m2", "cov_yy_m2"]].to_numpy() > 0).all()
     assert {"isam2_p50_ms", "isam2_p99_ms"} <= set(pd.read_csv(online / "summary.csv").columns)
     refused = tmp_path / "refused"
-    result = CliRunner().invoke(app, ["smooth", "--data", str(rec), "--models", str(tiny_models), "--out", str(refused),
-                                      "--incremental", "--lag", "4"])
+    result = CliRunner().invoke(
+        app,
+        [
+            "smooth",
+            "--data",
+            str(rec),
+            "--models",
+            str(tiny_models),
+            "--out",
+            str(refused),
+            "--incremental",
+            "--lag",
+            "4",
+        ],
+    )
     assert result.exit_code != 0 and "leave out --lag" in str(result.exception) + result.output
     assert not refused.exists()

@@ -66,11 +66,26 @@ def test_bad_yaml_config(tmp_path):
 
 def test_train_model_all_writes_every_checkpoint_evaluation_needs(tmp_path, tiny_data):
     from conftest import REPO
+
     from wmigraph.training import MODEL_SETS
 
     out = tmp_path / "models"
-    result = CliRunner().invoke(app, ["train", "--model", "all", "--data", str(tiny_data), "--out", str(out),
-                                      "--epochs", "1", "--configs", str(REPO / "training")])
+    result = CliRunner().invoke(
+        app,
+        [
+            "train",
+            "--model",
+            "all",
+            "--data",
+            str(tiny_data),
+            "--out",
+            str(out),
+            "--epochs",
+            "1",
+            "--configs",
+            str(REPO / "training"),
+        ],
+    )
     assert result.exit_code == 0, result.output
     assert sorted(p.name for p in out.iterdir()) == sorted(f"{m}.pt" for m in MODEL_SETS["sim"][1])
 

@@ -25,7 +25,9 @@ try:
     import ray
 except ImportError:
     ray = None
-needs_ray = pytest.mark.skipif(ray is None, reason="ray is not installed (pip install 'wmigraph[ray]'; .ci/run installs it)")
+needs_ray = pytest.mark.skipif(
+    ray is None, reason="ray is not installed (pip install 'wmigraph[ray]'; .ci/run installs it)"
+)
 
 
 # Units for the fault tests: module-level, so that every backend can pickle them.
@@ -59,8 +61,13 @@ def ray_runtime():
     """A local Ray runtime with 2 CPUs for the session (small object store, no dashboard)."""
     if ray is None:
         pytest.skip("ray is not installed (pip install 'wmigraph[ray]'; .ci/run installs it)")
-    ray.init(num_cpus=2, include_dashboard=False, object_store_memory=80 * 1024**2, log_to_driver=False,
-             configure_logging=False)
+    ray.init(
+        num_cpus=2,
+        include_dashboard=False,
+        object_store_memory=80 * 1024**2,
+        log_to_driver=False,
+        configure_logging=False,
+    )
     yield
     ray.shutdown()
 
@@ -152,7 +159,11 @@ def test_make_executor_choices(monkeypatch):
 def test_ray_reports_a_raising_unit_and_retries_a_killed_worker(ray_runtime, tmp_path):
     from wmigraph.execution import RayCluster
 
-    units = [Unit("a", square, (3,)), Unit("bad", raise_value_error, (1,)), Unit("dies once", die_once, (str(tmp_path / "m"),))]
+    units = [
+        Unit("a", square, (3,)),
+        Unit("bad", raise_value_error, (1,)),
+        Unit("dies once", die_once, (str(tmp_path / "m"),)),
+    ]
     out = run_units(RayCluster(), units, "t", progress=False)
     assert out[0].value == 9
     assert out[1].error == "ValueError: bad unit 1"
@@ -212,6 +223,7 @@ def test_interrupted_evaluate_resumes_from_its_finished_units(small_preset, tiny
             if (rec.name, name) == interrupt_on:
                 raise KeyboardInterrupt  # the user's Ctrl-C mid-run
             return fn(rec, proto, models)
+
         return run, kinds
 
     victim = ("small_test_01", "wminet_hi")
@@ -246,6 +258,8 @@ def test_interrupted_evaluate_resumes_from_its_finished_units(small_preset, tiny
     t.to_csv(imu, index=False)
     calls.clear()
     monkeypatch.setattr(pipeline_mod, "METHODS", {m: counting(m) for m in real})
-    EvaluationPipeline(str(data), out, tiny_models, METHODS, True, progress=False, executor=InProcess(), resume=True).run()
+    EvaluationPipeline(
+        str(data), out, tiny_models, METHODS, True, progress=False, executor=InProcess(), resume=True
+    ).run()
     assert {m for r, m in calls if r == "small_test_00"} == set(METHODS)
     assert not np.isnan(pd.read_csv(out / "metrics.csv").prmse_m).any()

@@ -17,8 +17,16 @@ from wmigraph.sim.simulator import simulate_run
 
 
 def _gnss_run(receiver="rtk", duration_s=70, **extra):
-    cfg = sim_config(duration_s=duration_s, course="random", leg_length_m=[6, 10], turn_deg=[60, 120],
-                     turn_radius_m=[0.8, 1.2], speed_mps=[0.4, 0.6], axis_heading_deg=[0, 90], **extra)
+    cfg = sim_config(
+        duration_s=duration_s,
+        course="random",
+        leg_length_m=[6, 10],
+        turn_deg=[60, 120],
+        turn_radius_m=[0.8, 1.2],
+        speed_mps=[0.4, 0.6],
+        axis_heading_deg=[0, 90],
+        **extra,
+    )
     from wmigraph.sim.gnss_receiver import receiver_config
 
     cfg.gnss = receiver_config({}, receiver)
@@ -65,8 +73,9 @@ def test_receivers_draw_their_errors_and_leave_the_imus_alone():
         f = rec.gnss
         sel = np.isin(np.round(gt.t_s, 6), np.round(f.t_s, 6))
         yaw = gt.exact_yaw_rad[sel]
-        antenna = gt.exact_xy_n_m[sel] + np.column_stack([np.cos(yaw) * lever[0] - np.sin(yaw) * lever[1],
-                                                          np.sin(yaw) * lever[0] + np.cos(yaw) * lever[1]])
+        antenna = gt.exact_xy_n_m[sel] + np.column_stack(
+            [np.cos(yaw) * lever[0] - np.sin(yaw) * lever[1], np.sin(yaw) * lever[0] + np.cos(yaw) * lever[1]]
+        )
         keep = np.isin(np.round(f.t_s, 6), np.round(gt.t_s[sel], 6))
         err = np.linalg.norm(f.pos_n_m[keep, :2] - antenna, axis=1)
         assert lo < np.median(err) < hi
@@ -121,10 +130,16 @@ def test_gnss_family_adds_one_robust_fix_per_fix_and_the_heading_state(rtk_run):
     f = rtk_run.gnss
     t5 = np.arange(f.t_s[0], f.t_s[-1], 0.2) + 0.07
     pos5 = np.column_stack([np.interp(t5, f.t_s, f.pos_n_m[:, a]) for a in range(3)])
-    shifted = dataclasses.replace(rtk_run, gnss=GnssFixes(t5, pos5, np.full(len(t5), 0.02), np.full(len(t5), 0.03),
-                                                          f.lever_arm_b_m), derived={})
-    sm = BatchSmoother(shifted, proto, {}, GraphConfig(nn=False, gnss=True, gnss_correlation_s=30.0, lm_diagonal_damping=True),
-                       covariance=False)
+    shifted = dataclasses.replace(
+        rtk_run, gnss=GnssFixes(t5, pos5, np.full(len(t5), 0.02), np.full(len(t5), 0.03), f.lever_arm_b_m), derived={}
+    )
+    sm = BatchSmoother(
+        shifted,
+        proto,
+        {},
+        GraphConfig(nn=False, gnss=True, gnss_correlation_s=30.0, lm_diagonal_damping=True),
+        covariance=False,
+    )
     graph, values = sm.build()
     kinds = Counter(type(graph.at(i)).__name__ for i in range(graph.size()))
     inside = np.sum((shifted.gnss.t_s >= proto.t_s[0]) & (shifted.gnss.t_s <= proto.t_s[-1]))
@@ -141,8 +156,9 @@ def test_methods_never_see_the_withheld_fixes(rtk_run):
 
     t0 = rtk_run.ground_truth.t_s[0]
     iv = OutageSchedule.parse("20:40:25").intervals(t0, rtk_run.ground_truth.t_s[-1])
-    poisoned = dataclasses.replace(rtk_run, gnss=dataclasses.replace(rtk_run.gnss, pos_n_m=rtk_run.gnss.pos_n_m.copy()),
-                                   derived={})
+    poisoned = dataclasses.replace(
+        rtk_run, gnss=dataclasses.replace(rtk_run.gnss, pos_n_m=rtk_run.gnss.pos_n_m.copy()), derived={}
+    )
     poisoned.gnss.pos_n_m[in_outage(poisoned.gnss.t_s, iv)] += 1000.0
     proto = Protocol.from_recording(rtk_run)
     for method in ("gnss_odometry", "gnss_odometry_closed", "graph_gnss", "gnss_ins_chassis"):
@@ -158,8 +174,10 @@ def test_gnss_graph_bridges_an_outage_better_than_gnss_odometry(rtk_run):
     gt = rtk_run.ground_truth
     iv = OutageSchedule.parse("30:60:25").intervals(gt.t_s[0], gt.t_s[-1])
     rec, proto = withhold(rtk_run, iv), Protocol.from_recording(rtk_run)
-    err = {m.__name__: outage_errors(gt.t_s, gt.score_xy_n_m, m(rec, proto, {}).xy_n_m, iv)[0]["max_err_m"]
-           for m in (gnss_odometry, graph_gnss, graph_gnss_isam2)}
+    err = {
+        m.__name__: outage_errors(gt.t_s, gt.score_xy_n_m, m(rec, proto, {}).xy_n_m, iv)[0]["max_err_m"]
+        for m in (gnss_odometry, graph_gnss, graph_gnss_isam2)
+    }
     assert err["graph_gnss"] < 0.15
     assert err["graph_gnss"] < err["gnss_odometry"]
     assert err["graph_gnss_isam2"] < 2 * err["gnss_odometry"]
@@ -187,7 +205,9 @@ def test_evaluate_under_the_outage_protocol_writes_outages_and_calibration(tmp_p
     EvaluationPipeline(str(data.parent), out, None, methods, progress=False, gnss_outages="20:40:25").run()
     outages = pd.read_csv(out / "outages.csv")
     assert list(outages.columns) == OUTAGE_COLUMNS and set(outages.method) == set(methods)
-    assert (outages.outage_start_s == 25).all() and (outages.outage_len_s == 20).all() and (outages.distance_m > 5).all()
+    assert (
+        (outages.outage_start_s == 25).all() and (outages.outage_len_s == 20).all() and (outages.distance_m > 5).all()
+    )
     cal = pd.read_csv(out / "calibration.csv")
     assert list(cal.columns) == CALIBRATION_COLUMNS and set(cal.method) == {"graph_gnss", "graph_gnss_isam2"}
     rho = cal[(cal.method == "graph_gnss") & (cal.quantity == "radius_scale")]
@@ -196,7 +216,11 @@ def test_evaluate_under_the_outage_protocol_writes_outages_and_calibration(tmp_p
     import yaml
 
     config = yaml.safe_load((out / "config.yaml").read_text())
-    assert "## GNSS outages" in report and config["gnss_outages"] == "20:40:25" and "--gnss-outages 20:40:25" in config["command"]
+    assert (
+        "## GNSS outages" in report
+        and config["gnss_outages"] == "20:40:25"
+        and "--gnss-outages 20:40:25" in config["command"]
+    )
     assert (out / "figures" / f"{rtk_run.name}_envelope.png").is_file()
 
 

@@ -6,9 +6,9 @@ import gtsam
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import SAMPLE
 from gtsam.symbol_shorthand import P, Q, V
 
-from conftest import SAMPLE
 from wmigraph.graph.builder import FAMILIES, VEHICLE, EpochInputs, GraphConfig, GraphInputs, _add_linear
 from wmigraph.graph.smoother import BatchSmoother, IncrementalSmoother, run_incremental
 from wmigraph.metrics import path_length_m
@@ -123,8 +123,10 @@ def _toy_inputs(cfg):
         return [NNStep(k - 1, d[:2], np.eye(2) * 1e-4)]
 
     def epoch(k):
-        chains = [type("CE", (), {"pims": [], "alpha_rad": 0.0, "gyr_s_radps": np.zeros(3), "nn": nn(r, k)})()
-                  for r in ("front", "rear")]
+        chains = [
+            type("CE", (), {"pims": [], "alpha_rad": 0.0, "gyr_s_radps": np.zeros(3), "nn": nn(r, k)})()
+            for r in ("front", "rear")
+        ]
         return EpochInputs(k, t[k], yaw[k], 0.0, dist[k] / dt, dist[k], 0.0, chains)
 
     return ToyInputs(), epoch, truth
@@ -167,13 +169,26 @@ def test_ablation_flags_remove_their_factors(sample, models):
     rec, proto = sample
     full, full_keys = _factor_census(rec, proto, models, GraphConfig())
     K = len(proto.t_s)
-    assert full["ImuFactor"] == 2 * (K - 1) * full["substeps"] and full["RangeFactor3"] == K and full["AttitudeFactorPose3"] == 2 * K
+    assert (
+        full["ImuFactor"] == 2 * (K - 1) * full["substeps"]
+        and full["RangeFactor3"] == K
+        and full["AttitudeFactorPose3"] == 2 * K
+    )
     assert full["BetweenFactorPoint3"] > K and full["LinearContainerFactor"] == 2 * (K - 1) + 2 * K
-    gone = {"wc": {"RangeFactor3"}, "nn": {"BetweenFactorPoint3"}, "heading": {"AttitudeFactorPose3"},
-            "imu": {"ImuFactor", "BetweenFactorConstantBias", "ReferenceFrameFactorPoint3Pose3", "AttitudeFactorPose3",
-                    "BetweenFactorPose3"},
-            "physics": {"LinearContainerFactor", "BetweenFactorVector", "BetweenFactorPose3"},
-            "gnss": set()}  # off by default (tests/test_gnss.py counts its factors)
+    gone = {
+        "wc": {"RangeFactor3"},
+        "nn": {"BetweenFactorPoint3"},
+        "heading": {"AttitudeFactorPose3"},
+        "imu": {
+            "ImuFactor",
+            "BetweenFactorConstantBias",
+            "ReferenceFrameFactorPoint3Pose3",
+            "AttitudeFactorPose3",
+            "BetweenFactorPose3",
+        },
+        "physics": {"LinearContainerFactor", "BetweenFactorVector", "BetweenFactorPose3"},
+        "gnss": set(),
+    }  # off by default (tests/test_gnss.py counts its factors)
     # No rotation between consecutive epochs of one detected rest, on both chains.
     rests = rests_of(rec).intervals_s
     pairs = sum(int(np.sum((proto.t_s[1:] <= b) & (proto.t_s[:-1] >= a))) for a, b in rests)
@@ -184,8 +199,18 @@ def test_ablation_flags_remove_their_factors(sample, models):
         kinds, keys = _factor_census(rec, proto, models, GraphConfig().without(family))
         for name in gone[family]:
             assert kinds[name] == 0, (family, name)
-        untouched = set(full) - gone[family] - {"PriorFactorVector", "PriorFactorPose3", "PriorFactorPoint3",
-                                                  "PriorFactorConstantBias", "LinearContainerFactor", "substeps"}
+        untouched = (
+            set(full)
+            - gone[family]
+            - {
+                "PriorFactorVector",
+                "PriorFactorPose3",
+                "PriorFactorPoint3",
+                "PriorFactorConstantBias",
+                "LinearContainerFactor",
+                "substeps",
+            }
+        )
         for name in untouched:
             assert kinds[name] == full[name], (family, name)
         if family == "imu":
@@ -217,7 +242,10 @@ def test_fixed_lag_runs_and_stays_close(sample, models):
     smoothed = sm.final()
     assert len(smoothed.t_s) == len(proto.t_s) and np.isfinite(smoothed.xy_n_m).all()
     batch = BatchSmoother(rec, proto, models).solve()
-    rms = lambda a: np.sqrt(np.mean(np.sum((a.xy_n_m - batch.xy_n_m) ** 2, axis=1)))
+
+    def rms(a):
+        return np.sqrt(np.mean(np.sum((a.xy_n_m - batch.xy_n_m) ** 2, axis=1)))
+
     assert rms(smoothed) < rms(lagged)  # smoothing inside the lag improves on the online estimate
 
 
@@ -235,8 +263,9 @@ def test_smooth_command_writes_tum_and_csv(tmp_path, tiny_models):
     assert file_interface.read_tum_trajectory_file(out / "sample_test_00" / "trajectory.tum").num_poses == 151
     assert (out / "config.yaml").is_file() and (out / "summary.csv").is_file()
     inc = tmp_path / "inc"
-    result = CliRunner().invoke(app, ["smooth", "--data", str(SAMPLE), "--models", str(tiny_models), "--out", str(inc),
-                                      "--incremental"])
+    result = CliRunner().invoke(
+        app, ["smooth", "--data", str(SAMPLE), "--models", str(tiny_models), "--out", str(inc), "--incremental"]
+    )
     assert result.exit_code == 0, result.output
     a = pd.read_csv(inc / "sample_test_00" / "trajectory.csv")
     assert np.abs(a[["x_m", "y_m"]].to_numpy() - table[["x_m", "y_m"]].to_numpy()).max() < 3e-3
@@ -256,7 +285,9 @@ def test_readme_incremental_snippet_runs(sample, models):
 
     from conftest import REPO
 
-    block = re.search(r"## Smoothing \(the factor graph\).*?```python\n(.*?)```", (REPO / "README.md").read_text(), re.S).group(1)
+    block = re.search(
+        r"## Smoothing \(the factor graph\).*?```python\n(.*?)```", (REPO / "README.md").read_text(), re.S
+    ).group(1)
     rec, proto = sample
     scope = {"recording": rec, "protocol": proto, "models": models}
     exec(block, scope)
@@ -272,7 +303,9 @@ def test_an_indeterminate_graph_is_an_error_naming_epoch_and_family(sample, mode
     cfg = GraphConfig(imu=False, nn=False, physics=False, heading=False, wc=False)
     with pytest.raises(GraphSolveError, match=r"indeterminate system at epoch \d+ \((front|rear) hub"):
         BatchSmoother(rec, proto, models, cfg, covariance=False).solve()
-    with pytest.raises(GraphSolveError, match=r"graph_isam2 epoch 1: indeterminate system at epoch 1 \((front|rear) hub"):
+    with pytest.raises(
+        GraphSolveError, match=r"graph_isam2 epoch 1: indeterminate system at epoch 1 \((front|rear) hub"
+    ):
         run_incremental(rec, proto, models, cfg)
 
 

@@ -14,7 +14,9 @@ def test_wid_reference_heading_carries_the_heading_back_through_the_slow_start()
     heading = np.deg2rad(90.0 + 10.0 * np.clip((t - 5.0) / 5.0, 0.0, 1.0))
     speed = np.clip((t - 5.0) / 5.0, 0.0, 1.0) * 4.0  # 0 -> 4 m/s over the turn
     step = speed[:-1] * np.diff(t)
-    xy = np.vstack([[0.0, 0.0], np.cumsum(np.column_stack([step * np.cos(heading[:-1]), step * np.sin(heading[:-1])]), axis=0)])
+    xy = np.vstack(
+        [[0.0, 0.0], np.cumsum(np.column_stack([step * np.cos(heading[:-1]), step * np.sin(heading[:-1])]), axis=0)]
+    )
     rate = np.gradient(np.interp(rows, t, heading), rows) + np.deg2rad(0.5)  # with a 0.5 deg/s bias
     yaw = reference_heading(t, xy, rows, rate, "GNSS.csv.gz")
     assert abs(np.rad2deg(yaw[0]) - 90.0) < 0.3

@@ -24,8 +24,10 @@ def imported_modules(path: Path, package: Path = PACKAGE) -> set[str]:
 
 
 def test_the_graph_imports_nothing_from_the_baselines():
-    offenders = {str(p.relative_to(PACKAGE)): sorted(m for m in imported_modules(p) if m.startswith("wmigraph.baselines"))
-                 for p in sorted((PACKAGE / "graph").glob("*.py"))}
+    offenders = {
+        str(p.relative_to(PACKAGE)): sorted(m for m in imported_modules(p) if m.startswith("wmigraph.baselines"))
+        for p in sorted((PACKAGE / "graph").glob("*.py"))
+    }
     offenders = {k: v for k, v in offenders.items() if v}
     assert not offenders, f"wmigraph/graph imports the comparison methods: {offenders}"
 
@@ -34,6 +36,8 @@ def test_the_check_sees_an_import_inside_a_function(tmp_path):
     # The checker itself: a lazy import of a baseline inside a function counts.
     f = tmp_path / "wmigraph" / "graph" / "probe.py"
     f.parent.mkdir(parents=True)
-    f.write_text("def f():\n    from wmigraph.baselines.odometry import wheel_odometry\n    from ..baselines import wmin\n")
+    f.write_text(
+        "def f():\n    from wmigraph.baselines.odometry import wheel_odometry\n    from ..baselines import wmin\n"
+    )
     found = imported_modules(f, tmp_path / "wmigraph")
     assert "wmigraph.baselines.odometry" in found and "wmigraph.baselines.wmin" in found

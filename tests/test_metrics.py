@@ -3,7 +3,16 @@
 import numpy as np
 import pytest
 
-from wmigraph.metrics import ate_m, final_error_m, path_length_m, prmse_m, rpe_m, tde_pct, trajectory_metrics, travelled_m
+from wmigraph.metrics import (
+    ate_m,
+    final_error_m,
+    path_length_m,
+    prmse_m,
+    rpe_m,
+    tde_pct,
+    trajectory_metrics,
+    travelled_m,
+)
 
 
 def test_prmse_and_tde_by_hand():
@@ -58,5 +67,14 @@ def test_trajectory_metrics_keys_and_perfect_estimate():
     gt = np.column_stack([t, np.sin(t)])
     m = trajectory_metrics(t, gt, gt)
     assert m["prmse_m"] == 0.0 and m["final_err_m"] == 0.0 and m["ate_aligned_m"] == pytest.approx(0.0, abs=1e-9)
-    assert set(m) == {"distance_m", "prmse_m", "tde_pct", "ate_m", "ate_aligned_m", "rpe_1m_m", "rpe_10m_m",
-                      "final_err_m", "final_err_pct"}
+    assert set(m) == {
+        "distance_m",
+        "prmse_m",
+        "tde_pct",
+        "ate_m",
+        "ate_aligned_m",
+        "rpe_1m_m",
+        "rpe_10m_m",
+        "final_err_m",
+        "final_err_pct",
+    }

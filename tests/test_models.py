@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 import torch
-
 from conftest import SAMPLE
+
 from wmigraph.errors import WmigraphError
 from wmigraph.execution import call_unit
 from wmigraph.models import DNet, Ensemble, WMINet, WMINetConfig, gaussian_nll, wc_loss, wheelbase_residual
@@ -62,28 +62,49 @@ def test_wc_term_is_zero_for_exact_predictions():
     rec = read_recording(SAMPLE)
     f, r = make_windows(rec, "front_left"), make_windows(rec, "rear_left")
     t = lambda a: torch.from_numpy(np.asarray(a, dtype=np.float32))  # noqa: E731
-    res = wheelbase_residual(t(f.disp_n_m), t(r.disp_n_m), t(f.start_xy_n_m), t(r.start_xy_n_m), rec.geometry.wheelbase_m)
+    res = wheelbase_residual(
+        t(f.disp_n_m), t(r.disp_n_m), t(f.start_xy_n_m), t(r.start_xy_n_m), rec.geometry.wheelbase_m
+    )
     assert float(res.abs().max()) < 1e-5
-    loss, parts = wc_loss(t(f.disp_n_m), t(r.disp_n_m), t(f.disp_n_m), t(r.disp_n_m), t(f.start_xy_n_m), t(r.start_xy_n_m),
-                          rec.geometry.wheelbase_m)
+    loss, parts = wc_loss(
+        t(f.disp_n_m),
+        t(r.disp_n_m),
+        t(f.disp_n_m),
+        t(r.disp_n_m),
+        t(f.start_xy_n_m),
+        t(r.start_xy_n_m),
+        rec.geometry.wheelbase_m,
+    )
     assert float(loss) < 1e-10 and parts["ld"] < 1e-10
     # ...and not zero when the predictions break the wheelbase.
-    res = wheelbase_residual(t(f.disp_n_m) * 1.5, t(r.disp_n_m), t(f.start_xy_n_m), t(r.start_xy_n_m), rec.geometry.wheelbase_m)
+    res = wheelbase_residual(
+        t(f.disp_n_m) * 1.5, t(r.disp_n_m), t(f.start_xy_n_m), t(r.start_xy_n_m), rec.geometry.wheelbase_m
+    )
     assert float(res.abs().max()) > 0.01
 
 
 def test_gaussian_nll_prefers_the_right_variance():
     target = torch.zeros(1000)
     mean = torch.randn(1000, generator=torch.Generator().manual_seed(0)) * 0.1
-    values = {lv: float(gaussian_nll(mean, torch.full((1000,), lv), target)) for lv in (np.log(0.001), np.log(0.01), np.log(0.1))}
+    values = {
+        lv: float(gaussian_nll(mean, torch.full((1000,), lv), target))
+        for lv in (np.log(0.001), np.log(0.01), np.log(0.1))
+    }
     assert min(values, key=values.get) == pytest.approx(np.log(0.01))
 
 
 @pytest.mark.parametrize("model", ["wminet", "wminet_wc", "wminet_hi", "dnet"])
 def test_training_loss_falls(tiny_data, tmp_path, model):
-    cfg = TrainConfig(model=model, epochs=6, batch_size=64 if model != "dnet" else 256, val_fraction=0.34,
-                      window=24 if model == "dnet" else 120, imus=["chassis"] if model == "dnet" else ["front_left", "rear_left"],
-                      loss="l1" if model == "dnet" else "mse", lr=0.002 if model != "dnet" else 0.0025)
+    cfg = TrainConfig(
+        model=model,
+        epochs=6,
+        batch_size=64 if model != "dnet" else 256,
+        val_fraction=0.34,
+        window=24 if model == "dnet" else 120,
+        imus=["chassis"] if model == "dnet" else ["front_left", "rear_left"],
+        loss="l1" if model == "dnet" else "mse",
+        lr=0.002 if model != "dnet" else 0.0025,
+    )
     ckpt = train(cfg, tiny_data, tmp_path / "m.pt", progress=False)
     losses = [h["loss"] for h in ckpt["history"]]
     assert losses[-1] < losses[0]
@@ -153,13 +174,19 @@ def test_ensemble_is_the_members_average_with_their_spread_as_variance(tiny_data
     models = tmp_path / "models"
     models.mkdir()
     (tmp_path / "e.pt").rename(models / "wminet_hi.pt")
-    table = EvaluationPipeline(str(SAMPLE), tmp_path / "results", models, ["wminet_hi", "graph_batch"], progress=False).run()
+    table = EvaluationPipeline(
+        str(SAMPLE), tmp_path / "results", models, ["wminet_hi", "graph_batch"], progress=False
+    ).run()
     assert np.isfinite(table.prmse_m).all() and (tmp_path / "results" / "config.yaml").is_file()
 
 
 def test_wrong_model_type_is_refused(tiny_data, tmp_path):
-    train(TrainConfig(model="dnet", imus=["chassis"], window=24, epochs=1, batch_size=256, val_fraction=0.34), tiny_data,
-          tmp_path / "d.pt", progress=False)
+    train(
+        TrainConfig(model="dnet", imus=["chassis"], window=24, epochs=1, batch_size=256, val_fraction=0.34),
+        tiny_data,
+        tmp_path / "d.pt",
+        progress=False,
+    )
     with pytest.raises(WmigraphError, match="model_type is 'dnet', expected 'wminet'"):
         load_model(tmp_path / "d.pt", expected_type="wminet")
 
@@ -175,7 +202,10 @@ def test_shipped_checkpoints_match_their_configs(model):
     config, preset = ("wminet_hi_wide", "wide") if model == "wminet_hi" else (model, "paper")
     assert ckpt["train_config"] == TrainConfig.from_yaml(REPO / "training" / f"{config}.yaml").to_dict()
     assert ckpt["epoch"] == ckpt["train_config"]["epochs"]
-    assert all(name.startswith(f"{preset}_") and "_test_" not in name for name in ckpt["recordings"]["train"] + ckpt["recordings"]["validation"])
+    assert all(
+        name.startswith(f"{preset}_") and "_test_" not in name
+        for name in ckpt["recordings"]["train"] + ckpt["recordings"]["validation"]
+    )
     if model == "wminet_hi":
         cal = ckpt["calibration"]
         assert cal["report"]["validation"]["recordings"] == ckpt["recordings"]["validation"]

@@ -5,8 +5,8 @@ import shutil
 
 import numpy as np
 import pytest
-
 from conftest import SHARED_DATA
+
 from wmigraph.datasets import load_recordings
 from wmigraph.datasets.morpinet import load_mission
 from wmigraph.errors import DataError, WmigraphError

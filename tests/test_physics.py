@@ -4,9 +4,9 @@ import filecmp
 
 import numpy as np
 import pytest
-
 import strapdown_reference as strapdown
 from conftest import SAMPLE, sim_config
+
 from wmigraph.frames import G_MPS2
 from wmigraph.sim.motion import HeadingPath, LegPiece, SpeedProfile
 from wmigraph.sim.scenario import RunSpec
@@ -27,8 +27,13 @@ def _static_run(cfg, seconds):
 def test_rest_accelerometer_norm_is_g_within_noise():
     # Only white noise: the mean norm at rest must be g to within a few standard errors.
     cfg = sim_config(error_scale=0.0)
-    noise_only = cfg.sensor.__class__(**{**vars(cfg.sensor), "acc_noise_density_mps2_rthz": 120e-6 * G_MPS2,
-                                         "gyro_noise_density_radps_rthz": np.deg2rad(0.007)})
+    noise_only = cfg.sensor.__class__(
+        **{
+            **vars(cfg.sensor),
+            "acc_noise_density_mps2_rthz": 120e-6 * G_MPS2,
+            "gyro_noise_density_radps_rthz": np.deg2rad(0.007),
+        }
+    )
     cfg.sensor = noise_only
     run = _run(cfg)
     sigma = noise_only.acc_noise_density_mps2_rthz * np.sqrt(cfg.imu_rate_hz)
@@ -72,14 +77,18 @@ def test_spin_gyro_equals_rolling_speed_over_radius_within_slip():
         half_track = 0.5 * rec.geometry.track_m
         turn_slip = rec.meta["simulation"]["truth"]["turn_slip_per_radps"]
         slip_ratio = sim["drive_slip_per_mps2"] * np.abs(st.accel_fwd_mps2) + turn_slip * np.abs(yaw_rate)
-        slip_bound = ((sim["effective_track_factor"] - 1.0) * np.abs(yaw_rate) * half_track
-                      + slip_ratio * (np.abs(v_fwd) + 0.05)
-                      + 2e-3 * np.abs(v_fwd) + 1e-3)
+        slip_bound = (
+            (sim["effective_track_factor"] - 1.0) * np.abs(yaw_rate) * half_track
+            + slip_ratio * (np.abs(v_fwd) + 0.05)
+            + 2e-3 * np.abs(v_fwd)
+            + 1e-3
+        )
         assert np.all(np.abs(rolled - v_fwd) <= slip_bound), name
         # And exactly the documented slip model: skid-steer turn slip plus drive slip.
         y_hub = half_track * side
         expected = (v_fwd - (sim["effective_track_factor"] - 1.0) * yaw_rate * y_hub) * (
-            1.0 + sim["drive_slip_per_mps2"] * st.accel_fwd_mps2 + turn_slip * (np.hypot(yaw_rate, 0.05) - 0.05))
+            1.0 + sim["drive_slip_per_mps2"] * st.accel_fwd_mps2 + turn_slip * (np.hypot(yaw_rate, 0.05) - 0.05)
+        )
         np.testing.assert_allclose(rolled, expected, atol=5e-4)
         # Spin sign: forward rolling is positive about the outward axle for left wheels, negative for right.
         moving = v_fwd > 0.1

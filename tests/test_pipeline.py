@@ -9,9 +9,9 @@ import matplotlib.colors
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import SAMPLE
 from evo.tools import file_interface
 
-from conftest import SAMPLE
 from wmigraph.pipeline import GNSS_METHODS, METHODS, METRIC_COLUMNS, EvaluationPipeline, default_methods
 
 #: The sample recording has no GNSS fixes: every method but the GNSS ones (tests/test_gnss.py).
@@ -31,9 +31,15 @@ def test_results_folder_layout(results):
     assert set(PLAIN) == set(METHODS) - set(GNSS_METHODS) and set(table.method) == set(PLAIN)
     assert set(table.recording) == {"sample_test_00"}
     assert np.isfinite(table.prmse_m).all() and (table.distance_m > 3).all()
-    for name in ("report.md", "config.yaml", "figures/sample_test_00.png", "figures/prmse_by_method.png",
-                 "figures/sample_test_00_envelope.png", "figures/sample_test_00_ablations.png",
-                 "figures/sample_test_00_others.png"):
+    for name in (
+        "report.md",
+        "config.yaml",
+        "figures/sample_test_00.png",
+        "figures/prmse_by_method.png",
+        "figures/sample_test_00_envelope.png",
+        "figures/sample_test_00_ablations.png",
+        "figures/sample_test_00_others.png",
+    ):
         assert (results / name).is_file(), name
     report = (results / "report.md").read_text()
     assert "Table 3 layout" in report and "Table 4 layout" in report and "177.49" in report
@@ -53,21 +59,32 @@ def test_figures_a_reader_can_read_and_the_report_links_them(results):
         return Trajectory(t.timestamps, t.positions_xyz[:, :2], np.zeros(len(t.timestamps)))
 
     report = (results / "report.md").read_text()
-    for name in ("sample_test_00", "sample_test_00_ablations", "sample_test_00_envelope", "sample_test_00_others",
-                 "prmse_by_method"):
+    for name in (
+        "sample_test_00",
+        "sample_test_00_ablations",
+        "sample_test_00_envelope",
+        "sample_test_00_others",
+        "prmse_by_method",
+    ):
         assert f"(figures/{name}.png)" in report, name
     # Each link sits under the table it belongs to.
     assert report.index("figures/sample_test_00.png") > report.index("## Every method, averaged")
     assert report.index("figures/sample_test_00_ablations.png") > report.index("## What each factor family contributes")
-    assert report.index("figures/sample_test_00_envelope.png") > report.index("## Consistency of the reported covariance")
+    assert report.index("figures/sample_test_00_envelope.png") > report.index(
+        "## Consistency of the reported covariance"
+    )
     rec = read_recording(SAMPLE)
     table = pd.read_csv(results / "metrics.csv")
     trajs = {("sample_test_00", m): read_tum(results / "trajectories" / "sample_test_00" / f"{m}.tum") for m in PLAIN}
     roles = headline_methods("sample_test_00", trajs, table, PLAIN)
     ok = table.set_index("method").prmse_m
     baselines = [m for m in PLAIN if not m.startswith("graph") and m != "wminet_wc"]
-    assert roles == {"baseline": min(baselines, key=lambda m: ok[m]), "wminet_wc": "wminet_wc",
-                     "smoothed": "graph_batch", "online": "graph_isam2"}
+    assert roles == {
+        "baseline": min(baselines, key=lambda m: ok[m]),
+        "wminet_wc": "wminet_wc",
+        "smoothed": "graph_batch",
+        "online": "graph_isam2",
+    }
     fig = headline_figure(rec, trajs, table, PLAIN)
     ax_traj, ax_err = fig.axes[:2]
     lines = [ln for ln in ax_traj.lines if ln.get_linestyle() not in ("None", "none", "")]
@@ -75,7 +92,9 @@ def test_figures_a_reader_can_read_and_the_report_links_them(results):
     styles = [(tuple(np.round(matplotlib.colors.to_rgba(ln.get_color()), 3)), ln.get_linestyle()) for ln in lines]
     assert len(set(styles)) == len(styles), styles  # no two alike
     assert ax_traj.get_aspect() == 1.0  # equal axes
-    assert lines[-1].get_label() == "ground truth" and lines[-1].get_zorder() > max(ln.get_zorder() for ln in lines[:-1])
+    assert lines[-1].get_label() == "ground truth" and lines[-1].get_zorder() > max(
+        ln.get_zorder() for ln in lines[:-1]
+    )
     assert not ax_traj.get_legend() and not ax_err.get_legend() and fig.legends  # the legend is outside the data
     assert ax_err.get_xlabel() == "distance travelled [m]"
 
@@ -93,7 +112,9 @@ def test_evo_ape_cli_reads_them(results):
     folder = results / "trajectories" / "sample_test_00"
     beside = Path(sys.executable).with_name("evo_ape")  # the venv's console script, even off PATH
     evo_ape = str(beside) if beside.exists() else shutil.which("evo_ape")
-    proc = subprocess.run([evo_ape, "tum", str(folder / "gt.tum"), str(folder / "wminet.tum")], capture_output=True, text=True)
+    proc = subprocess.run(
+        [evo_ape, "tum", str(folder / "gt.tum"), str(folder / "wminet.tum")], capture_output=True, text=True
+    )
     assert proc.returncode == 0, proc.stderr
     assert "rmse" in proc.stdout
 
@@ -111,23 +132,32 @@ def _refused(proc, out, needle):
 
 def test_bad_data_path(tmp_path, tiny_models):
     out = tmp_path / "r"
-    _refused(_cli("evaluate", "--data", str(tmp_path / "nope"), "--models", str(tiny_models), "--out", str(out)), out,
-             "no such file or folder")
+    _refused(
+        _cli("evaluate", "--data", str(tmp_path / "nope"), "--models", str(tiny_models), "--out", str(out)),
+        out,
+        "no such file or folder",
+    )
 
 
 def test_empty_folder(tmp_path, tiny_models):
     (tmp_path / "empty").mkdir()
     out = tmp_path / "r"
-    _refused(_cli("evaluate", "--data", str(tmp_path / "empty"), "--models", str(tiny_models), "--out", str(out)), out,
-             "no recordings found")
+    _refused(
+        _cli("evaluate", "--data", str(tmp_path / "empty"), "--models", str(tiny_models), "--out", str(out)),
+        out,
+        "no recordings found",
+    )
 
 
 def test_recording_without_ground_truth(sample_copy, tmp_path, tiny_models):
     (sample_copy / "gt.csv").unlink()
     (sample_copy / "truth.csv").unlink()
     out = tmp_path / "r"
-    _refused(_cli("evaluate", "--data", str(sample_copy), "--models", str(tiny_models), "--out", str(out)), out,
-             "evaluation needs ground truth")
+    _refused(
+        _cli("evaluate", "--data", str(sample_copy), "--models", str(tiny_models), "--out", str(out)),
+        out,
+        "evaluation needs ground truth",
+    )
 
 
 def test_checkpoint_of_the_wrong_model_type(tmp_path, tiny_models):
@@ -135,13 +165,18 @@ def test_checkpoint_of_the_wrong_model_type(tmp_path, tiny_models):
     shutil.copytree(tiny_models, models)
     shutil.copy(models / "dnet.pt", models / "wminet.pt")
     out = tmp_path / "r"
-    _refused(_cli("evaluate", "--data", str(SAMPLE), "--models", str(models), "--out", str(out)), out,
-             "model_type is 'dnet', expected 'wminet'")
+    _refused(
+        _cli("evaluate", "--data", str(SAMPLE), "--models", str(models), "--out", str(out)),
+        out,
+        "model_type is 'dnet', expected 'wminet'",
+    )
 
 
 def test_unknown_method(tmp_path):
     out = tmp_path / "r"
-    _refused(_cli("evaluate", "--data", str(SAMPLE), "--out", str(out), "--methods", "wmin_2d,bogus"), out, "unknown method")
+    _refused(
+        _cli("evaluate", "--data", str(SAMPLE), "--out", str(out), "--methods", "wmin_2d,bogus"), out, "unknown method"
+    )
 
 
 def test_model_free_methods_need_no_models(tmp_path):

@@ -7,11 +7,10 @@ import sys
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import SAMPLE
 
 from wmigraph.errors import DataError
 from wmigraph.recording_io import IMU_COLUMNS, read_recording, write_recording
-
-from conftest import SAMPLE
 
 
 def test_sample_reads_with_plain_pandas():
@@ -145,7 +144,11 @@ def test_duplicated_and_backwards_times_are_dropped(sample_copy):
     _edit_csv(sample_copy / "imu_rear_right.csv", edit)
     rec = read_recording(sample_copy)
     d = rec.meta["defects"]["rear_right"]
-    assert d["time_not_increasing"] == 2 and d["interpolated_samples"] == 2 and np.all(np.diff(rec.imus["rear_right"].t_s) > 0)
+    assert (
+        d["time_not_increasing"] == 2
+        and d["interpolated_samples"] == 2
+        and np.all(np.diff(rec.imus["rear_right"].t_s) > 0)
+    )
 
 
 def test_sample_rate_far_from_declared(sample_copy):
@@ -181,7 +184,9 @@ def test_invalid_json(sample_copy):
 
 def test_cli_reports_one_line_and_exit_2(sample_copy):
     _edit_csv(sample_copy / "imu_rear_left.csv", lambda df: df.pop("gyr_y_radps"))
-    proc = subprocess.run([sys.executable, "-m", "wmigraph.cli", "check", str(sample_copy)], capture_output=True, text=True)
+    proc = subprocess.run(
+        [sys.executable, "-m", "wmigraph.cli", "check", str(sample_copy)], capture_output=True, text=True
+    )
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "imu_rear_left.csv: gyr_y_radps: missing column" in lines[0], proc.stderr

@@ -23,8 +23,18 @@ from wmigraph.sim.simulator import simulate_run
 
 def _robust_run(defects=True, **group):
     """One short run of the robust preset (long first rest with creep, a stop, gaps, drift)."""
-    cfg = sim_config("robust", **{"count": 1, "duration_s": 120, "start_standstill_s": 40, "stops": 1, "stop_s": 8,
-                                  "speed_changes": 1, **group})
+    cfg = sim_config(
+        "robust",
+        **{
+            "count": 1,
+            "duration_s": 120,
+            "start_standstill_s": 40,
+            "stops": 1,
+            "stop_s": 8,
+            "speed_changes": 1,
+            **group,
+        },
+    )
     cfg.defects = defects
     spec, ss = cfg.runs()[0]
     return simulate_run(cfg, spec, ss).recording
@@ -100,6 +110,7 @@ def _set(rows, cols, value):
     def edit(df):
         df.loc[df.index[rows], cols] = value
         return df
+
     return edit
 
 
@@ -195,8 +206,24 @@ def test_folder_with_a_refused_recording_evaluates_the_others(tmp_path, tiny_mod
     shutil.copytree(SAMPLE, root / "bad")
     (root / "bad" / "meta.json").write_text("{not json")
     out = tmp_path / "res"
-    proc = subprocess.run([sys.executable, "-m", "wmigraph.cli", "evaluate", "--data", str(root), "--models", str(tiny_models),
-                           "--out", str(out), "--methods", "wheel_odometry,wminet_hi"], capture_output=True, text=True)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "wmigraph.cli",
+            "evaluate",
+            "--data",
+            str(root),
+            "--models",
+            str(tiny_models),
+            "--out",
+            str(out),
+            "--methods",
+            "wheel_odometry,wminet_hi",
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 3, proc.stderr
     assert "Traceback" not in proc.stderr and "refused bad" in proc.stderr
     assert set(pd.read_csv(out / "metrics.csv").recording) == {"sample_test_00"}
@@ -221,10 +248,16 @@ def test_gate_drops_steps_that_contradict_rolling(tiny_models, calibrated):
     ckpt = {k: v for k, v in ckpt.items() if k != "calibration"}
     if calibrated:
         ckpt["calibration"] = VarianceCalibration(graph_inflate=100.0).to_dict()
-    models["wminet_hi"] = (_Altered(net, lambda mean, lv: (mean + torch.tensor([0.0, 0.3]),
-                                                           torch.full_like(mean, np.log(1e-4)))), ckpt)
+    models["wminet_hi"] = (
+        _Altered(net, lambda mean, lv: (mean + torch.tensor([0.0, 0.3]), torch.full_like(mean, np.log(1e-4)))),
+        ckpt,
+    )
     err = {}
-    for label, cfg in (("gate", GraphConfig()), ("no gate", GraphConfig(nn_gate_chi2=0.0)), ("no nn", GraphConfig().without("nn"))):
+    for label, cfg in (
+        ("gate", GraphConfig()),
+        ("no gate", GraphConfig(nn_gate_chi2=0.0)),
+        ("no nn", GraphConfig().without("nn")),
+    ):
         err[label] = prmse_m(rec.ground_truth.score_xy_n_m, batch(rec, proto, models, cfg).xy_n_m)
         if label == "gate":
             gated = dict(rec.derived["gated_steps"])

@@ -6,8 +6,8 @@ import time
 
 import numpy as np
 import pytest
-
 from conftest import SHARED_DATA
+
 from wmigraph.datasets import load_recordings
 from wmigraph.datasets.wid import load_trial, read_dot
 from wmigraph.errors import DataError
@@ -17,8 +17,12 @@ ROOT = SHARED_DATA / "wid-car"
 pytestmark = pytest.mark.skipif(not ROOT.is_dir(), reason=f"real WID data not found at {ROOT}")
 
 # The README's offsets, for checking the estimates (never used by the adapter).
-README_OFFSETS = {"trial02": (-847.866, -715.120), "trial04": (-1892.982, -1760.306),
-                  "trial06": (-2299.670, -2166.973), "trial08": (-2600.801, -2468.089)}
+README_OFFSETS = {
+    "trial02": (-847.866, -715.120),
+    "trial04": (-1892.982, -1760.306),
+    "trial06": (-2299.670, -2166.973),
+    "trial08": (-2600.801, -2468.089),
+}
 README_RADIAL_CM = {"front_right": 0.9, "rear_right": 0.6, "front_left": 1.0, "rear_left": 1.25}
 
 
@@ -43,7 +47,11 @@ def test_units_frames_and_geometry():
     fr = rec.imus["front_right"]
     assert fr.mounting.spin_axis_sensor == (0.0, 0.0, 1.0) and fr.mounting.side == -1
     moving = np.abs(fr.gyr_radps[:, 2]) > 5
-    assert np.median(fr.gyr_radps[moving, 2]) < 0 < np.median(rec.imus["front_left"].gyr_radps[np.abs(rec.imus["front_left"].gyr_radps[:, 2]) > 5, 2])
+    assert (
+        np.median(fr.gyr_radps[moving, 2])
+        < 0
+        < np.median(rec.imus["front_left"].gyr_radps[np.abs(rec.imus["front_left"].gyr_radps[:, 2]) > 5, 2])
+    )
     for wheel, cm in README_RADIAL_CM.items():
         assert abs(rec.imus[wheel].mounting.radial_offset_m * 100 - cm) < 0.15, wheel
     assert abs(rec.imus["front_left_radial"].mounting.radial_offset_m - 0.165) < 0.003
@@ -113,6 +121,7 @@ def test_missing_file_and_column(tmp_path):
 
 def test_unsynchronisable_trial_is_refused(tmp_path):
     trial = _copy_trial(tmp_path)
+
     # The reference unit's yaw rate replaced by noise: clock B cannot be established.
     def edit(lines):
         rng = np.random.default_rng(0)
@@ -159,7 +168,7 @@ def test_right_wheels_only_sync_from_gnss_speed(tmp_path, trial):
 def test_every_dot_cut_two_seconds_still_synchronises(tmp_path):
     trial = _copy_trial(tmp_path)
     for stem in ("CAR", "IMU1", "IMU2", "IMU3", "IMU4"):
-        _rewrite(trial / f"{stem}.csv.gz", lambda lines: lines[:2 + 70 * 120] + lines[2 + 72 * 120:])
+        _rewrite(trial / f"{stem}.csv.gz", lambda lines: lines[: 2 + 70 * 120] + lines[2 + 72 * 120 :])
     rec = load_trial(trial)
     assert all(len(gaps_of(s)) == 1 for s in rec.imus.values())
     assert abs(rec.meta["sync"]["offset_clock_a_s"] - README_OFFSETS["trial08"][1]) < 0.020
@@ -229,6 +238,8 @@ def test_corrupted_real_trial_loads_marked_or_is_refused_in_one_line(tmp_path, c
     except DataError as exc:
         assert stem == "CAR" and "\n" not in str(exc) and "CAR.csv.gz" in str(exc)  # only the clock-B DOT is required
         return
-    assert "chassis" in rec.imus and all(np.isfinite(s.gyr_radps).all() and np.isfinite(s.acc_mps2).all() for s in rec.imus.values())
+    assert "chassis" in rec.imus and all(
+        np.isfinite(s.gyr_radps).all() and np.isfinite(s.acc_mps2).all() for s in rec.imus.values()
+    )
     marked = rec.meta["defects"].get(stem) or rec.meta["dropped_imus"]
     assert marked, rec.meta

@@ -48,8 +48,13 @@ class VarianceCalibration:
 
     @classmethod
     def from_dict(cls, d: dict) -> "VarianceCalibration":
-        return cls(scale=tuple(d["scale"]), floor_m2=tuple(d["floor_m2"]), rel=tuple(d["rel"]),
-                   graph_inflate=float(d.get("graph_inflate", 1.0)), report=dict(d.get("report", {})))
+        return cls(
+            scale=tuple(d["scale"]),
+            floor_m2=tuple(d["floor_m2"]),
+            rel=tuple(d["rel"]),
+            graph_inflate=float(d.get("graph_inflate", 1.0)),
+            report=dict(d.get("report", {})),
+        )
 
 
 def consistency(resid_m: np.ndarray, var_m2: np.ndarray) -> dict:
@@ -59,8 +64,12 @@ def consistency(resid_m: np.ndarray, var_m2: np.ndarray) -> dict:
     nees = np.sum(resid_m[ok] ** 2 / var_m2[ok], axis=1)
     if not len(nees):
         return {"steps": 0, "mean_nees": float("nan"), "median_nees": float("nan"), "inside_95": float("nan")}
-    return {"steps": int(len(nees)), "mean_nees": float(np.mean(nees)), "median_nees": float(np.median(nees)),
-            "inside_95": float(np.mean(nees <= CHI2_2DOF_95))}
+    return {
+        "steps": int(len(nees)),
+        "mean_nees": float(np.mean(nees)),
+        "median_nees": float(np.median(nees)),
+        "inside_95": float(np.mean(nees <= CHI2_2DOF_95)),
+    }
 
 
 def _fit_axis(r2: np.ndarray, v: np.ndarray, d2: np.ndarray) -> tuple[float, float, float]:
@@ -85,7 +94,9 @@ def _fit_axis(r2: np.ndarray, v: np.ndarray, d2: np.ndarray) -> tuple[float, flo
     return float(a), float(b), float(np.sqrt(c2))
 
 
-def fit_variance_calibration(resid_m: np.ndarray, var_m2: np.ndarray, step_m: np.ndarray, **report) -> VarianceCalibration:
+def fit_variance_calibration(
+    resid_m: np.ndarray, var_m2: np.ndarray, step_m: np.ndarray, **report
+) -> VarianceCalibration:
     """Fit a :class:`VarianceCalibration` to validation residuals (N, 2) [m], the predicted
     variances (N, 2) [m^2] and the predicted steps (N, 2) [m]; ``report`` is stored with it, next
     to the validation consistency before and after."""
@@ -95,11 +106,15 @@ def fit_variance_calibration(resid_m: np.ndarray, var_m2: np.ndarray, step_m: np
     r, v, d = resid_m[ok], var_m2[ok], step_m[ok]
     d2 = np.sum(d**2, axis=1)
     fits = [_fit_axis(r[:, i] ** 2, v[:, i], d2) for i in range(2)]
-    cal = VarianceCalibration(scale=(fits[0][0], fits[1][0]), floor_m2=(fits[0][1], fits[1][1]), rel=(fits[0][2], fits[1][2]))
+    cal = VarianceCalibration(
+        scale=(fits[0][0], fits[1][0]), floor_m2=(fits[0][1], fits[1][1]), rel=(fits[0][2], fits[1][2])
+    )
     summary = {"raw": consistency(r, v), "calibrated": consistency(r, cal.apply(v, d)), **report}
     return VarianceCalibration(cal.scale, cal.floor_m2, cal.rel, report={"validation": summary})
 
 
 def with_graph_inflate(cal: VarianceCalibration, inflate: float, **report) -> VarianceCalibration:
     """The same calibration with the graph's inflation set (and what chose it added to the report)."""
-    return VarianceCalibration(cal.scale, cal.floor_m2, cal.rel, graph_inflate=float(inflate), report={**cal.report, **report})
+    return VarianceCalibration(
+        cal.scale, cal.floor_m2, cal.rel, graph_inflate=float(inflate), report={**cal.report, **report}
+    )

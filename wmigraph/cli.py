@@ -18,15 +18,24 @@ from wmigraph.errors import PartialRun, WmigraphError
 EXIT_PARTIAL = 3
 
 # Where independent units of work run (wmigraph.execution): the same options on every command that has them.
-WORKERS = typer.Option(None, "--workers", help="Local worker processes (default: one per core; 0: everything in this process, for debugging).")
-RAY = typer.Option(None, "--ray", help="Run the units on Ray: a cluster address (auto, HOST:PORT, ray://HOST:PORT) or 'local' for a local runtime "
-                                       "(RAY_ADDRESS in the environment does the same; needs wmigraph[ray]).")
+WORKERS = typer.Option(
+    None,
+    "--workers",
+    help="Local worker processes (default: one per core; 0: everything in this process, for debugging).",
+)
+RAY = typer.Option(
+    None,
+    "--ray",
+    help="Run the units on Ray: a cluster address (auto, HOST:PORT, ray://HOST:PORT) or 'local' for a local runtime "
+    "(RAY_ADDRESS in the environment does the same; needs wmigraph[ray]).",
+)
 
 
 def _executor(workers, ray):
     from wmigraph.execution import make_executor
 
     return make_executor(workers, ray)
+
 
 app = typer.Typer(
     add_completion=False,
@@ -43,8 +52,16 @@ def simulate(
     config: Optional[Path] = typer.Option(None, "--config", help="A simulator YAML file (overrides --preset)."),
     seed: Optional[int] = typer.Option(None, "--seed", help="Override the preset's seed."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it exists."),
-    defects: bool = typer.Option(True, "--defects/--no-defects", help="Apply the preset's sensor defects (robust preset); --no-defects: the same runs without them."),
-    gnss: Optional[str] = typer.Option(None, "--gnss", help="GNSS receiver for gnss.csv: rtk or standard (the same runs; default: the preset's, if any)."),
+    defects: bool = typer.Option(
+        True,
+        "--defects/--no-defects",
+        help="Apply the preset's sensor defects (robust preset); --no-defects: the same runs without them.",
+    ),
+    gnss: Optional[str] = typer.Option(
+        None,
+        "--gnss",
+        help="GNSS receiver for gnss.csv: rtk or standard (the same runs; default: the preset's, if any).",
+    ),
     workers: Optional[int] = WORKERS,
     ray: Optional[str] = RAY,
 ):
@@ -52,8 +69,15 @@ def simulate(
     from wmigraph.sim.simulator import simulate_preset
 
     with _executor(workers, ray) as executor:
-        written = simulate_preset(config if config is not None else preset, out, seed=seed, overwrite=overwrite,
-                                  defects=defects, gnss_receiver=gnss, executor=executor)
+        written = simulate_preset(
+            config if config is not None else preset,
+            out,
+            seed=seed,
+            overwrite=overwrite,
+            defects=defects,
+            gnss_receiver=gnss,
+            executor=executor,
+        )
     typer.echo(f"wrote {len(written)} recordings to {out}")
 
 
@@ -86,7 +110,7 @@ def _wid_trials(data: str, trials: Optional[str], train: bool) -> str:
         raise WmigraphError(f"--trials goes with --data wid:PATH (without @...), got {data!r}")
     from wmigraph.datasets.wid import list_trials
 
-    path = data[len("wid:"):]
+    path = data[len("wid:") :]
     names = [p.name.replace("trial", "") for p in list_trials(path)]
     wanted = [t.strip().replace("trial", "") for t in trials.split(",") if t.strip()]
     unknown = [t for t in wanted if t not in names]
@@ -98,16 +122,31 @@ def _wid_trials(data: str, trials: Optional[str], train: bool) -> str:
 
 @app.command()
 def train(
-    data: str = typer.Option(..., "--data", "--dataset", help="Folder of recordings, morpinet:PATH or wid:PATH@TEST (split 'train' ones are used)."),
-    trials: Optional[str] = typer.Option(None, "--trials", help="With wid:PATH: train on these trials only (e.g. 02,04); the others are held out."),
+    data: str = typer.Option(
+        ...,
+        "--data",
+        "--dataset",
+        help="Folder of recordings, morpinet:PATH or wid:PATH@TEST (split 'train' ones are used).",
+    ),
+    trials: Optional[str] = typer.Option(
+        None, "--trials", help="With wid:PATH: train on these trials only (e.g. 02,04); the others are held out."
+    ),
     out: Path = typer.Option(..., "--out", help="Checkpoint file (.pt) with --config; a models folder with --model."),
     config: Optional[Path] = typer.Option(None, "--config", help="Training YAML, e.g. training/wminet.yaml."),
-    model: Optional[str] = typer.Option(None, "--model", help="Instead of --config: a model type, or 'all' (every model evaluation needs for this dataset)."),
+    model: Optional[str] = typer.Option(
+        None,
+        "--model",
+        help="Instead of --config: a model type, or 'all' (every model evaluation needs for this dataset).",
+    ),
     configs: Path = typer.Option(Path("training"), "--configs", help="With --model: the folder of training YAMLs."),
     resume: bool = typer.Option(False, "--resume", help="Continue the run saved in OUT."),
     epochs: Optional[int] = typer.Option(None, "--epochs", help="Override the config's epoch count."),
     device: Optional[str] = typer.Option(None, "--device", help="cpu (default) or cuda."),
-    ensemble: int = typer.Option(1, "--ensemble", help="Train this many members per model (seeds seed, seed+1, ...; each holds out its own validation recordings) and save their average."),
+    ensemble: int = typer.Option(
+        1,
+        "--ensemble",
+        help="Train this many members per model (seeds seed, seed+1, ...; each holds out its own validation recordings) and save their average.",
+    ),
     workers: Optional[int] = WORKERS,
     ray: Optional[str] = RAY,
 ):
@@ -120,8 +159,11 @@ def train(
     if ensemble != 1 and resume:
         raise WmigraphError("train: --resume continues one training; it cannot be combined with --ensemble")
     data = _wid_trials(data, trials, train=True)
-    jobs = [(TrainConfig.from_yaml(config), out)] if config else \
-        [(TrainConfig.from_yaml(path), out / f"{kind}.pt") for kind, path in configs_for(data, model, configs)]
+    jobs = (
+        [(TrainConfig.from_yaml(config), out)]
+        if config
+        else [(TrainConfig.from_yaml(path), out / f"{kind}.pt") for kind, path in configs_for(data, model, configs)]
+    )
     for cfg, target in jobs:
         if epochs is not None:
             cfg.epochs = epochs
@@ -143,8 +185,14 @@ def train(
 @app.command()
 def calibrate(
     model: Path = typer.Option(..., "--model", help="A heading-invariant (wminet_hi) checkpoint; rewritten in place."),
-    data: str = typer.Option(..., "--data", help="The data it was trained on (its validation recordings are read from it)."),
-    graph: bool = typer.Option(False, "--graph", help="Also choose the graph's inflation of the calibrated variance by running graph_batch on the validation recordings."),
+    data: str = typer.Option(
+        ..., "--data", help="The data it was trained on (its validation recordings are read from it)."
+    ),
+    graph: bool = typer.Option(
+        False,
+        "--graph",
+        help="Also choose the graph's inflation of the calibrated variance by running graph_batch on the validation recordings.",
+    ),
 ):
     """Calibrate a network's predicted variance on its own validation recordings (training does
     this itself; here for older checkpoints), and with --graph the graph's inflation of it."""
@@ -154,10 +202,12 @@ def calibrate(
 
     cal = calibrate_checkpoint(model, data)
     v = cal.report["validation"]
-    typer.echo(f"{model}: variance x{cal.scale[0]:.3g} / x{cal.scale[1]:.3g} (forward / lateral) + ({np.sqrt(cal.floor_m2[0]):.3g} / "
-               f"{np.sqrt(cal.floor_m2[1]):.3g} m)^2 + ({cal.rel[0]:.3g} / {cal.rel[1]:.3g} x step)^2; validation mean NEES "
-               f"{v['raw']['mean_nees']:.3g} -> {v['calibrated']['mean_nees']:.3g} (ideal 2), inside 95 %: "
-               f"{v['raw']['inside_95']:.2f} -> {v['calibrated']['inside_95']:.2f} over {v['calibrated']['steps']} steps")
+    typer.echo(
+        f"{model}: variance x{cal.scale[0]:.3g} / x{cal.scale[1]:.3g} (forward / lateral) + ({np.sqrt(cal.floor_m2[0]):.3g} / "
+        f"{np.sqrt(cal.floor_m2[1]):.3g} m)^2 + ({cal.rel[0]:.3g} / {cal.rel[1]:.3g} x step)^2; validation mean NEES "
+        f"{v['raw']['mean_nees']:.3g} -> {v['calibrated']['mean_nees']:.3g} (ideal 2), inside 95 %: "
+        f"{v['raw']['inside_95']:.2f} -> {v['calibrated']['inside_95']:.2f} over {v['calibrated']['steps']} steps"
+    )
     if graph:
         from tqdm import tqdm
 
@@ -173,15 +223,32 @@ def calibrate(
 
 @app.command()
 def evaluate(
-    data: str = typer.Option(..., "--data", "--dataset", help="Folder of recordings, morpinet:PATH or wid:PATH@TEST; 'test' recordings are evaluated (all when none is)."),
+    data: str = typer.Option(
+        ...,
+        "--data",
+        "--dataset",
+        help="Folder of recordings, morpinet:PATH or wid:PATH@TEST; 'test' recordings are evaluated (all when none is).",
+    ),
     trials: Optional[str] = typer.Option(None, "--trials", help="With wid:PATH: evaluate these trials (e.g. 08)."),
     out: Path = typer.Option(..., "--out", help="Results folder (written atomically)."),
     models: Optional[Path] = typer.Option(None, "--models", help="Folder with <model>.pt checkpoints."),
-    methods: Optional[str] = typer.Option(None, "--methods", help="Comma-separated methods (default: all; the GNSS ones only with --gnss-outages)."),
+    methods: Optional[str] = typer.Option(
+        None, "--methods", help="Comma-separated methods (default: all; the GNSS ones only with --gnss-outages)."
+    ),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it exists."),
-    segment_m: Optional[float] = typer.Option(None, "--segment-m", help="Evaluate consecutive pieces of this many metres travelled, each from its own start."),
-    gnss_outages: Optional[str] = typer.Option(None, "--gnss-outages", help="GNSS outages LEN:PERIOD[:FIRST] (s) or START-END,... : methods get the fixes outside them, scored inside (outages.csv)."),
-    resume: bool = typer.Option(False, "--resume", help="Reuse the (recording, method) results an interrupted run of this command left beside OUT (same data, checkpoints and code)."),
+    segment_m: Optional[float] = typer.Option(
+        None, "--segment-m", help="Evaluate consecutive pieces of this many metres travelled, each from its own start."
+    ),
+    gnss_outages: Optional[str] = typer.Option(
+        None,
+        "--gnss-outages",
+        help="GNSS outages LEN:PERIOD[:FIRST] (s) or START-END,... : methods get the fixes outside them, scored inside (outages.csv).",
+    ),
+    resume: bool = typer.Option(
+        False,
+        "--resume",
+        help="Reuse the (recording, method) results an interrupted run of this command left beside OUT (same data, checkpoints and code).",
+    ),
     workers: Optional[int] = WORKERS,
     ray: Optional[str] = RAY,
 ):
@@ -192,8 +259,17 @@ def evaluate(
     chosen = [m.strip() for m in methods.split(",")] if methods else default_methods(gnss_outages is not None)
     data = _wid_trials(data, trials, train=False)
     with _executor(workers, ray) as executor:
-        pipeline = EvaluationPipeline(data, out, models, chosen, overwrite, segment_m=segment_m, gnss_outages=gnss_outages,
-                                      executor=executor, resume=resume)
+        pipeline = EvaluationPipeline(
+            data,
+            out,
+            models,
+            chosen,
+            overwrite,
+            segment_m=segment_m,
+            gnss_outages=gnss_outages,
+            executor=executor,
+            resume=resume,
+        )
         table = pipeline.run()
     summary = table.groupby("method", sort=False)[["prmse_m", "tde_pct", "final_err_pct"]].mean()
     typer.echo(summary.to_string(float_format=summary_number))
@@ -206,8 +282,12 @@ def evaluate(
 
 @app.command()
 def smooth(
-    data: str = typer.Option(..., "--data", "--dataset", help="A recording folder, a folder of them, or morpinet:PATH / wid:PATH."),
-    models: Path = typer.Option(..., "--models", help="Folder with wminet_hi.pt (dnet.pt for chassis-only recordings)."),
+    data: str = typer.Option(
+        ..., "--data", "--dataset", help="A recording folder, a folder of them, or morpinet:PATH / wid:PATH."
+    ),
+    models: Path = typer.Option(
+        ..., "--models", help="Folder with wminet_hi.pt (dnet.pt for chassis-only recordings)."
+    ),
     out: Path = typer.Option(..., "--out", help="Output folder (written atomically)."),
     incremental: bool = typer.Option(False, "--incremental", help="iSAM2, one update per epoch (else batch LM)."),
     lag: Optional[float] = typer.Option(None, "--lag", help="With --incremental: fixed lag [s] (bounded cost)."),
@@ -231,7 +311,9 @@ def smooth(
 def demo(
     out: Path = typer.Option(Path("results/demo"), "--out", help="Results folder."),
     overwrite: bool = typer.Option(True, "--overwrite/--no-overwrite", help="Replace OUT if it exists."),
-    preset: str = typer.Option("paper", "--preset", help="paper (the main job) or robust (real logs' defects, beside it)."),
+    preset: str = typer.Option(
+        "paper", "--preset", help="paper (the main job) or robust (real logs' defects, beside it)."
+    ),
     workers: Optional[int] = WORKERS,
     ray: Optional[str] = RAY,
 ):

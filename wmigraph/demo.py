@@ -31,8 +31,9 @@ def shipped_checkpoints() -> Path:
     return folder
 
 
-def run_demo(out: str | Path, overwrite: bool = True, preset: str = PRESET, workers: int | None = None,
-             ray: str | None = None) -> Path:
+def run_demo(
+    out: str | Path, overwrite: bool = True, preset: str = PRESET, workers: int | None = None, ray: str | None = None
+) -> Path:
     """Simulate (once, cached) and evaluate, both on one executor (``workers`` local processes,
     default one per core; ``ray``: a Ray cluster; :func:`wmigraph.execution.make_executor`)."""
     if preset not in DEMO_PRESETS:
@@ -40,8 +41,9 @@ def run_demo(out: str | Path, overwrite: bool = True, preset: str = PRESET, work
     t0 = time.perf_counter()
     with make_executor(workers, ray) as executor:
         data = cached_simulation(preset, executor=executor)
-        pipeline = EvaluationPipeline(str(data), Path(out), shipped_checkpoints(), default_methods(False), overwrite,
-                                      executor=executor)
+        pipeline = EvaluationPipeline(
+            str(data), Path(out), shipped_checkpoints(), default_methods(False), overwrite, executor=executor
+        )
         table = pipeline.run()
     summary = table.pivot_table(index="method", columns="recording", values="prmse_m", sort=False)
     summary["mean PRMSE [m]"] = summary.mean(axis=1)

@@ -171,8 +171,10 @@ class LocalProcesses(Executor):
                     proc, conn = idle.pop()
                     u = pending.popleft()
                     try:
-                        blobs = [pickled[id(a)] if id(a) in pickled else pickled.setdefault(id(a), pickle.dumps(a))
-                                 for a in u.args]
+                        blobs = [
+                            pickled[id(a)] if id(a) in pickled else pickled.setdefault(id(a), pickle.dumps(a))
+                            for a in u.args
+                        ]
                         message = (u.key, pickle.dumps(u.fn), blobs)
                     except Exception as exc:  # noqa: BLE001
                         idle.append((proc, conn))
@@ -234,8 +236,12 @@ class RayCluster(Executor):
         self._owns = not ray.is_initialized()
         if self._owns:
             if address == "local" or (not address and not os.environ.get("RAY_ADDRESS")):
-                ray.init(num_cpus=workers or available_cores(), include_dashboard=False, log_to_driver=False,
-                         configure_logging=False)
+                ray.init(
+                    num_cpus=workers or available_cores(),
+                    include_dashboard=False,
+                    log_to_driver=False,
+                    configure_logging=False,
+                )
             else:
                 try:
                     ray.init(address=address or None, log_to_driver=False, configure_logging=False)
@@ -285,8 +291,13 @@ def make_executor(workers: int | None = None, ray: str | None = None) -> Executo
     return LocalProcesses(workers)
 
 
-def run_units(executor: Executor, units: Sequence[Unit], desc: str, progress: bool = True,
-              on_outcome: Callable[[Outcome], None] | None = None) -> list[Outcome]:
+def run_units(
+    executor: Executor,
+    units: Sequence[Unit],
+    desc: str,
+    progress: bool = True,
+    on_outcome: Callable[[Outcome], None] | None = None,
+) -> list[Outcome]:
     """Every unit's outcome, in the order of ``units``, with one progress bar over them;
     ``on_outcome`` sees each as it arrives (to save it, to print a failure)."""
     keys = [u.key for u in units]

@@ -40,7 +40,9 @@ def bad_sample_mask(t_s: np.ndarray, acc_mps2: np.ndarray, gyr_radps: np.ndarray
     t = np.where(np.isfinite(t_s), t_s, -np.inf)
     earlier_max = np.maximum.accumulate(np.concatenate([[-np.inf], t[:-1]]))
     not_after = finite & (t <= earlier_max)
-    clip = (np.abs(gyr_radps) >= 0.999 * GYRO_RANGE_RADPS).any(axis=1) | (np.abs(acc_mps2) >= 0.999 * ACC_RANGE_MPS2).any(axis=1)
+    clip = (np.abs(gyr_radps) >= 0.999 * GYRO_RANGE_RADPS).any(axis=1) | (
+        np.abs(acc_mps2) >= 0.999 * ACC_RANGE_MPS2
+    ).any(axis=1)
     clipped = np.zeros(len(t_s), bool)
     for a, b in true_runs(clip):
         if b - a >= 2:
@@ -51,14 +53,19 @@ def bad_sample_mask(t_s: np.ndarray, acc_mps2: np.ndarray, gyr_radps: np.ndarray
     stuck = np.zeros(len(t_s), bool)
     for a, b in true_runs(same):
         if b - a + 1 >= STUCK_RUN_SAMPLES:
-            stuck[a - 1:b] = True
+            stuck[a - 1 : b] = True
     bad = ~finite | not_after | clipped | stuck
-    return bad, {"non_finite": int((~finite).sum()), "time_not_increasing": int(not_after.sum()),
-                 "clipped": int(clipped.sum()), "stuck": int((stuck & finite).sum())}
+    return bad, {
+        "non_finite": int((~finite).sum()),
+        "time_not_increasing": int(not_after.sum()),
+        "clipped": int(clipped.sum()),
+        "stuck": int((stuck & finite).sum()),
+    }
 
 
-def fill_short_holes(slot: np.ndarray, t_s: np.ndarray, values: list[np.ndarray],
-                     max_fill: int = MAX_INTERPOLATED_SAMPLES):
+def fill_short_holes(
+    slot: np.ndarray, t_s: np.ndarray, values: list[np.ndarray], max_fill: int = MAX_INTERPOLATED_SAMPLES
+):
     """Kept samples at integer sample ``slot``s (strictly increasing): holes of up to ``max_fill``
     missing slots filled by linear interpolation (time too); longer holes stay. Returns (times,
     values, filled count, gaps as (first missing slot, count) pairs)."""
@@ -111,6 +118,9 @@ def mean_where_covered(values: np.ndarray, has: np.ndarray) -> np.ndarray:
 def gap_summary(imu: ImuStream) -> dict:
     g = gaps_of(imu)
     lengths = g[:, 1] - g[:, 0] if len(g) else np.zeros(0)
-    return {"gaps": int(len(g)), "gap_total_s": round(float(lengths.sum()), 3),
-            "largest_gap_s": round(float(lengths.max()), 3) if len(g) else 0.0,
-            "gaps_s": [[round(float(a), 3), round(float(b), 3)] for a, b in g]}
+    return {
+        "gaps": int(len(g)),
+        "gap_total_s": round(float(lengths.sum()), 3),
+        "largest_gap_s": round(float(lengths.max()), 3) if len(g) else 0.0,
+        "gaps_s": [[round(float(a), 3), round(float(b), 3)] for a, b in g],
+    }

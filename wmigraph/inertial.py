@@ -21,8 +21,9 @@ def body_frame_stream(imu: ImuStream) -> ImuStream:
     """The stream with its samples rotated into the body frame (FLU), mounting point unchanged."""
     R = R_b_s(imu)
     m = imu.mounting
-    return ImuStream(imu.name, imu.t_s, imu.acc_mps2 @ R.T, imu.gyr_radps @ R.T,
-                     Mounting(m.location, m.lever_arm_m), imu.rate_hz)
+    return ImuStream(
+        imu.name, imu.t_s, imu.acc_mps2 @ R.T, imu.gyr_radps @ R.T, Mounting(m.location, m.lever_arm_m), imu.rate_hz
+    )
 
 
 def same_clock(first: ImuStream, streams: list[ImuStream]) -> list[ImuStream]:
@@ -34,9 +35,14 @@ def mean_body_stream(streams: list[ImuStream]) -> ImuStream:
     """One chassis stream: the body-frame mean of ``streams`` (same clock), at their mean lever arm."""
     body = [body_frame_stream(s) for s in streams]
     levers = np.array([s.mounting.lever_arm_m for s in streams])
-    return ImuStream("chassis_mean", body[0].t_s, np.mean([s.acc_mps2 for s in body], axis=0),
-                     np.mean([s.gyr_radps for s in body], axis=0),
-                     Mounting("chassis", tuple(levers.mean(axis=0))), body[0].rate_hz)
+    return ImuStream(
+        "chassis_mean",
+        body[0].t_s,
+        np.mean([s.acc_mps2 for s in body], axis=0),
+        np.mean([s.gyr_radps for s in body], axis=0),
+        Mounting("chassis", tuple(levers.mean(axis=0))),
+        body[0].rate_hz,
+    )
 
 
 def spin_rate_radps(imu: ImuStream, bias_radps: np.ndarray | None = None) -> np.ndarray:

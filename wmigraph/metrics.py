@@ -13,7 +13,6 @@ from evo.core import metrics as evo_metrics
 from evo.core.trajectory import PoseTrajectory3D
 from evo.core.units import Unit
 
-
 #: Ground-truth noise (1-2 cm per 5 Hz epoch) inflates a summed path length at robot speeds of a few
 #: cm per epoch; distances travelled are summed over chords of at least this length instead.
 DISTANCE_CHORD_M = 0.25
@@ -103,9 +102,14 @@ def rpe_m(t_s, gt_xy, est_xy, delta_m: float) -> float:
     if path_length_m(gt_xy, DISTANCE_CHORD_M) < 1.5 * delta_m:
         return float("nan")
     # Pairs from the ground truth's distance, within 2 % of delta (evo's default accepts 10 %).
-    rpe = evo_metrics.RPE(evo_metrics.PoseRelation.translation_part, delta=delta_m, delta_unit=Unit.meters, all_pairs=True,
-                          rel_delta_tol=0.02,
-                          pairs_from_reference=True)
+    rpe = evo_metrics.RPE(
+        evo_metrics.PoseRelation.translation_part,
+        delta=delta_m,
+        delta_unit=Unit.meters,
+        all_pairs=True,
+        rel_delta_tol=0.02,
+        pairs_from_reference=True,
+    )
     try:
         rpe.process_data((ref, est))
     except evo_metrics.MetricsException:

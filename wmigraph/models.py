@@ -74,7 +74,11 @@ class WMINet(nn.Module):
             n_flat = self._features(torch.zeros(1, cfg.window, 3), torch.zeros(1, cfg.window, 3)).shape[1]
         n_out = cfg.steps * 2 * (2 if cfg.heading_invariant else 1)
         self.fc = nn.Sequential(
-            nn.Linear(n_flat, cfg.fc[0]), nn.ReLU(), nn.Linear(cfg.fc[0], cfg.fc[1]), nn.ReLU(), nn.Linear(cfg.fc[1], n_out)
+            nn.Linear(n_flat, cfg.fc[0]),
+            nn.ReLU(),
+            nn.Linear(cfg.fc[0], cfg.fc[1]),
+            nn.ReLU(),
+            nn.Linear(cfg.fc[1], n_out),
         )
 
     def _features(self, acc, gyr):
@@ -104,8 +108,14 @@ class DNet(nn.Module):
         n_conv = 7 * (window - 1)
         self.dropout_conv = nn.Dropout(0.1)
         self.mlp = nn.Sequential(
-            nn.Linear(n_conv + 6 * window, 512), nn.Dropout(0.5), nn.LayerNorm(512), nn.ReLU(),
-            nn.Linear(512, 32), nn.Dropout(0.5), nn.LayerNorm(32), nn.ReLU(),
+            nn.Linear(n_conv + 6 * window, 512),
+            nn.Dropout(0.5),
+            nn.LayerNorm(512),
+            nn.ReLU(),
+            nn.Linear(512, 32),
+            nn.Dropout(0.5),
+            nn.LayerNorm(32),
+            nn.ReLU(),
             nn.Linear(32, 1),
         )
 

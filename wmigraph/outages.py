@@ -17,8 +17,16 @@ from wmigraph.errors import WmigraphError
 from wmigraph.metrics import DISTANCE_CHORD_M, path_length_m
 from wmigraph.recording import Recording
 
-OUTAGE_COLUMNS = ["recording", "method", "outage_start_s", "outage_len_s", "distance_m", "max_err_m", "final_err_m",
-                  "max_err_pct"]
+OUTAGE_COLUMNS = [
+    "recording",
+    "method",
+    "outage_start_s",
+    "outage_len_s",
+    "distance_m",
+    "max_err_m",
+    "final_err_m",
+    "max_err_pct",
+]
 
 
 @dataclass(frozen=True)
@@ -52,8 +60,9 @@ class OutageSchedule:
                 intervals.append((a, b))
             return cls(intervals_s=tuple(sorted(intervals)))
         except ValueError:
-            raise WmigraphError(f"--gnss-outages {text!r}: expected LEN:PERIOD[:FIRST] or START-END[,START-END...] "
-                                "in seconds") from None
+            raise WmigraphError(
+                f"--gnss-outages {text!r}: expected LEN:PERIOD[:FIRST] or START-END[,START-END...] in seconds"
+            ) from None
 
     def intervals(self, t0_s: float, t_end_s: float) -> np.ndarray:
         """(n, 2) absolute [start, end] [s] of the outages that end by ``t_end_s``."""
@@ -87,7 +96,9 @@ def withhold(rec: Recording, intervals_s: np.ndarray) -> Recording:
     return dataclasses.replace(rec, gnss=rec.gnss.select(~in_outage(rec.gnss.t_s, intervals_s)))
 
 
-def outage_errors(t_s: np.ndarray, truth_xy_n_m: np.ndarray, est_xy_n_m: np.ndarray, intervals_s: np.ndarray) -> list[dict]:
+def outage_errors(
+    t_s: np.ndarray, truth_xy_n_m: np.ndarray, est_xy_n_m: np.ndarray, intervals_s: np.ndarray
+) -> list[dict]:
     """Per outage: its start and length [s], the distance travelled in it [m] (truth), the largest
     and the last horizontal error at the epochs inside it [m], and the largest as % of the distance."""
     rows = []
@@ -98,7 +109,14 @@ def outage_errors(t_s: np.ndarray, truth_xy_n_m: np.ndarray, est_xy_n_m: np.ndar
             continue
         dist = path_length_m(truth_xy_n_m[sel], DISTANCE_CHORD_M)
         e = err[sel]
-        rows.append({"outage_start_s": float(a - t_s[0]), "outage_len_s": float(b - a), "distance_m": dist,
-                     "max_err_m": float(e.max()), "final_err_m": float(e[-1]),
-                     "max_err_pct": 100.0 * float(e.max()) / dist if dist > 0 else float("nan")})
+        rows.append(
+            {
+                "outage_start_s": float(a - t_s[0]),
+                "outage_len_s": float(b - a),
+                "distance_m": dist,
+                "max_err_m": float(e.max()),
+                "final_err_m": float(e[-1]),
+                "max_err_pct": 100.0 * float(e.max()) / dist if dist > 0 else float("nan"),
+            }
+        )
     return rows

@@ -90,11 +90,30 @@ GNSS_METHODS = [m for m in METHODS if "gnss" in m or m == "morpinet_restarted"]
 
 def default_methods(gnss_outages: bool) -> list[str]:
     return [m for m in METHODS if gnss_outages or m not in GNSS_METHODS]
+
+
 #: The issue's columns in its order, then the RPE columns and the PRMSE against the (RTK-noisy)
 #: gt.csv. Every other column scores against the simulator's exact truth where a recording has one.
-METRIC_COLUMNS = ["recording", "method", "distance_m", "prmse_m", "tde_pct", "ate_m", "ate_aligned_m", "final_err_m",
-                  "final_err_pct", "runtime_s", "rpe_1m_m", "rpe_10m_m", "prmse_rtk_m", "nees_mean", "nees_inside_99",
-                  "status", "reason", "notes"]
+METRIC_COLUMNS = [
+    "recording",
+    "method",
+    "distance_m",
+    "prmse_m",
+    "tde_pct",
+    "ate_m",
+    "ate_aligned_m",
+    "final_err_m",
+    "final_err_pct",
+    "runtime_s",
+    "rpe_1m_m",
+    "rpe_10m_m",
+    "prmse_rtk_m",
+    "nees_mean",
+    "nees_inside_99",
+    "status",
+    "reason",
+    "notes",
+]
 
 
 CALIBRATION_COLUMNS = ["recording", "method", "t_s", "quantity", "value", "std", "unit"]
@@ -143,8 +162,10 @@ def _quality_line(q: dict) -> str:
     for name, why in (q.get("dropped_imus") or {}).items():
         parts.append(f"dropped {name} ({why})")
     for name, d in (q.get("defects") or {}).items():
-        parts.append(f"{name}: {d.get('bad_samples', 0)} bad samples, {d.get('interpolated_samples', 0)} interpolated, "
-                     f"{d.get('gaps', 0)} gap(s) kept ({d.get('gap_total_s', 0)} s)")
+        parts.append(
+            f"{name}: {d.get('bad_samples', 0)} bad samples, {d.get('interpolated_samples', 0)} interpolated, "
+            f"{d.get('gaps', 0)} gap(s) kept ({d.get('gap_total_s', 0)} s)"
+        )
     return "; ".join(parts)
 
 
@@ -199,8 +220,11 @@ class EvaluationPipeline:
         if self.segment_m:
             if self.segment_m <= 0:
                 raise WmigraphError(f"--segment-m must be positive, got {self.segment_m}")
-            chosen = [slice_recording(r, i0, i1, self.segment_preroll_s, f"{r.name}_s{j:02d}")
-                      for r in chosen for j, (i0, i1) in enumerate(distance_segments(r.ground_truth.score_xy_n_m, self.segment_m))]
+            chosen = [
+                slice_recording(r, i0, i1, self.segment_preroll_s, f"{r.name}_s{j:02d}")
+                for r in chosen
+                for j, (i0, i1) in enumerate(distance_segments(r.ground_truth.score_xy_n_m, self.segment_m))
+            ]
             if not chosen:
                 raise WmigraphError(f"{self.data}: no recording is {self.segment_m} m long")
         return chosen
@@ -216,14 +240,22 @@ class EvaluationPipeline:
         models = load_models(self.models_dir, {k for m in self.methods for k in METHODS[m][1]})
         outage_s = {r.name: self._outages(r) for r in recs}  # recording -> (n, 2) intervals, or None
         store = ResultStore.beside(self.out, resume=self.resume)
-        keys = {(r.name, m): store.key(r, m, self._model_fingerprints(m), outage_s[r.name]) for r in recs for m in self.methods}
+        keys = {
+            (r.name, m): store.key(r, m, self._model_fingerprints(m), outage_s[r.name])
+            for r in recs
+            for m in self.methods
+        }
         results = {rm: store.get(k) for rm, k in keys.items()} if self.resume else {}
         results = {rm: v for rm, v in results.items() if v is not None}
         if results:
-            tqdm.write(f"resume: {len(results)} of {len(keys)} (recording, method) results reused from {store.folder}",
-                       file=sys.stderr)
-        todo = sorted(((r, g) for r in recs for g in unit_groups([m for m in self.methods if (r.name, m) not in results])),
-                      key=lambda rg: -cost_hint(rg[1]))  # stable: recordings and methods in order within a cost
+            tqdm.write(
+                f"resume: {len(results)} of {len(keys)} (recording, method) results reused from {store.folder}",
+                file=sys.stderr,
+            )
+        todo = sorted(
+            ((r, g) for r in recs for g in unit_groups([m for m in self.methods if (r.name, m) not in results])),
+            key=lambda rg: -cost_hint(rg[1]),
+        )  # stable: recordings and methods in order within a cost
         units = [Unit(f"{r.name}/{'+'.join(g)}", evaluate_methods, (r, outage_s[r.name], g, models)) for r, g in todo]
 
         def save(outcome):
@@ -239,12 +271,25 @@ class EvaluationPipeline:
         executor = self.executor or make_executor(0)
         for outcome, (rec, group) in zip(run_units(executor, units, "evaluate", self.progress, save), todo):
             for i, method in enumerate(group):
-                results[(rec.name, method)] = outcome.value[i] if outcome.ok else MethodResult(
-                    {"recording": rec.name, "method": method, "runtime_s": np.nan, "status": "failed",
-                     "reason": outcome.error, "notes": ""})
+                results[(rec.name, method)] = (
+                    outcome.value[i]
+                    if outcome.ok
+                    else MethodResult(
+                        {
+                            "recording": rec.name,
+                            "method": method,
+                            "runtime_s": np.nan,
+                            "status": "failed",
+                            "reason": outcome.error,
+                            "notes": "",
+                        }
+                    )
+                )
         ordered = [results[(r.name, m)] for r in recs for m in self.methods]
         rows = [res.row for res in ordered]
-        trajectories = {(res.row["recording"], res.row["method"]): res.trajectory for res in ordered if res.trajectory is not None}
+        trajectories = {
+            (res.row["recording"], res.row["method"]): res.trajectory for res in ordered if res.trajectory is not None
+        }
         outage_rows = [o for res in ordered for o in res.outages]
         calibration = [c for res in ordered for c in res.calibration]
         table = pd.DataFrame(rows, columns=METRIC_COLUMNS)
@@ -255,43 +300,57 @@ class EvaluationPipeline:
             if outages is not None:
                 outages.to_csv(tmp / "outages.csv", index=False, float_format="%.6g")
             if calibration:
-                pd.DataFrame(calibration, columns=CALIBRATION_COLUMNS).to_csv(tmp / "calibration.csv", index=False,
-                                                                             float_format="%.6g")
+                pd.DataFrame(calibration, columns=CALIBRATION_COLUMNS).to_csv(
+                    tmp / "calibration.csv", index=False, float_format="%.6g"
+                )
             for rec in recs:
                 folder = tmp / "trajectories" / rec.name
                 folder.mkdir(parents=True)
                 gt = rec.ground_truth
                 exact = gt.exact_xy_n_m is not None
-                write_tum(folder / "gt.tum", Trajectory(gt.t_s, gt.score_xy_n_m, gt.exact_yaw_rad if exact else gt.yaw_rad))
+                write_tum(
+                    folder / "gt.tum", Trajectory(gt.t_s, gt.score_xy_n_m, gt.exact_yaw_rad if exact else gt.yaw_rad)
+                )
                 for method in self.methods:
                     if (rec.name, method) in trajectories:
                         write_tum(folder / f"{method}.tum", trajectories[(rec.name, method)])
-            figures, problems = write_figures(tmp / "figures", recs, trajectories, table, self.methods,
-                                              outage_s if self.schedule else None, executor)
+            figures, problems = write_figures(
+                tmp / "figures", recs, trajectories, table, self.methods, outage_s if self.schedule else None, executor
+            )
             for problem in problems:
                 tqdm.write(problem, file=sys.stderr)
             write_report(tmp / "report.md", table, self.methods, self.refused, outages, figures)
-            (tmp / "config.yaml").write_text(yaml.safe_dump({
-                "wmigraph_version": wmigraph.__version__,
-                "command": f"wmigraph evaluate --data {self.data} --models {self.models_dir} --out {self.out} "
-                           f"--methods {','.join(self.methods)}" + (f" --segment-m {self.segment_m}" if self.segment_m else "")
-                           + (f" --gnss-outages {self.schedule}" if self.schedule else ""),
-                "data": str(self.data),
-                "models": None if self.models_dir is None else str(self.models_dir),
-                "checkpoints": {k: {"data_fingerprint": c["data_fingerprint"], "train_config": c["train_config"]}
-                                for k, (_, c) in models.items()},
-                "methods": self.methods,
-                "segment_m": self.segment_m,
-                "segment_preroll_s": self.segment_preroll_s if self.segment_m else None,
-                "gnss_outages": None if self.schedule is None else str(self.schedule),
-                "recordings": [r.name for r in recs],
-                "refused": {name: reason for name, reason in self.refused},
-                "failed": [{"recording": r, "method": m, "reason": why} for r, m, why in self.failed],
-                "data_quality": quality,
-                "graph_config_from_vehicle": {r.name: r.meta["graph_config"] for r in recs if r.meta.get("graph_config")},
-                "protocol": "initial position and yaw from the ground truth's first epoch; metrics on the reference point "
-                            "(against the simulator's noise-free truth where a recording has one; prmse_rtk_m: gt.csv)",
-            }, sort_keys=False))
+            (tmp / "config.yaml").write_text(
+                yaml.safe_dump(
+                    {
+                        "wmigraph_version": wmigraph.__version__,
+                        "command": f"wmigraph evaluate --data {self.data} --models {self.models_dir} --out {self.out} "
+                        f"--methods {','.join(self.methods)}"
+                        + (f" --segment-m {self.segment_m}" if self.segment_m else "")
+                        + (f" --gnss-outages {self.schedule}" if self.schedule else ""),
+                        "data": str(self.data),
+                        "models": None if self.models_dir is None else str(self.models_dir),
+                        "checkpoints": {
+                            k: {"data_fingerprint": c["data_fingerprint"], "train_config": c["train_config"]}
+                            for k, (_, c) in models.items()
+                        },
+                        "methods": self.methods,
+                        "segment_m": self.segment_m,
+                        "segment_preroll_s": self.segment_preroll_s if self.segment_m else None,
+                        "gnss_outages": None if self.schedule is None else str(self.schedule),
+                        "recordings": [r.name for r in recs],
+                        "refused": {name: reason for name, reason in self.refused},
+                        "failed": [{"recording": r, "method": m, "reason": why} for r, m, why in self.failed],
+                        "data_quality": quality,
+                        "graph_config_from_vehicle": {
+                            r.name: r.meta["graph_config"] for r in recs if r.meta.get("graph_config")
+                        },
+                        "protocol": "initial position and yaw from the ground truth's first epoch; metrics on the reference point "
+                        "(against the simulator's noise-free truth where a recording has one; prmse_rtk_m: gt.csv)",
+                    },
+                    sort_keys=False,
+                )
+            )
         store.clear()  # the results folder is complete: nothing left to resume
         return table
 
@@ -304,6 +363,7 @@ class EvaluationPipeline:
             return None
         t = rec.ground_truth.t_s
         return self.schedule.intervals(float(t[0]), float(t[-1]))
+
 
 @dataclass
 class MethodResult:
@@ -348,8 +408,10 @@ def evaluate_methods(rec, intervals_s, methods: tuple[str, ...], models: dict) -
             res.calibration = [{"recording": rec.name, "method": method, **c} for c in traj.calibration or []]
             if intervals_s is not None:
                 gt = rec.ground_truth
-                res.outages = [{"recording": rec.name, "method": method, **o}
-                               for o in outage_errors(gt.t_s, gt.score_xy_n_m, traj.xy_n_m, intervals_s)]
+                res.outages = [
+                    {"recording": rec.name, "method": method, **o}
+                    for o in outage_errors(gt.t_s, gt.score_xy_n_m, traj.xy_n_m, intervals_s)
+                ]
         out.append(res)
     return out
 
@@ -369,10 +431,16 @@ def run_method(rec, method: str, models: dict):
         if bad:
             raise ValueError(f"non-finite position at {bad} of {len(traj.xy_n_m)} epochs")
         nees, inside, _ = position_nees(gt.score_xy_n_m, traj.xy_n_m, traj.cov_xy_m2)
-        row.update(trajectory_metrics(proto.t_s, gt.score_xy_n_m, traj.xy_n_m), runtime_s=runtime,
-                   nees_mean=nees, nees_inside_99=inside,
-                   prmse_rtk_m=prmse_m(gt.pos_n_m[:, :2], traj.xy_n_m), status="ok", reason="",
-                   notes=method_notes(rec, method, METHODS[method][1]))
+        row.update(
+            trajectory_metrics(proto.t_s, gt.score_xy_n_m, traj.xy_n_m),
+            runtime_s=runtime,
+            nees_mean=nees,
+            nees_inside_99=inside,
+            prmse_rtk_m=prmse_m(gt.pos_n_m[:, :2], traj.xy_n_m),
+            status="ok",
+            reason="",
+            notes=method_notes(rec, method, METHODS[method][1]),
+        )
         return row, traj
     except Exception as exc:  # noqa: BLE001 -- any method's failure is recorded, never a traceback
         row.update(runtime_s=time.perf_counter() - t0, status="failed", reason=reason_of(exc), notes="")

@@ -46,7 +46,9 @@ def window_predictions(model, ckpt: dict, rec: Recording, imu_name: str, stride:
     if imu_name not in rec.imus:
         raise DataError(rec.name, "imus", f"{ckpt['model_type']} needs the {imu_name} IMU it was trained on")
     cfg = ckpt["train_config"]
-    ws = make_windows(rec, imu_name, cfg["window"], stride or cfg["window"], bias_calibration_s=cfg.get("bias_calibration_s"))
+    ws = make_windows(
+        rec, imu_name, cfg["window"], stride or cfg["window"], bias_calibration_s=cfg.get("bias_calibration_s")
+    )
     with torch.inference_mode():
         out = model(torch.from_numpy(ws.acc_mps2), torch.from_numpy(ws.gyr_radps))
     if not isinstance(out, tuple):

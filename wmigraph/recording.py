@@ -176,8 +176,9 @@ class GnssFixes:
     def select(self, keep: np.ndarray) -> "GnssFixes":
         """The fixes where ``keep`` (bool, (N,)) is true."""
         keep = np.asarray(keep, bool)
-        return GnssFixes(self.t_s[keep], self.pos_n_m[keep], self.sigma_h_m[keep], self.sigma_v_m[keep],
-                         self.lever_arm_b_m.copy())
+        return GnssFixes(
+            self.t_s[keep], self.pos_n_m[keep], self.sigma_h_m[keep], self.sigma_v_m[keep], self.lever_arm_b_m.copy()
+        )
 
     def between(self, t0_s: float, t1_s: float) -> "GnssFixes":
         return self.select((self.t_s >= t0_s) & (self.t_s <= t1_s))
@@ -223,8 +224,14 @@ def slice_recording(rec: Recording, i0: int, i1: int, preroll_s: float = 0.0, na
         keep = (s.t_s >= t0 - dt) & (s.t_s <= t1 + 2 * dt)
         imus[key] = ImuStream(s.name, s.t_s[keep], s.acc_mps2[keep], s.gyr_radps[keep], s.mounting, s.rate_hz)
     cut = lambda a: None if a is None else a[sel]  # noqa: E731
-    part = GroundTruth(gt.t_s[sel], gt.pos_n_m[sel], gt.yaw_rad[sel], {k: v[sel] for k, v in gt.hub_xy_n_m.items()},
-                       cut(gt.exact_xy_n_m), cut(gt.exact_yaw_rad))
+    part = GroundTruth(
+        gt.t_s[sel],
+        gt.pos_n_m[sel],
+        gt.yaw_rad[sel],
+        {k: v[sel] for k, v in gt.hub_xy_n_m.items()},
+        cut(gt.exact_xy_n_m),
+        cut(gt.exact_yaw_rad),
+    )
     meta = {**rec.meta, "segment_of": rec.name, "segment_epochs": [int(i0), int(i1)], "preroll_s": float(preroll_s)}
     gnss = None if rec.gnss is None else rec.gnss.between(t0, t1)
     return Recording(name or f"{rec.name}_{i0}", imus, rec.geometry, part, rec.split, meta, gnss=gnss)

@@ -187,7 +187,11 @@ def _check_time(path: Path, t: np.ndarray) -> None:
     dt = np.diff(t)
     if np.any(dt <= 0):
         row = int(np.flatnonzero(dt <= 0)[0]) + 1
-        raise DataError(path, "t_s", f"time not strictly increasing at data row {row + 1} ({float(t[row - 1])!r} -> {float(t[row])!r})")
+        raise DataError(
+            path,
+            "t_s",
+            f"time not strictly increasing at data row {row + 1} ({float(t[row - 1])!r} -> {float(t[row])!r})",
+        )
 
 
 def _read_imu(path: Path, name: str, mounting: Mounting, rate_hz: float) -> tuple[ImuStream, dict]:
@@ -215,7 +219,9 @@ def _read_imu(path: Path, name: str, mounting: Mounting, rate_hz: float) -> tupl
         raise DataError(
             path, "t_s", f"sample rate {1.0 / median_dt:.2f} Hz differs from the declared {rate_hz:g} Hz in meta.json"
         )
-    t, (acc, gyr), filled, _ = fill_short_holes(slots_from_times(t_good, rate_hz), t_good, [acc_raw[good], gyr_raw[good]])
+    t, (acc, gyr), filled, _ = fill_short_holes(
+        slots_from_times(t_good, rate_hz), t_good, [acc_raw[good], gyr_raw[good]]
+    )
     for col, x in zip(IMU_COLUMNS[1:], np.column_stack([acc, gyr]).T):
         if np.ptp(x) == 0.0:
             raise DataError(path, col, f"constant ({x[0]:g}) over the whole file: a dead axis")
@@ -225,22 +231,32 @@ def _read_imu(path: Path, name: str, mounting: Mounting, rate_hz: float) -> tupl
         raise DataError(path, None, f"only {usable:.1f} s of usable samples")
     report = {}
     if bad.any() or filled or len(gaps_of(stream)):
-        report = {"bad_samples": int(bad.sum()), **{k: v for k, v in causes.items() if v},
-                  "interpolated_samples": filled, **gap_summary(stream)}
+        report = {
+            "bad_samples": int(bad.sum()),
+            **{k: v for k, v in causes.items() if v},
+            "interpolated_samples": filled,
+            **gap_summary(stream),
+        }
     return stream, report
 
 
 def _check_units(path: Path, acc: np.ndarray, gyr: np.ndarray, mounting: Mounting) -> None:
     acc_norm = float(np.median(np.linalg.norm(acc, axis=1)))
     if 0.3 < acc_norm < 3.0:
-        raise DataError(path, "acc_*_mps2", f"median |acc| is {acc_norm:.3f}: values look like g, expected m/s^2 (~9.81 at rest)")
+        raise DataError(
+            path, "acc_*_mps2", f"median |acc| is {acc_norm:.3f}: values look like g, expected m/s^2 (~9.81 at rest)"
+        )
     if acc_norm < 5.0:
-        raise DataError(path, "acc_*_mps2", f"median |acc| is {acc_norm:.3f} m/s^2, implausibly far below gravity (9.81)")
+        raise DataError(
+            path, "acc_*_mps2", f"median |acc| is {acc_norm:.3f} m/s^2, implausibly far below gravity (9.81)"
+        )
     gyr_p999 = float(np.quantile(np.linalg.norm(gyr, axis=1), 0.999))
     limit = WHEEL_GYRO_LIMIT_RADPS if mounting.is_wheel else CHASSIS_GYRO_LIMIT_RADPS
     if gyr_p999 > limit:
         raise DataError(
-            path, "gyr_*_radps", f"99.9th percentile |gyr| is {gyr_p999:.1f}, above the plausible {limit:.1f} rad/s: values look like deg/s"
+            path,
+            "gyr_*_radps",
+            f"99.9th percentile |gyr| is {gyr_p999:.1f}, above the plausible {limit:.1f} rad/s: values look like deg/s",
         )
 
 
@@ -348,8 +364,12 @@ def read_recording(folder: str | Path) -> Recording:
         geometry=geometry,
         ground_truth=gt,
         split=split,
-        meta={**{k: v for k, v in meta.items() if k not in known},
-              "defects": defects, "missing_files": missing, "dropped_imus": dropped},
+        meta={
+            **{k: v for k, v in meta.items() if k not in known},
+            "defects": defects,
+            "missing_files": missing,
+            "dropped_imus": dropped,
+        },
         gnss=gnss,
     )
 
@@ -389,12 +409,20 @@ def write_recording_into(rec: Recording, folder: Path) -> None:
                 blocks.append(gt.hub_xy_n_m[wheel])
         _write_csv(folder / "gt.csv", tuple(cols), np.hstack(blocks), ["%.6f"] + ["%.5f"] * (len(cols) - 1))
         if gt.exact_xy_n_m is not None:
-            _write_csv(folder / "truth.csv", TRUTH_COLUMNS,
-                       np.column_stack([gt.t_s, gt.exact_xy_n_m, gt.exact_yaw_rad]), ["%.6f", "%.6f", "%.6f", "%.7f"])
+            _write_csv(
+                folder / "truth.csv",
+                TRUTH_COLUMNS,
+                np.column_stack([gt.t_s, gt.exact_xy_n_m, gt.exact_yaw_rad]),
+                ["%.6f", "%.6f", "%.6f", "%.7f"],
+            )
     if rec.gnss is not None:
         f = rec.gnss
-        _write_csv(folder / "gnss.csv", GNSS_COLUMNS, np.column_stack([f.t_s, f.pos_n_m, f.sigma_h_m, f.sigma_v_m]),
-                   ["%.6f"] + ["%.4f"] * 5)
+        _write_csv(
+            folder / "gnss.csv",
+            GNSS_COLUMNS,
+            np.column_stack([f.t_s, f.pos_n_m, f.sigma_h_m, f.sigma_v_m]),
+            ["%.6f"] + ["%.4f"] * 5,
+        )
 
 
 def write_recording(rec: Recording, folder: str | Path, overwrite: bool = False) -> Path:

@@ -53,22 +53,31 @@ def _figure_links(figures, suffix: str, recs, caption: str) -> list[str]:
     return ["", caption, ""] + [f"![{n[:-4]}](figures/{n})" for n in names]
 
 
-def write_report(path: Path, table: pd.DataFrame, methods: list[str], refused=(), outages: pd.DataFrame | None = None,
-                 figures=()) -> None:
+def write_report(
+    path: Path, table: pd.DataFrame, methods: list[str], refused=(), outages: pd.DataFrame | None = None, figures=()
+) -> None:
     """``report.md``: the paper's table layouts, every method's means, the ablations, consistency,
     outages and failures, each with the figures (``figures``: file names under ``figures/``) that
     belong to it linked under its table."""
     recs = list(dict.fromkeys(table["recording"]))
     by = table.set_index(["method", "recording"])
-    lines = ["# wmigraph evaluation report", "",
-             "Metrics on the vehicle reference point, from the ground truth's first position and yaw. PRMSE and TDE as the",
-             "WMINet paper (eqs. 26-27; D = distance travelled); ATE from evo (unaligned, SE(2)-aligned); RPE over 1 m / 10 m.",
-             "The paper's figures are for its own ROSbot-XL recordings, not these: a reference for scale, not a comparison.",
-             "Simulated recordings are scored against the simulator's noise-free truth (`truth.csv`): their RTK-like",
-             "gt.csv carries 1.5 cm per axis of correlated noise, on which a perfect trajectory scores about 3.4 cm PRMSE.",
-             "`PRMSE vs gt.csv` gives that figure too.", ""]
-    lines += ["## Table 3 layout: model-based and learning baselines", "",
-              "| Method | Trajectory | PRMSE [m] | TDE [%] | paper PRMSE [m] | paper TDE [%] |", "|---|---|---|---|---|---|"]
+    lines = [
+        "# wmigraph evaluation report",
+        "",
+        "Metrics on the vehicle reference point, from the ground truth's first position and yaw. PRMSE and TDE as the",
+        "WMINet paper (eqs. 26-27; D = distance travelled); ATE from evo (unaligned, SE(2)-aligned); RPE over 1 m / 10 m.",
+        "The paper's figures are for its own ROSbot-XL recordings, not these: a reference for scale, not a comparison.",
+        "Simulated recordings are scored against the simulator's noise-free truth (`truth.csv`): their RTK-like",
+        "gt.csv carries 1.5 cm per axis of correlated noise, on which a perfect trajectory scores about 3.4 cm PRMSE.",
+        "`PRMSE vs gt.csv` gives that figure too.",
+        "",
+    ]
+    lines += [
+        "## Table 3 layout: model-based and learning baselines",
+        "",
+        "| Method | Trajectory | PRMSE [m] | TDE [%] | paper PRMSE [m] | paper TDE [%] |",
+        "|---|---|---|---|---|---|",
+    ]
     for method, label in TABLE3_METHODS.items():
         if method not in methods:
             continue
@@ -80,54 +89,98 @@ def write_report(path: Path, table: pd.DataFrame, methods: list[str], refused=()
             else:
                 prmse, tde = by.loc[(method, rec), "prmse_m"], by.loc[(method, rec), "tde_pct"]
             ref_txt = _paper_ref(paper, i, rec, len(recs))
-            lines.append(f"| {label if i == 0 else ''} | {rec} | {_fmt(prmse)} | {_fmt(tde)} | {ref_txt[0]} | {ref_txt[1]} |")
+            lines.append(
+                f"| {label if i == 0 else ''} | {rec} | {_fmt(prmse)} | {_fmt(tde)} | {ref_txt[0]} | {ref_txt[1]} |"
+            )
     if "wminet" in methods and "wminet_wc" in methods:
-        lines += ["", "## Table 4 layout: WMINet with and without the wheelbase constraint", "",
-                  "| Trajectory | WMINet PRMSE [m] | WMINet+WC PRMSE [m] | improvement [%] | paper: WMINet / +WC / improvement |",
-                  "|---|---|---|---|---|"]
+        lines += [
+            "",
+            "## Table 4 layout: WMINet with and without the wheelbase constraint",
+            "",
+            "| Trajectory | WMINet PRMSE [m] | WMINet+WC PRMSE [m] | improvement [%] | paper: WMINet / +WC / improvement |",
+            "|---|---|---|---|---|",
+        ]
         for i, rec in enumerate(recs + ["Average"]):
             if rec == "Average":
                 a, b = table[table.method == "wminet"].prmse_m.mean(), table[table.method == "wminet_wc"].prmse_m.mean()
             else:
                 a, b = by.loc[("wminet", rec), "prmse_m"], by.loc[("wminet_wc", rec), "prmse_m"]
-            pa, pb = _paper_ref(PAPER_TABLE4["WMINet"], i, rec, len(recs)), _paper_ref(PAPER_TABLE4["WMINet+WC"], i, rec, len(recs))
+            pa, pb = (
+                _paper_ref(PAPER_TABLE4["WMINet"], i, rec, len(recs)),
+                _paper_ref(PAPER_TABLE4["WMINet+WC"], i, rec, len(recs)),
+            )
             ref = f"{pa} / {pb} / {100 * (float(pa) - float(pb)) / float(pa):.1f}" if pa else ""
             lines.append(f"| {rec} | {_fmt(a)} | {_fmt(b)} | {_fmt(100 * (a - b) / a, 1)} | {ref} |")
-    lines += ["", "## Every method, averaged over the recordings", "",
-              "| method | PRMSE [m] | TDE [%] | ATE [m] | ATE SE(2)-aligned [m] | RPE 1 m [m] | RPE 10 m [m] | final error [m] | final error [%] | runtime [s] | PRMSE vs gt.csv [m] |",
-              "|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines += [
+        "",
+        "## Every method, averaged over the recordings",
+        "",
+        "| method | PRMSE [m] | TDE [%] | ATE [m] | ATE SE(2)-aligned [m] | RPE 1 m [m] | RPE 10 m [m] | final error [m] | final error [%] | runtime [s] | PRMSE vs gt.csv [m] |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     mean = table.groupby("method", sort=False).mean(numeric_only=True)
     for method in methods:
         r = mean.loc[method]
-        lines.append(f"| {method} | {_fmt(r.prmse_m, 3)} | {_fmt(r.tde_pct)} | {_fmt(r.ate_m, 3)} | {_fmt(r.ate_aligned_m, 3)} | "
-                     f"{_fmt(r.rpe_1m_m, 3)} | {_fmt(r.rpe_10m_m, 3)} | {_fmt(r.final_err_m, 3)} | {_fmt(r.final_err_pct)} | "
-                     f"{_fmt(r.runtime_s)} | {_fmt(r.prmse_rtk_m, 3)} |")
-    lines += _figure_links(figures, "", recs, "Per recording: the ground truth, the best comparison method on it, WMINet+WC and "
-                           "the graph (smoothed and online); beside it the error over the distance travelled with the "
-                           "smoothed graph's 3-sigma envelope.")
+        lines.append(
+            f"| {method} | {_fmt(r.prmse_m, 3)} | {_fmt(r.tde_pct)} | {_fmt(r.ate_m, 3)} | {_fmt(r.ate_aligned_m, 3)} | "
+            f"{_fmt(r.rpe_1m_m, 3)} | {_fmt(r.rpe_10m_m, 3)} | {_fmt(r.final_err_m, 3)} | {_fmt(r.final_err_pct)} | "
+            f"{_fmt(r.runtime_s)} | {_fmt(r.prmse_rtk_m, 3)} |"
+        )
+    lines += _figure_links(
+        figures,
+        "",
+        recs,
+        "Per recording: the ground truth, the best comparison method on it, WMINet+WC and "
+        "the graph (smoothed and online); beside it the error over the distance travelled with the "
+        "smoothed graph's 3-sigma envelope.",
+    )
     lines += _ablation_lines(table, methods, mean)
     if "graph_batch" in methods:
-        lines += _figure_links(figures, "_ablations", recs, "The graph against its ablations, error over the distance travelled:")
+        lines += _figure_links(
+            figures, "_ablations", recs, "The graph against its ablations, error over the distance travelled:"
+        )
     nees = _nees_lines(table, methods)
     lines += nees
     if nees:
-        lines += _figure_links(figures, "_envelope", recs, "Each covariance-reporting method's error against its own 3-sigma "
-                               "envelope" + ("; GNSS outages shaded:" if outages is not None else ":"))
+        lines += _figure_links(
+            figures,
+            "_envelope",
+            recs,
+            "Each covariance-reporting method's error against its own 3-sigma "
+            "envelope" + ("; GNSS outages shaded:" if outages is not None else ":"),
+        )
     if outages is not None:
         lines += _outage_lines(outages, methods)
     failed = table[table.status == "failed"] if "status" in table else table.iloc[:0]
     if len(failed) or len(refused):
-        lines += ["", "## What failed", "",
-                  "Averages above leave these out (a failed method's mean is over the recordings it finished).", "",
-                  "| recording | method | reason |", "|---|---|---|"]
+        lines += [
+            "",
+            "## What failed",
+            "",
+            "Averages above leave these out (a failed method's mean is over the recordings it finished).",
+            "",
+            "| recording | method | reason |",
+            "|---|---|---|",
+        ]
         lines += [f"| {name} | (not evaluated) | {reason} |" for name, reason in refused]
         lines += [f"| {r.recording} | {r.method} | {r.reason} |" for r in failed.itertuples()]
     notes = table[table.notes.fillna("") != ""] if "notes" in table else table.iloc[:0]
     if len(notes):
-        lines += ["", "## Network inputs: clamped variances, gated steps", "", "| recording | method | note |", "|---|---|---|"]
+        lines += [
+            "",
+            "## Network inputs: clamped variances, gated steps",
+            "",
+            "| recording | method | note |",
+            "|---|---|---|",
+        ]
         lines += [f"| {r.recording} | {r.method} | {r.notes} |" for r in notes.itertuples()]
-    lines += _figure_links(figures, "_others", recs, "## The other methods\n\nTrajectories and error over the distance "
-                           "travelled of the methods not in the figures above:")
+    lines += _figure_links(
+        figures,
+        "_others",
+        recs,
+        "## The other methods\n\nTrajectories and error over the distance "
+        "travelled of the methods not in the figures above:",
+    )
     if "prmse_by_method.png" in set(figures):
         lines += ["", "![PRMSE per method](figures/prmse_by_method.png)"]
     lines += ["", "Per-recording values: `metrics.csv`. Trajectories (TUM): `trajectories/`. Figures: `figures/`.", ""]
@@ -145,8 +198,13 @@ def _envelope_figure(rec, trajectories: dict, methods, outages) -> bytes | None:
     """Horizontal error of each method that reports a covariance, with its 3-sigma envelope (3 x the
     square root of the covariance's larger eigenvalue, at the epochs where it was sampled)."""
     gt = rec.ground_truth
-    with_cov = [m for m in methods if (rec.name, m) in trajectories and trajectories[(rec.name, m)].cov_xy_m2 is not None
-                and np.isfinite(trajectories[(rec.name, m)].cov_xy_m2).all(axis=(1, 2)).any()]
+    with_cov = [
+        m
+        for m in methods
+        if (rec.name, m) in trajectories
+        and trajectories[(rec.name, m)].cov_xy_m2 is not None
+        and np.isfinite(trajectories[(rec.name, m)].cov_xy_m2).all(axis=(1, 2)).any()
+    ]
     if not with_cov:
         return None
     fig, axes = plt.subplots(len(with_cov), 1, figsize=(10, 2.6 * len(with_cov)), sharex=True, squeeze=False)
@@ -157,12 +215,14 @@ def _envelope_figure(rec, trajectories: dict, methods, outages) -> bytes | None:
         sigma = np.sqrt(np.maximum(np.linalg.eigvalsh(traj.cov_xy_m2[ok])[:, -1], 0.0))
         ax.plot(gt.t_s, err, lw=1, label=f"{m}: error")
         ax.plot(gt.t_s[ok], 3 * sigma, "k--", lw=1, label="3 sigma")
-        for a, b in (outages if outages is not None else []):
+        for a, b in outages if outages is not None else []:
             ax.axvspan(a, b, color="0.85", lw=0)
         ax.set(ylabel="error [m]")
         ax.legend(fontsize=7, loc="upper left")
-    axes[0, 0].set_title(f"{rec.name}: horizontal error and the graph's 3-sigma envelope"
-                         + ("; GNSS outages shaded" if outages is not None and len(outages) else ""))
+    axes[0, 0].set_title(
+        f"{rec.name}: horizontal error and the graph's 3-sigma envelope"
+        + ("; GNSS outages shaded" if outages is not None and len(outages) else "")
+    )
     axes[-1, 0].set(xlabel="time [s]")
     fig.tight_layout()
     return _png(fig)
@@ -173,69 +233,108 @@ def _nees_lines(table: pd.DataFrame, methods) -> list[str]:
     fraction of epochs inside the 99 % ellipse; outside 0.5-2x the ideal, by how much."""
     if "nees_mean" not in table or not table.nees_mean.notna().any():
         return []
-    lines = ["", "## Consistency of the reported covariance", "",
-             "Horizontal position error squared, normalised by the method's own marginal covariance (sampled every 5 s), "
-             "mean over the recordings: ideal 2, and 99 % of epochs inside the 99 % ellipse.", "",
-             "| method | mean NEES | inside 99 % ellipse | verdict |", "|---|---|---|---|"]
+    lines = [
+        "",
+        "## Consistency of the reported covariance",
+        "",
+        "Horizontal position error squared, normalised by the method's own marginal covariance (sampled every 5 s), "
+        "mean over the recordings: ideal 2, and 99 % of epochs inside the 99 % ellipse.",
+        "",
+        "| method | mean NEES | inside 99 % ellipse | verdict |",
+        "|---|---|---|---|",
+    ]
     mean = table.groupby("method", sort=False)[["nees_mean", "nees_inside_99"]].mean()
     for m in methods:
         if m not in mean.index or not np.isfinite(mean.loc[m, "nees_mean"]):
             continue
         nees, inside = mean.loc[m, "nees_mean"], mean.loc[m, "nees_inside_99"]
         ratio = nees / 2.0
-        verdict = ("consistent (0.5-2x)" if 0.5 <= ratio <= 2 else
-                   f"over-confident: covariance {ratio:.3g}x too small" if ratio > 2 else
-                   f"under-confident: covariance {1 / ratio:.3g}x too large")
+        verdict = (
+            "consistent (0.5-2x)"
+            if 0.5 <= ratio <= 2
+            else f"over-confident: covariance {ratio:.3g}x too small"
+            if ratio > 2
+            else f"under-confident: covariance {1 / ratio:.3g}x too large"
+        )
         lines.append(f"| {m} | {_fmt(nees, 3)} | {_fmt(inside, 3)} | {verdict} |")
     return lines
 
 
 def _outage_lines(outages: pd.DataFrame, methods) -> list[str]:
     """Mean over the outages of every recording, per method (online methods are their own rows)."""
-    lines = ["", "## GNSS outages", "",
-             "Methods were handed the GNSS fixes outside the outages only; errors at the epochs inside them "
-             "(`outages.csv`: per recording and outage). `_isam2`: the online estimate as each epoch arrived.", ""]
+    lines = [
+        "",
+        "## GNSS outages",
+        "",
+        "Methods were handed the GNSS fixes outside the outages only; errors at the epochs inside them "
+        "(`outages.csv`: per recording and outage). `_isam2`: the online estimate as each epoch arrived.",
+        "",
+    ]
     if not len(outages):
         return lines + ["No outage ended inside a recording.", ""]
-    lines += ["| method | outages | mean distance [m] | mean max error [m] | mean final error [m] | mean max error [% of distance] |",
-              "|---|---|---|---|---|---|"]
+    lines += [
+        "| method | outages | mean distance [m] | mean max error [m] | mean final error [m] | mean max error [% of distance] |",
+        "|---|---|---|---|---|---|",
+    ]
     g = outages.groupby("method", sort=False)
     for m in methods:
         if m in g.groups:
             o = g.get_group(m)
-            lines.append(f"| {m} | {len(o)} | {_fmt(o.distance_m.mean(), 1)} | {_fmt(o.max_err_m.mean(), 3)} | "
-                         f"{_fmt(o.final_err_m.mean(), 3)} | {_fmt(o.max_err_pct.mean(), 2)} |")
+            lines.append(
+                f"| {m} | {len(o)} | {_fmt(o.distance_m.mean(), 1)} | {_fmt(o.max_err_m.mean(), 3)} | "
+                f"{_fmt(o.final_err_m.mean(), 3)} | {_fmt(o.max_err_pct.mean(), 2)} |"
+            )
     return lines
 
 
 #: Graph ablations: method -> the factor family it leaves out.
-ABLATIONS = {"graph_no_wc": "wheelbase distance", "graph_no_imu": "IMU preintegration (and the poses it needs)",
-             "graph_no_nn": "network displacements", "graph_no_physics": "rolling / non-holonomic / zero velocity / radius and slip",
-             "graph_no_heading": "chassis-gyro axle direction",
-             "graph_no_gate": "the gate on network steps (every step kept)"}
+ABLATIONS = {
+    "graph_no_wc": "wheelbase distance",
+    "graph_no_imu": "IMU preintegration (and the poses it needs)",
+    "graph_no_nn": "network displacements",
+    "graph_no_physics": "rolling / non-holonomic / zero velocity / radius and slip",
+    "graph_no_heading": "chassis-gyro axle direction",
+    "graph_no_gate": "the gate on network steps (every step kept)",
+}
 
 
 def _ablation_lines(table, methods, mean) -> list[str]:
     if "graph_batch" not in methods:
         return []
     base = mean.loc["graph_batch"]
-    lines = ["", "## What each factor family contributes (graph ablations)", "",
-             "| method | left out | PRMSE [m] | change vs graph_batch | final error [%] |", "|---|---|---|---|---|",
-             f"| graph_batch | nothing | {_fmt(base.prmse_m, 4)} | | {_fmt(base.final_err_pct)} |"]
+    lines = [
+        "",
+        "## What each factor family contributes (graph ablations)",
+        "",
+        "| method | left out | PRMSE [m] | change vs graph_batch | final error [%] |",
+        "|---|---|---|---|---|",
+        f"| graph_batch | nothing | {_fmt(base.prmse_m, 4)} | | {_fmt(base.final_err_pct)} |",
+    ]
     for m, what in ABLATIONS.items():
         if m in methods:
             r = mean.loc[m]
-            lines.append(f"| {m} | {what} | {_fmt(r.prmse_m, 4)} | {_fmt(100 * (r.prmse_m - base.prmse_m) / base.prmse_m, 0)} % | "
-                         f"{_fmt(r.final_err_pct)} |")
+            lines.append(
+                f"| {m} | {what} | {_fmt(r.prmse_m, 4)} | {_fmt(100 * (r.prmse_m - base.prmse_m) / base.prmse_m, 0)} % | "
+                f"{_fmt(r.final_err_pct)} |"
+            )
     return lines
 
 
 #: The graph pairs (smoothed, online) a headline figure shows: the first present in a recording's results.
-HEADLINE_GRAPHS = [("graph_batch", "graph_isam2"), ("graph_gnss", "graph_gnss_isam2"),
-                   ("graph_chassis", "graph_chassis_isam2"), ("graph_chassis_gnss", "graph_chassis_gnss_isam2")]
+HEADLINE_GRAPHS = [
+    ("graph_batch", "graph_isam2"),
+    ("graph_gnss", "graph_gnss_isam2"),
+    ("graph_chassis", "graph_chassis_isam2"),
+    ("graph_chassis_gnss", "graph_chassis_gnss_isam2"),
+]
 #: Styles of the headline figure's lines: no two alike (colour and dash both differ).
-HEADLINE_STYLES = {"ground truth": ("black", "-"), "baseline": ("tab:blue", "-."), "wminet_wc": ("tab:purple", ":"),
-                   "smoothed": ("tab:red", "-"), "online": ("tab:orange", "--")}
+HEADLINE_STYLES = {
+    "ground truth": ("black", "-"),
+    "baseline": ("tab:blue", "-."),
+    "wminet_wc": ("tab:purple", ":"),
+    "smoothed": ("tab:red", "-"),
+    "online": ("tab:orange", "--"),
+}
 #: For figures with more methods: colour x dash pairs, never repeating within a figure of up to 40 lines.
 _COLOURS = list(plt.get_cmap("tab10").colors)
 _DASHES = ["-", "--", "-.", ":"]
@@ -289,8 +388,15 @@ def headline_figure(rec, trajectories: dict, table: pd.DataFrame, methods: list[
             ok = np.isfinite(traj.cov_xy_m2).all(axis=(1, 2))
             if ok.any():
                 sigma = np.sqrt(np.maximum(np.linalg.eigvalsh(traj.cov_xy_m2[ok])[:, -1], 0.0))
-                ax_err.fill_between(dist[ok], ERROR_FLOOR_M, np.maximum(3 * sigma, ERROR_FLOOR_M), color=colour, alpha=0.15,
-                                    lw=0, label=f"{m}: 3 sigma")
+                ax_err.fill_between(
+                    dist[ok],
+                    ERROR_FLOOR_M,
+                    np.maximum(3 * sigma, ERROR_FLOOR_M),
+                    color=colour,
+                    alpha=0.15,
+                    lw=0,
+                    label=f"{m}: 3 sigma",
+                )
         if np.abs(traj.xy_n_m - centre).max() > OVERLAY_LIMIT_FACTOR * span:
             left_off.append(m)
             continue
@@ -300,10 +406,15 @@ def headline_figure(rec, trajectories: dict, table: pd.DataFrame, methods: list[
     ax.plot(truth[:, 0], truth[:, 1], color=colour, ls=dash, lw=1.0, zorder=10, label="ground truth")
     ax.plot(*truth[0], marker="o", color="tab:green", ms=8, ls="none", zorder=11, label="start")
     ax.plot(*truth[-1], marker="s", color=colour, ms=7, ls="none", zorder=11, label="end (x: each method's end)")
-    ax.set(title=f"{rec.name}" + (f" (off the chart: {', '.join(left_off)})" if left_off else ""),
-           xlabel="east [m]", ylabel="north [m]")
+    ax.set(
+        title=f"{rec.name}" + (f" (off the chart: {', '.join(left_off)})" if left_off else ""),
+        xlabel="east [m]",
+        ylabel="north [m]",
+    )
     ax.set_aspect("equal", adjustable="datalim")
-    ax_err.set(title="horizontal error over the distance travelled", xlabel="distance travelled [m]", ylabel="error [m]")
+    ax_err.set(
+        title="horizontal error over the distance travelled", xlabel="distance travelled [m]", ylabel="error [m]"
+    )
     h1, l1 = ax.get_legend_handles_labels()
     h2, l2 = ax_err.get_legend_handles_labels()
     fig.legend(h1 + h2, l1 + l2, loc="lower center", ncol=4, fontsize=8, frameon=False)
@@ -324,7 +435,9 @@ def _error_figure(rec, trajectories: dict, chosen: list[str], title: str, with_t
     for i, m in enumerate(chosen):
         colour, dash = _style(i)
         xy = trajectories[(rec.name, m)].xy_n_m
-        ax_err.semilogy(dist, np.maximum(np.linalg.norm(xy - truth, axis=1), ERROR_FLOOR_M), color=colour, ls=dash, lw=1.1, label=m)
+        ax_err.semilogy(
+            dist, np.maximum(np.linalg.norm(xy - truth, axis=1), ERROR_FLOOR_M), color=colour, ls=dash, lw=1.1, label=m
+        )
         if with_tracks:
             if np.abs(xy - centre).max() > OVERLAY_LIMIT_FACTOR * span:
                 left_off.append(m)
@@ -335,11 +448,17 @@ def _error_figure(rec, trajectories: dict, chosen: list[str], title: str, with_t
         ax.plot(truth[:, 0], truth[:, 1], "k-", lw=1.0, zorder=10, label="ground truth")
         ax.plot(*truth[0], marker="o", color="tab:green", ms=8, ls="none", zorder=11)
         ax.plot(*truth[-1], marker="s", color="black", ms=7, ls="none", zorder=11)
-        ax.set(title=f"{rec.name}: {title}" + (f"\n(off the chart: {', '.join(left_off)})" if left_off else ""),
-               xlabel="east [m]", ylabel="north [m]")
+        ax.set(
+            title=f"{rec.name}: {title}" + (f"\n(off the chart: {', '.join(left_off)})" if left_off else ""),
+            xlabel="east [m]",
+            ylabel="north [m]",
+        )
         ax.set_aspect("equal", adjustable="datalim")
-    ax_err.set(title="horizontal error over the distance travelled" if with_tracks else f"{rec.name}: {title}",
-               xlabel="distance travelled [m]", ylabel="error [m]")
+    ax_err.set(
+        title="horizontal error over the distance travelled" if with_tracks else f"{rec.name}: {title}",
+        xlabel="distance travelled [m]",
+        ylabel="error [m]",
+    )
     handles, labels = ax_err.get_legend_handles_labels()
     if with_tracks:
         h, lab = axes[0, 0].get_legend_handles_labels()
@@ -349,7 +468,9 @@ def _error_figure(rec, trajectories: dict, chosen: list[str], title: str, with_t
     return _png(fig)
 
 
-def recording_figures(rec, trajectories: dict, table: pd.DataFrame, methods: list[str], outages=None) -> dict[str, bytes]:
+def recording_figures(
+    rec, trajectories: dict, table: pd.DataFrame, methods: list[str], outages=None
+) -> dict[str, bytes]:
     """One recording's figures as PNG bytes by file name (a unit of work: drawn in any worker,
     written by the caller): ``<rec>.png`` the headline (:func:`headline_methods`),
     ``<rec>_ablations.png`` the graph against its ablations, ``<rec>_others.png`` every other
@@ -361,7 +482,9 @@ def recording_figures(rec, trajectories: dict, table: pd.DataFrame, methods: lis
     ablations = [m for m in done if m in ABLATIONS]
     if ablations:
         base = [m for m in ("graph_batch",) if m in done]
-        out[f"{rec.name}_ablations.png"] = _error_figure(rec, trajectories, base + ablations, "the graph and its ablations", False)
+        out[f"{rec.name}_ablations.png"] = _error_figure(
+            rec, trajectories, base + ablations, "the graph and its ablations", False
+        )
     others = [m for m in done if m not in shown and m not in ablations]
     if others:
         out[f"{rec.name}_others.png"] = _error_figure(rec, trajectories, others, "the other methods", True)
@@ -371,8 +494,15 @@ def recording_figures(rec, trajectories: dict, table: pd.DataFrame, methods: lis
     return out
 
 
-def write_figures(folder: Path, recs, trajectories: dict, table: pd.DataFrame, methods: list[str],
-                  outages: dict | None = None, executor=None) -> tuple[list[str], list[str]]:
+def write_figures(
+    folder: Path,
+    recs,
+    trajectories: dict,
+    table: pd.DataFrame,
+    methods: list[str],
+    outages: dict | None = None,
+    executor=None,
+) -> tuple[list[str], list[str]]:
     """Every recording's figures (:func:`recording_figures`, drawn by ``executor``'s workers;
     default in this process) and the PRMSE bars. ``outages``: recording -> (n, 2) outage
     intervals [s]. Returns the file names written, and one line per recording whose figures could
@@ -381,9 +511,20 @@ def write_figures(folder: Path, recs, trajectories: dict, table: pd.DataFrame, m
 
     folder.mkdir(parents=True, exist_ok=True)
     outages = outages or {}
-    units = [Unit(rec.name, recording_figures, (rec, {k: v for k, v in trajectories.items() if k[0] == rec.name},
-                                                 table[table.recording == rec.name], methods, outages.get(rec.name)))
-             for rec in recs]
+    units = [
+        Unit(
+            rec.name,
+            recording_figures,
+            (
+                rec,
+                {k: v for k, v in trajectories.items() if k[0] == rec.name},
+                table[table.recording == rec.name],
+                methods,
+                outages.get(rec.name),
+            ),
+        )
+        for rec in recs
+    ]
     problems, written = [], []
     for o in run_units(executor or InProcess(), units, "figures", progress=False):
         if not o.ok:

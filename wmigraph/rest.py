@@ -92,9 +92,13 @@ class Rests:
         return float(np.sum(self.intervals_s[:, 1] - self.intervals_s[:, 0])) if len(self.intervals_s) else 0.0
 
     def summary(self) -> dict:
-        return {"count": int(len(self.intervals_s)), "total_s": round(self.total_s, 2), "source": self.source,
-                **({"note": self.note} if self.note else {}),
-                "intervals_s": [[round(float(a), 2), round(float(b), 2)] for a, b in self.intervals_s]}
+        return {
+            "count": int(len(self.intervals_s)),
+            "total_s": round(self.total_s, 2),
+            "source": self.source,
+            **({"note": self.note} if self.note else {}),
+            "intervals_s": [[round(float(a), 2), round(float(b), 2)] for a, b in self.intervals_s],
+        }
 
 
 def _moving_average(x: np.ndarray, n: int) -> np.ndarray:
@@ -122,7 +126,7 @@ def _close_holes(mask: np.ndarray, n: int) -> np.ndarray:
     out = mask.copy()
     for a, b in _runs(~mask):
         if b - a + 1 < n and a > 0 and b < len(mask) - 1:
-            out[a:b + 1] = True
+            out[a : b + 1] = True
     return out
 
 
@@ -177,16 +181,16 @@ def detect_rests(rec: Recording) -> Rests:
             # The core: the candidate without the window's half-width at each end (where the
             # window may already see the motion begin), when the candidate is long enough.
             ca, cb = (a + edge, b - edge) if b - a > 4 * edge else (a, b)
-            quiet = np.any([h[ca:cb + 1].any() for h in has]) & np.any(has, axis=0)
+            quiet = np.any([h[ca : cb + 1].any() for h in has]) & np.any(has, axis=0)
             for s, h in zip(spins, has):
-                if not h[ca:cb + 1].any():
+                if not h[ca : cb + 1].any():
                     continue
-                core = s[ca:cb + 1][h[ca:cb + 1]]
+                core = s[ca : cb + 1][h[ca : cb + 1]]
                 bias = np.median(core)
                 sigma = 1.4826 * np.median(np.abs(core - bias))
                 quiet &= (np.abs(s - bias) < max(SPIN_SIGMAS * sigma, SPIN_FLOOR_RADPS)) | ~h
             quiet = _close_holes(quiet, round(HOLE_S * GRID_HZ))
-            quiet[ca:cb + 1] = True
+            quiet[ca : cb + 1] = True
             mid = (ca + cb) // 2
             for ra, rb in _runs(quiet):
                 if ra <= mid <= rb:
@@ -327,7 +331,9 @@ def gyro_bias_radps(rec: Recording, imu: ImuStream) -> np.ndarray:
         if not len(t):
             rec.derived[key] = np.zeros((len(imu), 3))
         else:
-            rec.derived[key] = np.column_stack([smoothed_bias(t, b[:, i], var[:, i], float(imu.t_s[0]))(imu.t_s) for i in range(3)])
+            rec.derived[key] = np.column_stack(
+                [smoothed_bias(t, b[:, i], var[:, i], float(imu.t_s[0]))(imu.t_s) for i in range(3)]
+            )
     return rec.derived[key]
 
 
@@ -341,4 +347,4 @@ def rest_specific_force_mps2(rec: Recording, imu: ImuStream, t_s: float) -> np.n
             if inside.sum() >= 3:
                 return imu.acc_mps2[inside].mean(axis=0)
     i = int(np.clip(np.searchsorted(imu.t_s, t_s), 2, max(len(imu) - 3, 2)))
-    return imu.acc_mps2[i - 2:i + 3].mean(axis=0)
+    return imu.acc_mps2[i - 2 : i + 3].mean(axis=0)

@@ -36,16 +36,28 @@ def _update_arrays(h, *arrays) -> None:
 def recording_fingerprint(rec) -> str:
     """sha256 of a recording's samples, ground truth, GNSS fixes, geometry and meta."""
     h = hashlib.sha256()
-    h.update(json.dumps({"name": rec.name, "split": rec.split, "geometry": vars(rec.geometry), "meta": rec.meta},
-                        sort_keys=True, default=str).encode())
+    h.update(
+        json.dumps(
+            {"name": rec.name, "split": rec.split, "geometry": vars(rec.geometry), "meta": rec.meta},
+            sort_keys=True,
+            default=str,
+        ).encode()
+    )
     for name in sorted(rec.imus):
         imu = rec.imus[name]
         h.update(f"{name}{imu.rate_hz}{vars(imu.mounting)}".encode())
         _update_arrays(h, imu.t_s, imu.acc_mps2, imu.gyr_radps)
     gt = rec.ground_truth
     if gt is not None:
-        _update_arrays(h, gt.t_s, gt.pos_n_m, gt.yaw_rad, gt.exact_xy_n_m, gt.exact_yaw_rad,
-                       *(gt.hub_xy_n_m[k] for k in sorted(gt.hub_xy_n_m)))
+        _update_arrays(
+            h,
+            gt.t_s,
+            gt.pos_n_m,
+            gt.yaw_rad,
+            gt.exact_xy_n_m,
+            gt.exact_yaw_rad,
+            *(gt.hub_xy_n_m[k] for k in sorted(gt.hub_xy_n_m)),
+        )
     if rec.gnss is not None:
         g = rec.gnss
         _update_arrays(h, g.t_s, g.pos_n_m, g.sigma_h_m, g.sigma_v_m, g.lever_arm_b_m)
@@ -96,8 +108,16 @@ class ResultStore:
         fp = rec.derived.get("fingerprint")
         if fp is None:
             fp = rec.derived["fingerprint"] = recording_fingerprint(rec)
-        blob = json.dumps({"recording": fp, "method": method, "models": model_fingerprints, "code": code_fingerprint(),
-                           "outages_s": None if outages_s is None else np.asarray(outages_s).tolist()}, sort_keys=True)
+        blob = json.dumps(
+            {
+                "recording": fp,
+                "method": method,
+                "models": model_fingerprints,
+                "code": code_fingerprint(),
+                "outages_s": None if outages_s is None else np.asarray(outages_s).tolist(),
+            },
+            sort_keys=True,
+        )
         return hashlib.sha256(blob.encode()).hexdigest()[:32]
 
     def get(self, key: str):

@@ -60,19 +60,38 @@ def write_smoothed(folder: Path, res: SmootherResult) -> None:
     folder.mkdir(parents=True)
     write_tum(folder / "trajectory.tum", Trajectory(res.t_s, res.xy_n_m, res.yaw_rad))
     cov = res.cov_xy_m2
-    cols = {"t_s": res.t_s, "x_m": res.xy_n_m[:, 0], "y_m": res.xy_n_m[:, 1], "yaw_rad": res.yaw_rad,
-            "cov_xx_m2": cov[:, 0, 0], "cov_xy_m2": cov[:, 0, 1], "cov_yy_m2": cov[:, 1, 1]}
+    cols = {
+        "t_s": res.t_s,
+        "x_m": res.xy_n_m[:, 0],
+        "y_m": res.xy_n_m[:, 1],
+        "yaw_rad": res.yaw_rad,
+        "cov_xx_m2": cov[:, 0, 0],
+        "cov_xy_m2": cov[:, 0, 1],
+        "cov_yy_m2": cov[:, 1, 1],
+    }
     for role, hub in res.hubs_n_m.items():
         cols[f"{role}_hub_x_m"], cols[f"{role}_hub_y_m"] = hub[:, 0], hub[:, 1]
     pd.DataFrame(cols).to_csv(folder / "trajectory.csv", index=False, float_format="%.6f")
 
 
-def smooth_recording(rec, models: dict, incremental: bool, fixed_lag_s: float | None, xy0, yaw0_rad: float,
-                     chassis_only: bool, progress: bool = False) -> tuple[dict, dict, SmootherResult]:
+def smooth_recording(
+    rec,
+    models: dict,
+    incremental: bool,
+    fixed_lag_s: float | None,
+    xy0,
+    yaw0_rad: float,
+    chassis_only: bool,
+    progress: bool = False,
+) -> tuple[dict, dict, SmootherResult]:
     """The unit of work of :func:`smooth`: one recording's (summary row, graph configuration,
     result with each epoch's covariance)."""
     proto = protocol_for(rec, xy0, yaw0_rad)
-    bar = (lambda unit: (lambda it: tqdm(it, desc=f"iSAM2 {rec.name}", unit=unit, leave=False))) if progress else (lambda unit: None)
+    bar = (
+        (lambda unit: lambda it: tqdm(it, desc=f"iSAM2 {rec.name}", unit=unit, leave=False))
+        if progress
+        else (lambda unit: None)
+    )
     t0 = time.perf_counter()
     if chassis_only:  # chassis IMUs only (the MoRPINet car): graph_chassis's smoother
         sm = ChassisSmoother(rec, proto, models)
@@ -84,8 +103,13 @@ def smooth_recording(rec, models: dict, incremental: bool, fixed_lag_s: float | 
         else:
             traj = sm.solve(covariance=True)
         res = SmootherResult(traj.t_s, {}, traj.xy_n_m, traj.yaw_rad, traj.cov_xy_m2, {}, None, {})
-        row = {"recording": rec.name, "epochs": len(traj.t_s), "seconds": time.perf_counter() - t0,
-               "gyro_bias_z_radps": float(sm.gyro_bias_radps[-1, 2]), **extra}
+        row = {
+            "recording": rec.name,
+            "epochs": len(traj.t_s),
+            "seconds": time.perf_counter() - t0,
+            "gyro_bias_z_radps": float(sm.gyro_bias_radps[-1, 2]),
+            **extra,
+        }
         return row, {"chassis_graph": sm.cfg.to_dict()}, res
     cfg = GraphConfig.for_recording(rec, fixed_lag_s=fixed_lag_s)
     if incremental:
@@ -97,14 +121,29 @@ def smooth_recording(rec, models: dict, incremental: bool, fixed_lag_s: float | 
         res = BatchSmoother(rec, proto, models, cfg, covariance=True).solve()
         extra = {"lm_iterations": res.stats["iterations"]}
     veh = res.vehicle if res.vehicle is not None else [np.nan, np.nan]
-    row = {"recording": rec.name, "epochs": len(res.t_s), "seconds": time.perf_counter() - t0,
-           "radius_scale": veh[0], "slip_per_radps": veh[1], **extra}
+    row = {
+        "recording": rec.name,
+        "epochs": len(res.t_s),
+        "seconds": time.perf_counter() - t0,
+        "radius_scale": veh[0],
+        "slip_per_radps": veh[1],
+        **extra,
+    }
     return row, cfg.to_dict(), res
 
 
-def smooth(data: str, models_dir: Path, out: Path, incremental: bool = False, fixed_lag_s: float | None = None,
-           xy0=(0.0, 0.0), yaw0_rad: float = 0.0, overwrite: bool = False, progress: bool = True,
-           executor=None) -> pd.DataFrame:
+def smooth(
+    data: str,
+    models_dir: Path,
+    out: Path,
+    incremental: bool = False,
+    fixed_lag_s: float | None = None,
+    xy0=(0.0, 0.0),
+    yaw0_rad: float = 0.0,
+    overwrite: bool = False,
+    progress: bool = True,
+    executor=None,
+) -> pd.DataFrame:
     """Every recording of ``data`` smoothed, one unit of work each (``executor``, default in this
     process; :mod:`wmigraph.execution`). A recording whose smoothing fails is an error naming it:
     ``smooth`` writes a trajectory for every recording or nothing."""
@@ -114,18 +153,39 @@ def smooth(data: str, models_dir: Path, out: Path, incremental: bool = False, fi
     recs = load_recordings(data)
     chassis_only = {r.name for r in recs if not _has_pair(r, base.wheels)}
     if chassis_only and fixed_lag_s is not None:
-        raise WmigraphError(f"{sorted(chassis_only)[0]}: has no front and rear wheel IMU on one side; its chassis-only "
-                            "smoother has no fixed-lag mode: leave out --lag")
-    kinds = ({base.nn_model} if base.nn and len(chassis_only) < len(recs) else set()) | ({"dnet"} if chassis_only else set())
+        raise WmigraphError(
+            f"{sorted(chassis_only)[0]}: has no front and rear wheel IMU on one side; its chassis-only "
+            "smoother has no fixed-lag mode: leave out --lag"
+        )
+    kinds = ({base.nn_model} if base.nn and len(chassis_only) < len(recs) else set()) | (
+        {"dnet"} if chassis_only else set()
+    )
     models = load_models(models_dir, kinds)
     alone = executor is None or isinstance(executor, InProcess)
-    units = [Unit(r.name, smooth_recording, (r, models, incremental, fixed_lag_s, tuple(xy0), yaw0_rad, r.name in chassis_only,
-                                             progress and alone and len(recs) == 1)) for r in recs]
+    units = [
+        Unit(
+            r.name,
+            smooth_recording,
+            (
+                r,
+                models,
+                incremental,
+                fixed_lag_s,
+                tuple(xy0),
+                yaw0_rad,
+                r.name in chassis_only,
+                progress and alone and len(recs) == 1,
+            ),
+        )
+        for r in recs
+    ]
     outcomes = run_units(executor or InProcess(), units, "smooth", progress and len(recs) > 1)
     failed = [o for o in outcomes if not o.ok]
     if failed:
-        raise WmigraphError(f"{failed[0].key}: smoothing failed: {failed[0].error}"
-                            + (f" (and {len(failed) - 1} more recording(s))" if len(failed) > 1 else ""))
+        raise WmigraphError(
+            f"{failed[0].key}: smoothing failed: {failed[0].error}"
+            + (f" (and {len(failed) - 1} more recording(s))" if len(failed) > 1 else "")
+        )
     rows, configs = [], {}
     with atomic_dir(out, overwrite=overwrite) as tmp:
         for o in outcomes:
@@ -135,12 +195,22 @@ def smooth(data: str, models_dir: Path, out: Path, incremental: bool = False, fi
             configs[o.key] = config
         table = pd.DataFrame(rows)
         table.to_csv(tmp / "summary.csv", index=False, float_format="%.6g")
-        (tmp / "config.yaml").write_text(yaml.safe_dump({
-            "wmigraph_version": wmigraph.__version__, "data": str(data), "models": str(models_dir),
-            "solver": ("iSAM2" + (f", fixed lag {fixed_lag_s} s" if fixed_lag_s else "")) if incremental else "batch LM",
-            "start": "ground truth's first epoch where present, else " + f"xy0={list(xy0)}, yaw0_rad={yaw0_rad}",
-            "graph": configs,
-        }, sort_keys=False))
+        (tmp / "config.yaml").write_text(
+            yaml.safe_dump(
+                {
+                    "wmigraph_version": wmigraph.__version__,
+                    "data": str(data),
+                    "models": str(models_dir),
+                    "solver": ("iSAM2" + (f", fixed lag {fixed_lag_s} s" if fixed_lag_s else ""))
+                    if incremental
+                    else "batch LM",
+                    "start": "ground truth's first epoch where present, else "
+                    + f"xy0={list(xy0)}, yaw0_rad={yaw0_rad}",
+                    "graph": configs,
+                },
+                sort_keys=False,
+            )
+        )
     return table
 
 

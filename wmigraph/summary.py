@@ -20,7 +20,9 @@ def summarize(rec: Recording) -> dict:
         "duration_s": float(first.t_s[-1] - first.t_s[0]),
         "imus": ",".join(rec.imus),
         "gt_epochs": len(gt) if gt is not None else 0,
-        "distance_m": float(np.linalg.norm(np.diff(gt.pos_n_m[:, :2], axis=0), axis=1).sum()) if gt is not None else np.nan,
+        "distance_m": float(np.linalg.norm(np.diff(gt.pos_n_m[:, :2], axis=0), axis=1).sum())
+        if gt is not None
+        else np.nan,
         "max_spin_radps": float(max(wheel_spin)) if wheel_spin else np.nan,
     }
 

@@ -21,9 +21,9 @@ from tqdm import tqdm
 
 from wmigraph.atomic import atomic_file
 from wmigraph.calibration import VarianceCalibration, fit_variance_calibration, with_graph_inflate
+from wmigraph.datasets import load_recordings, recording_loaders
 from wmigraph.errors import ConfigError, WmigraphError
 from wmigraph.models import DNet, Ensemble, WMINet, WMINetConfig, gaussian_nll, wc_loss, wheelbase_residual
-from wmigraph.datasets import load_recordings, recording_loaders
 from wmigraph.predictions import clamp_variance_m2
 from wmigraph.presets import load_yaml
 from wmigraph.windows import WindowSet, make_windows
@@ -74,9 +74,11 @@ class TrainConfig:
 
 
 #: Dataset kind -> (config file prefix, models that evaluation needs for it).
-MODEL_SETS = {"sim": ("", ("wminet", "wminet_wc", "wminet_hi", "dnet")),
-              "wid": ("wid_", ("wminet", "wminet_wc", "wminet_hi", "dnet")),
-              "morpinet": ("", ("dnet",))}
+MODEL_SETS = {
+    "sim": ("", ("wminet", "wminet_wc", "wminet_hi", "dnet")),
+    "wid": ("wid_", ("wminet", "wminet_wc", "wminet_hi", "dnet")),
+    "morpinet": ("", ("dnet",)),
+}
 #: Config files whose name does not follow <prefix><model>.yaml.
 _SPECIAL = {("morpinet", "dnet"): "dnet_morpinet.yaml"}
 
@@ -131,11 +133,16 @@ def _tensors(cfg: TrainConfig, recs) -> dict:
     """Stack the windows of ``recs`` into the tensors the model type needs."""
     if cfg.model == "dnet":
         parts = [_dnet_windows(r, name, cfg.window, cfg.stride) for r in recs for name in cfg.imus if name in r.imus]
-        return {"x": torch.from_numpy(np.concatenate([p[0] for p in parts])), "y": torch.from_numpy(np.concatenate([p[1] for p in parts]))}
+        return {
+            "x": torch.from_numpy(np.concatenate([p[0] for p in parts])),
+            "y": torch.from_numpy(np.concatenate([p[1] for p in parts])),
+        }
     if cfg.model == "wminet_wc" or (cfg.model == "wminet_hi" and cfg.wc_in_nll):
         front, rear, wheelbase = [], [], []
         for r in recs:
-            a, b = (make_windows(r, n, cfg.window, cfg.stride, bias_calibration_s=cfg.bias_calibration_s) for n in cfg.imus)
+            a, b = (
+                make_windows(r, n, cfg.window, cfg.stride, bias_calibration_s=cfg.bias_calibration_s) for n in cfg.imus
+            )
             common = np.intersect1d(a.epoch, b.epoch)
             front.append(a.subset(np.isin(a.epoch, common)))
             rear.append(b.subset(np.isin(b.epoch, common)))
@@ -144,15 +151,31 @@ def _tensors(cfg: TrainConfig, recs) -> dict:
         wheelbase = np.concatenate(wheelbase)
         key = "disp_w_m" if cfg.model == "wminet_hi" else "disp_n_m"
         return {
-            "acc1": torch.from_numpy(f.acc_mps2), "gyr1": torch.from_numpy(f.gyr_radps), "y1": torch.from_numpy(getattr(f, key)),
-            "acc2": torch.from_numpy(b.acc_mps2), "gyr2": torch.from_numpy(b.gyr_radps), "y2": torch.from_numpy(getattr(b, key)),
-            "s1": torch.from_numpy(f.start_xy_n_m.astype(np.float32)), "s2": torch.from_numpy(b.start_xy_n_m.astype(np.float32)),
-            "yaw1": torch.from_numpy(f.yaw0_rad.astype(np.float32)), "yaw2": torch.from_numpy(b.yaw0_rad.astype(np.float32)),
+            "acc1": torch.from_numpy(f.acc_mps2),
+            "gyr1": torch.from_numpy(f.gyr_radps),
+            "y1": torch.from_numpy(getattr(f, key)),
+            "acc2": torch.from_numpy(b.acc_mps2),
+            "gyr2": torch.from_numpy(b.gyr_radps),
+            "y2": torch.from_numpy(getattr(b, key)),
+            "s1": torch.from_numpy(f.start_xy_n_m.astype(np.float32)),
+            "s2": torch.from_numpy(b.start_xy_n_m.astype(np.float32)),
+            "yaw1": torch.from_numpy(f.yaw0_rad.astype(np.float32)),
+            "yaw2": torch.from_numpy(b.yaw0_rad.astype(np.float32)),
             "d": torch.from_numpy(wheelbase.astype(np.float32)),
         }
-    ws = WindowSet.concat([make_windows(r, n, cfg.window, cfg.stride, bias_calibration_s=cfg.bias_calibration_s) for r in recs for n in cfg.imus])
+    ws = WindowSet.concat(
+        [
+            make_windows(r, n, cfg.window, cfg.stride, bias_calibration_s=cfg.bias_calibration_s)
+            for r in recs
+            for n in cfg.imus
+        ]
+    )
     key = "disp_w_m" if cfg.model == "wminet_hi" else "disp_n_m"
-    return {"acc": torch.from_numpy(ws.acc_mps2), "gyr": torch.from_numpy(ws.gyr_radps), "y": torch.from_numpy(getattr(ws, key))}
+    return {
+        "acc": torch.from_numpy(ws.acc_mps2),
+        "gyr": torch.from_numpy(ws.gyr_radps),
+        "y": torch.from_numpy(getattr(ws, key)),
+    }
 
 
 def fingerprint(tensors: dict, names: list[str]) -> str:
@@ -185,18 +208,32 @@ def batch_loss(cfg: TrainConfig, model, batch: dict):
             m1, lv1 = model(batch["acc1"], batch["gyr1"])
             m2, lv2 = model(batch["acc2"], batch["gyr2"])
             nll = 0.5 * (gaussian_nll(m1, lv1, batch["y1"]) + gaussian_nll(m2, lv2, batch["y2"]))
-            ld = torch.mean(wheelbase_residual(_rotate(m1, batch["yaw1"]), _rotate(m2, batch["yaw2"]), batch["s1"], batch["s2"],
-                                               batch["d"].unsqueeze(1)) ** 2)
+            ld = torch.mean(
+                wheelbase_residual(
+                    _rotate(m1, batch["yaw1"]),
+                    _rotate(m2, batch["yaw2"]),
+                    batch["s1"],
+                    batch["s2"],
+                    batch["d"].unsqueeze(1),
+                )
+                ** 2
+            )
             loss = nll + cfg.wc_weights[2] * ld
             sq = float(torch.sum((m1.detach() - batch["y1"]) ** 2) + torch.sum((m2.detach() - batch["y2"]) ** 2))
             return loss, sq, m1.numel() + m2.numel()
         p1, p2 = model(batch["acc1"], batch["gyr1"]), model(batch["acc2"], batch["gyr2"])
-        loss, _ = wc_loss(p1, p2, batch["y1"], batch["y2"], batch["s1"], batch["s2"], batch["d"].unsqueeze(1), cfg.wc_weights)
+        loss, _ = wc_loss(
+            p1, p2, batch["y1"], batch["y2"], batch["s1"], batch["s2"], batch["d"].unsqueeze(1), cfg.wc_weights
+        )
         sq = float(torch.sum((p1.detach() - batch["y1"]) ** 2) + torch.sum((p2.detach() - batch["y2"]) ** 2))
         return loss, sq, p1.numel() + p2.numel()
     if cfg.model == "wminet_hi":
         mean, log_var = model(batch["acc"], batch["gyr"])
-        return gaussian_nll(mean, log_var, batch["y"]), float(torch.sum((mean.detach() - batch["y"]) ** 2)), mean.numel()
+        return (
+            gaussian_nll(mean, log_var, batch["y"]),
+            float(torch.sum((mean.detach() - batch["y"]) ** 2)),
+            mean.numel(),
+        )
     pred = model(batch["acc"], batch["gyr"])
     return torch.mean((pred - batch["y"]) ** 2), float(torch.sum((pred.detach() - batch["y"]) ** 2)), pred.numel()
 
@@ -238,7 +275,11 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, resume: bool = Fa
     fp = fingerprint(train_t, names)
     model = build_model(cfg.model, cfg.net).to(device)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-    sched = torch.optim.lr_scheduler.ReduceLROnPlateau(opt, patience=cfg.lr_plateau_patience, factor=0.5) if cfg.lr_plateau_patience else None
+    sched = (
+        torch.optim.lr_scheduler.ReduceLROnPlateau(opt, patience=cfg.lr_plateau_patience, factor=0.5)
+        if cfg.lr_plateau_patience
+        else None
+    )
     history, start_epoch, best = [], 0, (float("inf"), None, -1)
     if resume and out.exists():
         ckpt = torch.load(out, map_location=device, weights_only=False)
@@ -257,7 +298,14 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, resume: bool = Fa
     for _ in range(start_epoch):  # replay the shuffles so a resumed run matches an uninterrupted one
         torch.randperm(next(iter(train_t.values())).shape[0], generator=gen)
     t0 = time.perf_counter()
-    bar = tqdm(range(start_epoch, cfg.epochs), desc=f"train {cfg.model}", unit="epoch", disable=not progress, initial=start_epoch, total=cfg.epochs)
+    bar = tqdm(
+        range(start_epoch, cfg.epochs),
+        desc=f"train {cfg.model}",
+        unit="epoch",
+        disable=not progress,
+        initial=start_epoch,
+        total=cfg.epochs,
+    )
     epoch = start_epoch
     for epoch in bar:
         running, n_batches = 0.0, 0
@@ -298,8 +346,14 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, resume: bool = Fa
         "rng_state": torch.get_rng_state(),
         "data_fingerprint": fp,
         "recordings": {"train": [r.name for r in train_recs], "validation": [r.name for r in val_recs]},
-        "metrics": {"train_loss": train_loss, "train_rmse_m": train_rmse, "val_loss": val_loss, "val_rmse_m": val_rmse,
-                    "train_seconds": seconds, "windows_train": int(next(iter(train_t.values())).shape[0])},
+        "metrics": {
+            "train_loss": train_loss,
+            "train_rmse_m": train_rmse,
+            "val_loss": val_loss,
+            "val_rmse_m": val_rmse,
+            "train_seconds": seconds,
+            "windows_train": int(next(iter(train_t.values())).shape[0]),
+        },
         "torch_version": torch.__version__,
     }
     if cfg.model == "wminet_hi":
@@ -322,7 +376,9 @@ def _residuals(model, tensors: dict, batch_size: int = 4096):
     with torch.inference_mode():
         for a, g, y in pairs:
             for i in range(0, tensors[a].shape[0], batch_size):
-                mean, log_var = model(tensors[a][i : i + batch_size].to(device), tensors[g][i : i + batch_size].to(device))
+                mean, log_var = model(
+                    tensors[a][i : i + batch_size].to(device), tensors[g][i : i + batch_size].to(device)
+                )
                 var, _ = clamp_variance_m2(np.exp(log_var.cpu().numpy().astype(np.float64)))
                 m = mean.cpu().numpy().astype(np.float64)
                 out.append((tensors[y][i : i + batch_size].cpu().numpy().astype(np.float64) - m, var, m))
@@ -358,7 +414,9 @@ def calibrate_checkpoint(path: str | Path, data: str | Path, out: str | Path | N
     cal = fit_calibration(model, _tensors(cfg, validation_recordings(ckpt, data, path)), names)
     old = ckpt.get("calibration")
     if old:
-        cal = with_graph_inflate(cal, old.get("graph_inflate", 1.0), **{k: v for k, v in old.get("report", {}).items() if k != "validation"})
+        cal = with_graph_inflate(
+            cal, old.get("graph_inflate", 1.0), **{k: v for k, v in old.get("report", {}).items() if k != "validation"}
+        )
     ckpt["calibration"] = cal.to_dict()
     with atomic_file(Path(out or path), "wb") as fh:
         torch.save(ckpt, fh)
@@ -373,8 +431,9 @@ def train_member(cfg: TrainConfig, data: str | Path, progress: bool = False) -> 
     return {k: ck[k] for k in ("train_config", "state_dict", "epoch", "recordings", "metrics", "data_fingerprint")}
 
 
-def train_ensemble(cfg: TrainConfig, data: str | Path, out: str | Path, members: int, progress: bool = True,
-                   executor=None) -> dict:
+def train_ensemble(
+    cfg: TrainConfig, data: str | Path, out: str | Path, members: int, progress: bool = True, executor=None
+) -> dict:
     """``members`` trainings of ``cfg`` with seeds ``cfg.seed``, ``cfg.seed + 1``, ... (each its own
     shuffles, initial weights and validation recordings), written as one checkpoint that
     :func:`load_model` turns into a :class:`wmigraph.models.Ensemble`. Members' metrics are kept;
@@ -387,22 +446,37 @@ def train_ensemble(cfg: TrainConfig, data: str | Path, out: str | Path, members:
         raise WmigraphError(f"--ensemble must be at least 1, got {members}")
     out = Path(out)
     executor = executor or InProcess()
-    units = [Unit(f"member{i}", train_member, (replace(cfg, seed=cfg.seed + i), str(data),
-                                               progress and isinstance(executor, InProcess)))
-             for i in range(members)]
+    units = [
+        Unit(
+            f"member{i}",
+            train_member,
+            (replace(cfg, seed=cfg.seed + i), str(data), progress and isinstance(executor, InProcess)),
+        )
+        for i in range(members)
+    ]
     outcomes = run_units(executor, units, f"train {cfg.model} x{members}", progress)
     failed = [o for o in outcomes if not o.ok]
     if failed:
-        raise WmigraphError(f"{cfg.model} {failed[0].key} (seed {cfg.seed + int(failed[0].key[6:])}): training failed: "
-                            f"{failed[0].error}")
+        raise WmigraphError(
+            f"{cfg.model} {failed[0].key} (seed {cfg.seed + int(failed[0].key[6:])}): training failed: "
+            f"{failed[0].error}"
+        )
     trained = [o.value for o in outcomes]
     mean = lambda key: float(np.mean([m["metrics"][key] for m in trained]))  # noqa: E731
     ckpt = {
-        "format": CHECKPOINT_FORMAT, "model_type": cfg.model, "net_config": cfg.net, "train_config": cfg.to_dict(),
-        "members": trained, "epoch": max(m["epoch"] for m in trained),
+        "format": CHECKPOINT_FORMAT,
+        "model_type": cfg.model,
+        "net_config": cfg.net,
+        "train_config": cfg.to_dict(),
+        "members": trained,
+        "epoch": max(m["epoch"] for m in trained),
         "data_fingerprint": "+".join(m["data_fingerprint"] for m in trained),  # one per member's split
-        "metrics": {"train_rmse_m": mean("train_rmse_m"), "val_rmse_m": mean("val_rmse_m"),
-                    "train_seconds": float(sum(m["metrics"]["train_seconds"] for m in trained)), "members": members},
+        "metrics": {
+            "train_rmse_m": mean("train_rmse_m"),
+            "val_rmse_m": mean("val_rmse_m"),
+            "train_seconds": float(sum(m["metrics"]["train_seconds"] for m in trained)),
+            "members": members,
+        },
         "torch_version": torch.__version__,
     }
     with atomic_file(out, "wb") as fh:
@@ -423,11 +497,14 @@ def load_model(path: str | Path, expected_type: str | None = None) -> tuple[torc
         raise WmigraphError(f"{path}: not a wmigraph checkpoint")
     if expected_type is not None and ckpt["model_type"] != expected_type:
         raise WmigraphError(f"{path}: model_type is {ckpt['model_type']!r}, expected {expected_type!r}")
+
     def built(state_dict):
         m = build_model(ckpt["model_type"], ckpt["net_config"])
         m.load_state_dict(state_dict)
         return m
 
-    model = Ensemble([built(m["state_dict"]) for m in ckpt["members"]]) if "members" in ckpt else built(ckpt["state_dict"])
+    model = (
+        Ensemble([built(m["state_dict"]) for m in ckpt["members"]]) if "members" in ckpt else built(ckpt["state_dict"])
+    )
     model.eval()
     return model, ckpt

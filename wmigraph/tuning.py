@@ -28,8 +28,9 @@ from wmigraph.training import load_model, validation_recordings
 GRAPH_INFLATE_CANDIDATES = (1.0, 3.0, 10.0, 30.0, 100.0)
 
 
-def choose_graph_inflate(path: str | Path, data: str | Path, candidates=GRAPH_INFLATE_CANDIDATES,
-                         progress=None) -> tuple[VarianceCalibration, dict]:
+def choose_graph_inflate(
+    path: str | Path, data: str | Path, candidates=GRAPH_INFLATE_CANDIDATES, progress=None
+) -> tuple[VarianceCalibration, dict]:
     """Run ``graph_batch`` on the validation recordings of the calibrated checkpoint ``path`` (read
     from its training ``data``) with each candidate inflation, and without the network; store the
     one with the lowest mean PRMSE in the checkpoint. Returns the calibration and the table
@@ -45,13 +46,22 @@ def choose_graph_inflate(path: str | Path, data: str | Path, candidates=GRAPH_IN
         proto = Protocol.from_recording(rec)
         truth = rec.ground_truth.score_xy_n_m
         for c in candidates:
-            table.setdefault(float(c), []).append(prmse_m(truth, batch(rec, proto, models, GraphConfig.for_recording(rec, nn_var_inflate=float(c))).xy_n_m))
-        table.setdefault("no_nn", []).append(prmse_m(truth, batch(rec, proto, models, GraphConfig.for_recording(rec).without("nn")).xy_n_m))
+            table.setdefault(float(c), []).append(
+                prmse_m(
+                    truth, batch(rec, proto, models, GraphConfig.for_recording(rec, nn_var_inflate=float(c))).xy_n_m
+                )
+            )
+        table.setdefault("no_nn", []).append(
+            prmse_m(truth, batch(rec, proto, models, GraphConfig.for_recording(rec).without("nn")).xy_n_m)
+        )
         if progress:
             progress(rec.name, {k: v[-1] for k, v in table.items()})
     best = min(candidates, key=lambda c: float(np.mean(table[float(c)])))
-    chosen = with_graph_inflate(cal, best, graph_inflate_choice={
-        "recordings": [r.name for r in recs], "prmse_m": {str(k): v for k, v in table.items()}})
+    chosen = with_graph_inflate(
+        cal,
+        best,
+        graph_inflate_choice={"recordings": [r.name for r in recs], "prmse_m": {str(k): v for k, v in table.items()}},
+    )
     ckpt["calibration"] = chosen.to_dict()
     with atomic_file(Path(path), "wb") as fh:
         torch.save(ckpt, fh)

@@ -78,7 +78,9 @@ def epoch_window_starts(imu, t_s: np.ndarray, window: int, steps: int, epoch_str
     stream, start within one sample of their epoch (the sample at or just after it) and hold no gap."""
     first = np.searchsorted(imu.t_s, t_s - 0.5 / imu.rate_hz)
     j = np.arange(0, len(t_s) - steps, epoch_stride)
-    ok = (first[j] + window <= len(imu)) & (np.abs(imu.t_s[np.minimum(first[j], len(imu) - 1)] - t_s[j]) < 1.0 / imu.rate_hz)
+    ok = (first[j] + window <= len(imu)) & (
+        np.abs(imu.t_s[np.minimum(first[j], len(imu) - 1)] - t_s[j]) < 1.0 / imu.rate_hz
+    )
     # A window across a gap in the stream (wmigraph.gaps) would span more time than its samples: dropped.
     last = np.minimum(first[j] + window - 1, len(imu) - 1)
     ok &= imu.t_s[last] - imu.t_s[np.minimum(first[j], len(imu) - 1)] < (window - 0.5) / imu.rate_hz
@@ -104,7 +106,8 @@ def make_windows(
     samples_per_epoch = int(round(imu.rate_hz * float(np.median(np.diff(gt.t_s)))))
     if samples_per_epoch < 1 or stride % samples_per_epoch or window % samples_per_epoch:
         raise DataError(
-            rec.name, imu_name,
+            rec.name,
+            imu_name,
             f"window ({window}) and stride ({stride}) must be multiples of the {samples_per_epoch} IMU samples per ground-truth interval",
         )
     track = track_xy_n_m(rec, imu_name)

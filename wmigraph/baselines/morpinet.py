@@ -48,7 +48,9 @@ def morpinet(rec: Recording, proto: Protocol, models: dict) -> Trajectory:
         raise WmigraphError("morpinet needs a dnet checkpoint in the models folder")
     model, ckpt = models["dnet"]
     cfg = ckpt["train_config"]
-    names = [n for n in cfg["imus"] if n in rec.imus] or [n for n in rec.imus if rec.imus[n].mounting.location == "chassis"]
+    names = [n for n in cfg["imus"] if n in rec.imus] or [
+        n for n in rec.imus if rec.imus[n].mounting.location == "chassis"
+    ]
     imu = pick_imu(rec, tuple(names))
     window = cfg["window"]
     ws = make_windows(rec, imu.name, window=window, stride=window)  # test windows do not overlap

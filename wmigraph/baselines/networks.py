@@ -47,7 +47,10 @@ def wminet_wc(rec: Recording, proto: Protocol, models: dict) -> Trajectory:
     model, ckpt = _model(models, "wminet_wc")
     names = ckpt["train_config"]["imus"]
     levers = [rec.imu(n).mounting.lever_arm_m for n in names]
-    tracks = [_track(_hub0(proto, lv), step_predictions(rec, n, model, ckpt, len(proto.t_s))[0]) for n, lv in zip(names, levers)]
+    tracks = [
+        _track(_hub0(proto, lv), step_predictions(rec, n, model, ckpt, len(proto.t_s))[0])
+        for n, lv in zip(names, levers)
+    ]
     xy, yaw = pair_to_reference(tracks[0], tracks[1], levers[0], levers[1])
     return Trajectory(proto.t_s, xy, yaw)
 

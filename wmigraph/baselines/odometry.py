@@ -40,7 +40,9 @@ def rolled_distance_m(rec: Recording, t_s: np.ndarray) -> np.ndarray:
         dyaw = np.diff(chassis_yaw_at(rec, t_s, 0.0))
     except DataError:  # no chassis IMU: no lever-arm correction (cancels for a symmetric wheel set)
         dyaw = np.zeros(len(t_s) - 1)
-    steps = np.array([np.diff(wheel_distance_at(rec, imu, t_s, r)) + dyaw * imu.mounting.lever_arm_m[1] for imu in wheels])
+    steps = np.array(
+        [np.diff(wheel_distance_at(rec, imu, t_s, r)) + dyaw * imu.mounting.lever_arm_m[1] for imu in wheels]
+    )
     has = np.array([covered(imu, t_s[:-1], t_s[1:]) for imu in wheels])
     return np.concatenate([[0.0], np.cumsum(mean_where_covered(steps, has))])
 

@@ -52,8 +52,11 @@ def run_wmin(rec: Recording, proto: Protocol, planar: bool) -> Trajectory:
         axle = np.einsum("nij,j->ni", R, np.asarray(m.spin_axis_sensor, float)) * m.side
         yaw_s = np.arctan2(-axle[:, 0], axle[:, 1])
         # The sensor sits off the hub by the radial offset: move back to the hub.
-        pos = pos - np.einsum("nij,j->ni", R, m.radial_offset_m * m.radial_direction_s()) + (
-            R0 @ (m.radial_offset_m * m.radial_direction_s()))
+        pos = (
+            pos
+            - np.einsum("nij,j->ni", R, m.radial_offset_m * m.radial_direction_s())
+            + (R0 @ (m.radial_offset_m * m.radial_direction_s()))
+        )
     xy = np.column_stack([np.interp(proto.t_s, imu.t_s, pos[:, i]) for i in (0, 1)])
     yaw = np.interp(proto.t_s, imu.t_s, np.unwrap(yaw_s))
     hub0 = point_to_reference(proto.xy0_n_m[None], np.array([proto.yaw0_rad]), -np.asarray(m.lever_arm_m))[0]
@@ -67,5 +70,3 @@ def wmin_2d(rec: Recording, proto: Protocol, models=None) -> Trajectory:
 
 def wmin_3d(rec: Recording, proto: Protocol, models=None) -> Trajectory:
     return run_wmin(rec, proto, planar=False)
-
-

@@ -28,20 +28,32 @@ def recording_loaders(spec: str | Path, tests_only: bool = False) -> list[tuple[
     if ":" in text and not Path(text).exists():
         kind, path = text.split(":", 1)
         if kind in ("morpinet", "morpinet-dots"):
-            from wmigraph.datasets.morpinet import DEFAULT_TEST_MISSIONS, dot_numbers, list_missions, load_dot, load_mission
+            from wmigraph.datasets.morpinet import (
+                DEFAULT_TEST_MISSIONS,
+                dot_numbers,
+                list_missions,
+                load_dot,
+                load_mission,
+            )
 
             path, at, tests = path.partition("@")
             tests = tuple(t for t in tests.split(",") if t) if at else DEFAULT_TEST_MISSIONS
             if kind == "morpinet":
                 return [(f"morpinet_{m}", partial(load_mission, path, m, tests)) for m in list_missions(path)]
-            return [(f"morpinet_{m}_dot{k}", partial(load_dot, path, m, k, tests)) for m in list_missions(path) for k in dot_numbers(path, m)]
+            return [
+                (f"morpinet_{m}_dot{k}", partial(load_dot, path, m, k, tests))
+                for m in list_missions(path)
+                for k in dot_numbers(path, m)
+            ]
         if kind == "wid":
             from wmigraph.datasets.wid import list_trials, load_trial
 
             path, _, tests = path.partition("@")
             tests = tuple(t for t in tests.split(",") if t)
-            return [(f"wid_{p.name}", partial(load_trial, p, test=p.name in tests or p.name.replace("trial", "") in tests))
-                    for p in list_trials(path)]
+            return [
+                (f"wid_{p.name}", partial(load_trial, p, test=p.name in tests or p.name.replace("trial", "") in tests))
+                for p in list_trials(path)
+            ]
         raise WmigraphError(f"unknown dataset {kind!r} in {text!r}; known: morpinet, morpinet-dots, wid")
     folders = list_recordings(text)
     if tests_only and any(peek_split(p) == "test" for p in folders):

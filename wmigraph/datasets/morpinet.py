@@ -88,11 +88,20 @@ def load_mission(root: str | Path, mission: str, test_missions=DEFAULT_TEST_MISS
         if bad.any():
             raise DataError(path, "samples", f"non-finite value in row {int(np.flatnonzero(bad)[0])}")
         if arr.shape[0] != 12 * ned.shape[0]:
-            raise DataError(path, None, f"{arr.shape[0]} samples for {ned.shape[0]} RTK epochs; the published alignment needs 12 per epoch")
+            raise DataError(
+                path,
+                None,
+                f"{arr.shape[0]} samples for {ned.shape[0]} RTK epochs; the published alignment needs 12 per epoch",
+            )
         gyr = np.deg2rad(arr[:, 3:])
         imus[f"chassis_{k}"] = ImuStream(
-            name=f"chassis_{k}", t_s=np.arange(arr.shape[0]) / IMU_RATE_HZ, acc_mps2=arr[:, :3], gyr_radps=gyr,
-            mounting=Mounting("chassis", tuple(vehicle["mounting"]["chassis_imu_lever_arm_m"]), None, 0.0, (np.pi, 0.0, 0.0)),
+            name=f"chassis_{k}",
+            t_s=np.arange(arr.shape[0]) / IMU_RATE_HZ,
+            acc_mps2=arr[:, :3],
+            gyr_radps=gyr,
+            mounting=Mounting(
+                "chassis", tuple(vehicle["mounting"]["chassis_imu_lever_arm_m"]), None, 0.0, (np.pi, 0.0, 0.0)
+            ),
             rate_hz=IMU_RATE_HZ,
         )
     if not imus:
@@ -115,11 +124,15 @@ def load_mission(root: str | Path, mission: str, test_missions=DEFAULT_TEST_MISS
         geometry=VehicleGeometry(float(g["wheel_radius_m"]), float(g["wheelbase_m"]), float(g["track_m"])),
         ground_truth=GroundTruth(t_gt, pos, yaw),
         split="test" if mission in test_missions else "train",
-        meta={"source": "MoRPINet (ansfl/MoRPINet dataset/syncdata)", "mission": mission,
-              "sync": {"imu_offset_s": offset, "correlation": corr, "method": method}},
+        meta={
+            "source": "MoRPINet (ansfl/MoRPINet dataset/syncdata)",
+            "mission": mission,
+            "sync": {"imu_offset_s": offset, "correlation": corr, "method": method},
+        },
         # The RTK fixes as GNSS input (the antenna is the reference point); its README: ~10 cm.
-        gnss=GnssFixes(t_gt.copy(), pos.copy(), np.full(len(t_gt), RTK_SIGMA_M), np.full(len(t_gt), 2 * RTK_SIGMA_M),
-                       np.zeros(3)),
+        gnss=GnssFixes(
+            t_gt.copy(), pos.copy(), np.full(len(t_gt), RTK_SIGMA_M), np.full(len(t_gt), 2 * RTK_SIGMA_M), np.zeros(3)
+        ),
     )
 
 
@@ -127,7 +140,7 @@ def list_missions(root: str | Path) -> list[str]:
     root = Path(root)
     if not (root / "rtk").is_dir() or not (root / "imu").is_dir():
         raise DataError(root, None, "not a MoRPINet dataset folder (needs imu/ and rtk/)")
-    return sorted(p.name[len("ned_"):-len(".npy.gz")] for p in (root / "rtk").glob("ned_*.npy.gz"))
+    return sorted(p.name[len("ned_") : -len(".npy.gz")] for p in (root / "rtk").glob("ned_*.npy.gz"))
 
 
 def load_missions(root: str | Path, missions=None, test_missions=DEFAULT_TEST_MISSIONS) -> list[Recording]:
@@ -146,6 +159,12 @@ def load_dot(root: str | Path, mission: str, dot: str, test_missions=DEFAULT_TES
     name = f"chassis_{dot}"
     if name not in rec.imus:
         raise DataError(Path(root) / "imu" / f"IMU_{mission}_{dot}.npy.gz", None, "missing file")
-    return Recording(name=f"{rec.name}_dot{dot}", imus={name: rec.imus[name]}, geometry=rec.geometry,
-                     ground_truth=rec.ground_truth, split=rec.split, meta={**rec.meta, "dot": int(dot)}, gnss=rec.gnss)
-
+    return Recording(
+        name=f"{rec.name}_dot{dot}",
+        imus={name: rec.imus[name]},
+        geometry=rec.geometry,
+        ground_truth=rec.ground_truth,
+        split=rec.split,
+        meta={**rec.meta, "dot": int(dot)},
+        gnss=rec.gnss,
+    )

@@ -127,7 +127,9 @@ def read_dot(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
     steps = np.diff(stf)
     dt_us = float(np.median(steps[steps > 0]))
     if abs(dt_us - DOT_DT_US) > 0.05 * DOT_DT_US:
-        raise DataError(path, "SampleTimeFine", f"sample interval {dt_us:.0f} us, expected about {DOT_DT_US:.0f} us (120 Hz)")
+        raise DataError(
+            path, "SampleTimeFine", f"sample interval {dt_us:.0f} us, expected about {DOT_DT_US:.0f} us (120 Hz)"
+        )
     slot = np.round((stf - stf[0]) / dt_us).astype(int)
     keep = ~bad
     slot_k, acc_k, gyr_k = slot[keep], acc[keep], gyr[keep]
@@ -138,12 +140,18 @@ def read_dot(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
     gaps = np.diff(slot_k) - 1
     worst = int(gaps.max()) if gaps.size else 0
     # Holes of a few samples are interpolated; longer ones stay gaps in the stream (wmigraph.gaps).
-    t, (acc_f, gyr_f), filled, long_gaps = fill_short_holes(slot_k, (stf[0] + slot_k * dt_us) / 1e6, [acc_k, gyr_k],
-                                                            MAX_GAP_SAMPLES)
+    t, (acc_f, gyr_f), filled, long_gaps = fill_short_holes(
+        slot_k, (stf[0] + slot_k * dt_us) / 1e6, [acc_k, gyr_k], MAX_GAP_SAMPLES
+    )
     counter_jumps = int(np.sum(np.diff(counter) != 1))
-    report = {"bad_samples": int(bad.sum()), "interpolated_samples": filled,
-              "largest_gap_samples": worst, "packet_counter_jumps": counter_jumps,
-              "gaps": len(long_gaps), "gap_total_s": round(sum(n for _, n in long_gaps) / DOT_RATE_HZ, 3)}
+    report = {
+        "bad_samples": int(bad.sum()),
+        "interpolated_samples": filled,
+        "largest_gap_samples": worst,
+        "packet_counter_jumps": counter_jumps,
+        "gaps": len(long_gaps),
+        "gap_total_s": round(sum(n for _, n in long_gaps) / DOT_RATE_HZ, 3),
+    }
     return t, acc_f, gyr_f, report
 
 
@@ -245,15 +253,20 @@ def estimate_clock_b(t_car, yaw_rate_car, t_gnss, gyro_z):
     mid = len(grid) // 2
     for sl in (slice(0, mid), slice(mid, None)):
         seg = _on_grid(t_car + offset, yaw_rate_car, grid[sl])
-        l, _ = _xcorr_lag(seg, gyro_z[sl], dt, 0.2)
-        halves.append(offset + l)
+        lag, _ = _xcorr_lag(seg, gyro_z[sl], dt, 0.2)
+        halves.append(offset + lag)
     return offset, corr, float(abs(halves[0] - halves[1]))
 
 
 def estimate_group_difference(streams_a: dict, streams_b: dict, offset_b: float):
     """OFFSET_A - OFFSET_B [s] from cross-correlating rolling rates across the clock groups."""
     dt = 1.0 / DOT_RATE_HZ
-    pairs = [("front_right", "front_left"), ("rear_right", "rear_left"), ("front_right", "rear_left"), ("rear_right", "front_left")]
+    pairs = [
+        ("front_right", "front_left"),
+        ("rear_right", "rear_left"),
+        ("front_right", "rear_left"),
+        ("rear_right", "front_left"),
+    ]
     estimates = []
     for a_name, b_name in pairs:
         if a_name not in streams_a or b_name not in streams_b:
@@ -332,7 +345,11 @@ def load_trial(folder: str | Path, use_radial: bool = False, test: bool = False)
     car = raw["CAR"]
     offset_b, corr_b, halves_b = estimate_clock_b(car[3], car[5][:, 2], t_rows, gyro_z)
     if corr_b < MIN_SYNC_CORRELATION or halves_b > MAX_HALF_DISAGREEMENT_S:
-        raise DataError(folder / "CAR.csv.gz", "Gyr_Z", f"clock B sync not established (correlation {corr_b:.3f}, halves disagree by {halves_b * 1e3:.0f} ms)")
+        raise DataError(
+            folder / "CAR.csv.gz",
+            "Gyr_Z",
+            f"clock B sync not established (correlation {corr_b:.3f}, halves disagree by {halves_b * 1e3:.0f} ms)",
+        )
     roll = {c: {} for c in "AB"}
     for stem in ("IMU1", "IMU2", "IMU3", "IMU4"):
         if stem in raw:
@@ -350,11 +367,15 @@ def load_trial(folder: str | Path, use_radial: bool = False, test: bool = False)
             min_corr, sync_a = MIN_PAIR_CORRELATION, "wheel pairs across the clocks"
         else:  # no wheel DOT on clock B: the hubs' rolling speed against the GNSS speed
             hubs = {s: (raw[s][3], raw[s][5]) for s in ("IMU1", "IMU2") if s in raw}
-            offset_a, spread_a, corr_a, pair_offsets = estimate_clock_a_from_speed(hubs, t_fix, enu, geometry.wheel_radius_m)
+            offset_a, spread_a, corr_a, pair_offsets = estimate_clock_a_from_speed(
+                hubs, t_fix, enu, geometry.wheel_radius_m
+            )
             min_corr, sync_a = MIN_SPEED_CORRELATION, "rolling speed against the GNSS speed"
         if spread_a > MAX_PAIR_SPREAD_S or corr_a < min_corr:
-            problem = (f"clock A sync not established from {sync_a} (estimates spread {spread_a * 1e3:.0f} ms, "
-                       f"correlation {corr_a:.3f})")
+            problem = (
+                f"clock A sync not established from {sync_a} (estimates spread {spread_a * 1e3:.0f} ms, "
+                f"correlation {corr_a:.3f})"
+            )
     if problem:  # the clock-A DOTs cannot be placed in time: go on without them (marked)
         for stem in clock_a:
             dropped[raw.pop(stem)[0]] = f"{folder / (stem + '.csv.gz')}: {problem}"
@@ -363,7 +384,9 @@ def load_trial(folder: str | Path, use_radial: bool = False, test: bool = False)
     imus = {}
     for stem, (name, wheel, clock, t, acc, gyr) in raw.items():
         if wheel == "chassis":
-            mount = Mounting("chassis", (0.0, 0.0, 0.0), None, 0.0, tuple(np.deg2rad(vehicle["mounting"]["chassis_imu_rpy_deg"])))
+            mount = Mounting(
+                "chassis", (0.0, 0.0, 0.0), None, 0.0, tuple(np.deg2rad(vehicle["mounting"]["chassis_imu_rpy_deg"]))
+            )
         else:
             lever = tuple(geometry.hub_lever_arm_m(wheel))
             radial, axis = _radial_offset(acc, gyr)
@@ -379,15 +402,35 @@ def load_trial(folder: str | Path, use_radial: bool = False, test: bool = False)
     # The same fixes as GNSS input (what the outage protocol hands out); the file has no accuracy
     # column, so the RTK reference's nominal figures; the antenna is the reference point.
     n_fix = len(t_fix)
-    gnss = GnssFixes(t_fix.copy(), enu.copy(), np.full(n_fix, GNSS_SIGMA_H_M), np.full(n_fix, GNSS_SIGMA_V_M), np.zeros(3))
+    gnss = GnssFixes(
+        t_fix.copy(), enu.copy(), np.full(n_fix, GNSS_SIGMA_H_M), np.full(n_fix, GNSS_SIGMA_V_M), np.zeros(3)
+    )
     return Recording(
-        name=f"wid_{folder.name}", imus=imus, geometry=geometry, ground_truth=gt, split="test" if test else "train",
-        meta={"source": "WID (ansfl/WID Datasets)", "trial": folder.name, "geodetic_origin": origin,
-              "sync": {"offset_clock_b_s": offset_b, "offset_clock_a_s": offset_a, "clock_b_correlation": corr_b,
-                       "clock_b_halves_disagreement_s": halves_b, "clock_a_pair_offsets_s": pair_offsets,
-                       "clock_a_pair_spread_s": spread_a, "clock_a_min_correlation": corr_a, "clock_a_from": sync_a},
-              "defects": defects, "missing_files": missing, "dropped_imus": dropped, "gnss_fixes": int(len(t_fix)),
-              "graph_config": dict(vehicle.get("graph_config", {}))},
+        name=f"wid_{folder.name}",
+        imus=imus,
+        geometry=geometry,
+        ground_truth=gt,
+        split="test" if test else "train",
+        meta={
+            "source": "WID (ansfl/WID Datasets)",
+            "trial": folder.name,
+            "geodetic_origin": origin,
+            "sync": {
+                "offset_clock_b_s": offset_b,
+                "offset_clock_a_s": offset_a,
+                "clock_b_correlation": corr_b,
+                "clock_b_halves_disagreement_s": halves_b,
+                "clock_a_pair_offsets_s": pair_offsets,
+                "clock_a_pair_spread_s": spread_a,
+                "clock_a_min_correlation": corr_a,
+                "clock_a_from": sync_a,
+            },
+            "defects": defects,
+            "missing_files": missing,
+            "dropped_imus": dropped,
+            "gnss_fixes": int(len(t_fix)),
+            "graph_config": dict(vehicle.get("graph_config", {})),
+        },
         gnss=gnss,
     )
 
@@ -399,7 +442,9 @@ def reference_heading(t_gt, xy, t_rows, gyro_z_radps, path) -> np.ndarray:
     speed = np.linalg.norm(np.gradient(xy, t_gt, axis=0), axis=1)
     good = np.flatnonzero(speed >= HEADING_SPEED_MPS)
     if not len(good):
-        raise DataError(path, "Lat_GNSS/Long_GNSS", f"the track never reaches {HEADING_SPEED_MPS} m/s: no heading reference")
+        raise DataError(
+            path, "Lat_GNSS/Long_GNSS", f"the track never reaches {HEADING_SPEED_MPS} m/s: no heading reference"
+        )
     moving = t_gt[np.argmax(speed > 0.2)]
     rest = t_rows < max(moving - 1.0, t_rows[0] + 1.0)
     rate = gyro_z_radps - gyro_z_radps[rest].mean()
@@ -436,4 +481,7 @@ def list_trials(root: str | Path) -> list[Path]:
 
 
 def load_trials(root: str | Path, test_trials=()) -> list[Recording]:
-    return [load_trial(p, test=p.name in test_trials or p.name.replace("trial", "") in test_trials) for p in list_trials(root)]
+    return [
+        load_trial(p, test=p.name in test_trials or p.name.replace("trial", "") in test_trials)
+        for p in list_trials(root)
+    ]

@@ -4,5 +4,13 @@ physical wheel constraints, IMU preintegration. Navigation frame ENU z-up (``Mak
 from wmigraph.graph.builder import EpochInputs, GraphConfig, GraphInputs
 from wmigraph.graph.smoother import BatchSmoother, GraphSolveError, IncrementalSmoother, SmootherResult, run_incremental
 
-__all__ = ["BatchSmoother", "EpochInputs", "GraphConfig", "GraphInputs", "GraphSolveError", "IncrementalSmoother",
-           "SmootherResult", "run_incremental"]
+__all__ = [
+    "BatchSmoother",
+    "EpochInputs",
+    "GraphConfig",
+    "GraphInputs",
+    "GraphSolveError",
+    "IncrementalSmoother",
+    "SmootherResult",
+    "run_incremental",
+]

@@ -75,8 +75,10 @@ VEHICLE = gtsam.symbol_shorthand.W
 FAMILIES = ("priors", "imu", "nn", "wc", "physics", "heading", "gnss")
 #: Intermediate IMU states inside an epoch interval (fast wheels): pose / velocity keys per chain,
 #: index k * MAX_SUBSTEPS + i.
-SUB_KEYS = {"front": (gtsam.symbol_shorthand.J, gtsam.symbol_shorthand.L),
-            "rear": (gtsam.symbol_shorthand.E, gtsam.symbol_shorthand.F)}
+SUB_KEYS = {
+    "front": (gtsam.symbol_shorthand.J, gtsam.symbol_shorthand.L),
+    "rear": (gtsam.symbol_shorthand.E, gtsam.symbol_shorthand.F),
+}
 MAX_SUBSTEPS = 16
 #: The sensor-to-hub tie: stiff, but not so stiff that iSAM2's Cholesky sees a singular system.
 HUB_TIE_SIGMA_M = 1e-3
@@ -292,12 +294,18 @@ class GraphInputs:
         self.t = proto.t_s
         self.K = len(self.t)
         self.wheels = wheel_pair(rec, cfg.wheels)
-        self.chains = [Chain(role, rec, rec.imu(name), cfg, float(self.t[0])) for role, name in zip(("front", "rear"), self.wheels)]
+        self.chains = [
+            Chain(role, rec, rec.imu(name), cfg, float(self.t[0])) for role, name in zip(("front", "rear"), self.wheels)
+        ]
         for ch in self.chains:  # the IMU splines must interpolate, never extrapolate
             slack = 1.5 / ch.imu.rate_hz
             if self.t[0] < ch.imu.t_s[0] - slack or self.t[-1] > ch.imu.t_s[-1] + slack:
-                raise DataError(rec.name, f"imu_{ch.imu.name}", f"covers {ch.imu.t_s[0]:.2f}-{ch.imu.t_s[-1]:.2f} s, "
-                                f"not the epochs {self.t[0]:.2f}-{self.t[-1]:.2f} s")
+                raise DataError(
+                    rec.name,
+                    f"imu_{ch.imu.name}",
+                    f"covers {ch.imu.t_s[0]:.2f}-{ch.imu.t_s[-1]:.2f} s, "
+                    f"not the epochs {self.t[0]:.2f}-{self.t[-1]:.2f} s",
+                )
         # Heading and yaw rate come from the chassis gyro (a clear error when there is none).
         self.chassis = chassis_imu(rec)
         self.yaw = chassis_yaw_at(rec, self.t, proto.yaw0_rad)
@@ -320,8 +328,9 @@ class GraphInputs:
             if rec.gnss is None or not len(rec.gnss):
                 raise DataError(rec.name, "gnss.csv", "missing: the GNSS-aided graph needs GNSS fixes")
             self._fixes = fix_slots(self.t, rec.gnss)
-            self._antenna_w = antenna_weights(self.chains[0].lever, self.chains[1].lever, rec.gnss.lever_arm_b_m,
-                                              self.geometry.wheelbase_m)
+            self._antenna_w = antenna_weights(
+                self.chains[0].lever, self.chains[1].lever, rec.gnss.lever_arm_b_m, self.geometry.wheelbase_m
+            )
 
     @property
     def vehicle_dim(self) -> int:
@@ -370,7 +379,11 @@ class GraphInputs:
                     Rz = rot_z(self.yaw[j])[:2, :2]
                     mean = Rz @ disp[j]
                     step_cov = Rz @ np.diag(var[j] * step_inflate) @ Rz.T
-                    cov = Rz @ np.diag(np.maximum(var[j] * step_inflate * graph_inflate, self.cfg.nn_sigma_floor_m**2)) @ Rz.T
+                    cov = (
+                        Rz
+                        @ np.diag(np.maximum(var[j] * step_inflate * graph_inflate, self.cfg.nn_sigma_floor_m**2))
+                        @ Rz.T
+                    )
                 else:
                     mean = disp[j]
                     step_cov = cov = np.eye(2) * max(self.cfg.nn_sigma_m, self.cfg.nn_sigma_floor_m) ** 2
@@ -402,7 +415,9 @@ class GraphInputs:
         fwd, rigid, Fm = _rolling_chord(ch.lever, self.yaw[j], self.yaw[j + 1])
         d = self.dist[j + 1] - self.dist[j]
         pred = fwd * d + rigid
-        sig = np.array([cfg.rolling_sigma_m + cfg.nn_gate_scale_rel * abs(d), cfg.rolling_sigma_m + cfg.rolling_cross_rel * abs(d)])
+        sig = np.array(
+            [cfg.rolling_sigma_m + cfg.nn_gate_scale_rel * abs(d), cfg.rolling_sigma_m + cfg.rolling_cross_rel * abs(d)]
+        )
         S = cov_n_m2 + Fm @ np.diag(sig**2) @ Fm.T
         r = mean_n_m - pred
         return float(r @ np.linalg.solve(S, r))
@@ -435,18 +450,34 @@ class GraphInputs:
         chains = []
         for i, ch in enumerate(self.chains):
             gap = bool(k > 0 and not covered(ch.imu, self.t[k - 1], t))
-            pims = ([ch.pre.between(a, b, ch.bias_guess(self.t[k - 1])) for a, b in zip(edges[:-1], edges[1:])]
-                    if (k > 0 and self.cfg.imu and not gap) else [])
-            alpha = (wheel_spin_angle0_rad(ch.imu, ch.acc_rest) if k == 0 else ch.alpha_at(t, self.spin[i][k]))
-            sub_alpha = [ch.alpha_at(ts, abs(ch.pre.gyr_at(ts) @ ch.imu.mounting.spin_axis_sensor)) for ts in edges[1:-1]]
+            pims = (
+                [ch.pre.between(a, b, ch.bias_guess(self.t[k - 1])) for a, b in zip(edges[:-1], edges[1:])]
+                if (k > 0 and self.cfg.imu and not gap)
+                else []
+            )
+            alpha = wheel_spin_angle0_rad(ch.imu, ch.acc_rest) if k == 0 else ch.alpha_at(t, self.spin[i][k])
+            sub_alpha = [
+                ch.alpha_at(ts, abs(ch.pre.gyr_at(ts) @ ch.imu.mounting.spin_axis_sensor)) for ts in edges[1:-1]
+            ]
             gyr = ch.pre.gyr_at(t) - ch.bias_at(t)
             chains.append(ChainEpoch(pims, alpha, gyr, self._nn[i].get(k, []), sub_alpha, gap))
         dist = self.dist[k] - self.dist[k - 1] if k > 0 else 0.0
         slip = self.slip_dist[k] - self.slip_dist[k - 1] if k > 0 else 0.0
         sub_t = [float(x) for x in edges[1:-1]]
-        return EpochInputs(k, float(t), float(self.yaw[k]), float(self.yaw_rate[k]), float(self.speed[k]),
-                           float(dist), float(slip), chains, sub_t, [float(np.interp(x, self.t, self.yaw)) for x in sub_t],
-                           bool(self.at_rest[k]), bool(self.same_rest[k]))
+        return EpochInputs(
+            k,
+            float(t),
+            float(self.yaw[k]),
+            float(self.yaw_rate[k]),
+            float(self.speed[k]),
+            float(dist),
+            float(slip),
+            chains,
+            sub_t,
+            [float(np.interp(x, self.t, self.yaw)) for x in sub_t],
+            bool(self.at_rest[k]),
+            bool(self.same_rest[k]),
+        )
 
     def hub0(self, ch: Chain) -> np.ndarray:
         xy = point_to_reference(self.proto.xy0_n_m[None], np.array([self.proto.yaw0_rad]), -ch.lever)[0]
@@ -482,7 +513,10 @@ class GraphInputs:
             vals.insert(kp(k), hub)
             if cfg.imu:
                 R = ch.attitude(yaw_ref, ce.alpha_rad)
-                v_roll = F[:, 0] * (inp.speed_mps - inp.yaw_rate_radps * ch.lever[1]) + F[:, 1] * inp.yaw_rate_radps * ch.lever[0]
+                v_roll = (
+                    F[:, 0] * (inp.speed_mps - inp.yaw_rate_radps * ch.lever[1])
+                    + F[:, 1] * inp.yaw_rate_radps * ch.lever[0]
+                )
                 lever_v = R @ np.cross(ce.gyr_s_radps, -ch.hub_s)  # sensor = hub - R hub_s
                 vals.insert(kx(k), gtsam.Pose3(gtsam.Rot3(R), hub - R @ ch.hub_s))
                 vals.insert(kv(k), v_roll + lever_v)
@@ -495,13 +529,22 @@ class GraphInputs:
                 self._first_priors(g, ch, vals, hub)
             elif cfg.imu:
                 dt = self.t[k] - self.t[k - 1]
-                rw = gtsam.noiseModel.Diagonal.Sigmas(np.sqrt(dt) * np.array([cfg.bias_rw_acc] * 3 + [cfg.bias_rw_gyr] * 3))
+                rw = gtsam.noiseModel.Diagonal.Sigmas(
+                    np.sqrt(dt) * np.array([cfg.bias_rw_acc] * 3 + [cfg.bias_rw_gyr] * 3)
+                )
                 g.add(gtsam.BetweenFactorConstantBias(kb(k - 1), kb(k), gtsam.imuBias.ConstantBias(), rw))
                 if ce.gap:
                     # No IMU data: the hub tie, heading and rolling factors hold this state; only the
                     # spin angle is left free, which a loose prior at the guess pins.
-                    g.add(gtsam.PriorFactorPose3(kx(k), vals.atPose3(kx(k)), gtsam.noiseModel.Diagonal.Sigmas(
-                        np.array([GAP_ROTATION_SIGMA_RAD] * 3 + [GAP_POSITION_SIGMA_M] * 3))))
+                    g.add(
+                        gtsam.PriorFactorPose3(
+                            kx(k),
+                            vals.atPose3(kx(k)),
+                            gtsam.noiseModel.Diagonal.Sigmas(
+                                np.array([GAP_ROTATION_SIGMA_RAD] * 3 + [GAP_POSITION_SIGMA_M] * 3)
+                            ),
+                        )
+                    )
                 else:
                     self._imu_factors(g, vals, ch, ce, inp, prev[ch.role][0], hub, v_roll + lever_v)
             if cfg.heading and cfg.imu:
@@ -510,25 +553,43 @@ class GraphInputs:
                 if k > 0:
                     self._rolling_displacement(g, ch, inp, prev[ch.role][1], yaw_ref, ref)
                 if cfg.imu:
-                    self._rolling_velocity(g, ch, inp, F, lever_v, abs(ce.gyr_s_radps @ ch.imu.mounting.spin_axis_sensor), ref)
+                    self._rolling_velocity(
+                        g, ch, inp, F, lever_v, abs(ce.gyr_s_radps @ ch.imu.mounting.spin_axis_sensor), ref
+                    )
                     if inp.at_rest:
-                        g.add(gtsam.PriorFactorVector(kv(k), np.zeros(3), gtsam.noiseModel.Isotropic.Sigma(3, cfg.zupt_sigma_mps)))
+                        g.add(
+                            gtsam.PriorFactorVector(
+                                kv(k), np.zeros(3), gtsam.noiseModel.Isotropic.Sigma(3, cfg.zupt_sigma_mps)
+                            )
+                        )
                     if inp.rest_since_prev:
-                        still = gtsam.noiseModel.Diagonal.Sigmas(np.array([cfg.zaru_sigma_rad] * 3 + [cfg.zaru_sigma_m] * 3))
+                        still = gtsam.noiseModel.Diagonal.Sigmas(
+                            np.array([cfg.zaru_sigma_rad] * 3 + [cfg.zaru_sigma_m] * 3)
+                        )
                         g.add(gtsam.BetweenFactorPose3(kx(k - 1), kx(k), gtsam.Pose3(), still))
             if cfg.nn:
                 for step in ce.nn:
                     cov = np.zeros((3, 3))
                     cov[:2, :2] = step.cov_n_m2
                     cov[2, 2] = 1.0  # vertical: not measured
-                    noise = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(cfg.huber_k),
-                                                           gtsam.noiseModel.Gaussian.Covariance(cov))
-                    g.add(gtsam.BetweenFactorPoint3(kp(step.j), kp(step.j + 1),
-                                                    np.array([step.mean_n_m[0], step.mean_n_m[1], 0.0]), noise))
+                    noise = gtsam.noiseModel.Robust.Create(
+                        gtsam.noiseModel.mEstimator.Huber.Create(cfg.huber_k), gtsam.noiseModel.Gaussian.Covariance(cov)
+                    )
+                    g.add(
+                        gtsam.BetweenFactorPoint3(
+                            kp(step.j), kp(step.j + 1), np.array([step.mean_n_m[0], step.mean_n_m[1], 0.0]), noise
+                        )
+                    )
         if cfg.wc:
             f, r = self.chains
-            g.add(gtsam.RangeFactor3(f.keys[3](k), r.keys[3](k), self.geometry.wheelbase_m,
-                                     gtsam.noiseModel.Isotropic.Sigma(1, cfg.wheelbase_sigma_m)))
+            g.add(
+                gtsam.RangeFactor3(
+                    f.keys[3](k),
+                    r.keys[3](k),
+                    self.geometry.wheelbase_m,
+                    gtsam.noiseModel.Isotropic.Sigma(1, cfg.wheelbase_sigma_m),
+                )
+            )
         if cfg.gnss:
             if k == 0:  # each build starts the antenna keys and the fixes' Gauss-Markov chain again
                 self._last_fix, self._antennas = None, {}
@@ -542,8 +603,13 @@ class GraphInputs:
         cfg = self.cfg
         sig0 = [cfg.rho_sigma, cfg.slip_sigma]
         if self.heading_state:
-            sig0 = [cfg.gnss_rho_sigma, cfg.slip_sigma, cfg.heading0_sigma_rad, cfg.heading_bias_sigma_radps,
-                    cfg.heading_scale_sigma]
+            sig0 = [
+                cfg.gnss_rho_sigma,
+                cfg.slip_sigma,
+                cfg.heading0_sigma_rad,
+                cfg.heading_bias_sigma_radps,
+                cfg.heading_scale_sigma,
+            ]
         vehicle0 = np.zeros(self.vehicle_dim)
         vehicle0[:2] = [cfg.rho_prior, cfg.slip_prior]
         vals.insert(VEHICLE(k), vehicle0 if k == 0 else prev["vehicle"])
@@ -553,12 +619,16 @@ class GraphInputs:
         dt = self.t[k] - self.t[k - 1]
         rw = np.sqrt(dt) * np.array([cfg.rho_rw, cfg.slip_rw])
         if not self.heading_state:
-            g.add(gtsam.BetweenFactorVector(VEHICLE(k - 1), VEHICLE(k), np.zeros(2), gtsam.noiseModel.Diagonal.Sigmas(rw)))
+            g.add(
+                gtsam.BetweenFactorVector(VEHICLE(k - 1), VEHICLE(k), np.zeros(2), gtsam.noiseModel.Diagonal.Sigmas(rw))
+            )
             return
         Phi = np.eye(5)
         Phi[2, 3] = -dt
         Phi[2, 4] = -(self.yaw[k] - self.yaw[k - 1])
-        sig = np.concatenate([rw, np.sqrt(dt) * np.array([cfg.heading_arw_radps, cfg.heading_bias_rw, cfg.heading_scale_rw])])
+        sig = np.concatenate(
+            [rw, np.sqrt(dt) * np.array([cfg.heading_arw_radps, cfg.heading_bias_rw, cfg.heading_scale_rw])]
+        )
         _add_linear(g, [(VEHICLE(k), np.eye(5)), (VEHICLE(k - 1), -Phi)], np.zeros(5), np.diag(sig**2))
 
     def _gnss_factors(self, g, vals, k: int, guess, prev):
@@ -576,8 +646,12 @@ class GraphInputs:
                 nxt = self._antenna_key(g, vals, slot.k0 + 1, k, guess, prev)
                 guess_n = (1 - slot.f) * self._antennas[slot.k0] + slot.f * self._antennas[slot.k0 + 1]
                 vals.insert(N(slot.i), guess_n)
-                _add_linear(g, [(N(slot.i), np.eye(2)), (at, -(1 - slot.f) * np.eye(2)), (nxt, -slot.f * np.eye(2))],
-                            np.zeros(2), tie)
+                _add_linear(
+                    g,
+                    [(N(slot.i), np.eye(2)), (at, -(1 - slot.f) * np.eye(2)), (nxt, -slot.f * np.eye(2))],
+                    np.zeros(2),
+                    tie,
+                )
                 at, at_guess = N(slot.i), guess_n
             else:
                 at_guess = self._antennas[slot.k0]
@@ -586,18 +660,31 @@ class GraphInputs:
                 sigma = max(float(fixes.sigma_h_m[slot.i]) * inflate, cfg.gnss_sigma_floor_m)
                 vals.insert(R_ERR(slot.i), np.zeros(2))
                 if self._last_fix is None:
-                    g.add(gtsam.PriorFactorPoint2(R_ERR(slot.i), np.zeros(2), gtsam.noiseModel.Isotropic.Sigma(2, sigma)))
+                    g.add(
+                        gtsam.PriorFactorPoint2(R_ERR(slot.i), np.zeros(2), gtsam.noiseModel.Isotropic.Sigma(2, sigma))
+                    )
                 else:
                     phi = float(np.exp(-(fixes.t_s[slot.i] - fixes.t_s[self._last_fix]) / tau))
-                    _add_linear(g, [(R_ERR(slot.i), np.eye(2)), (R_ERR(self._last_fix), -phi * np.eye(2))], np.zeros(2),
-                                np.eye(2) * max(sigma**2 * (1 - phi * phi), 1e-8))
+                    _add_linear(
+                        g,
+                        [(R_ERR(slot.i), np.eye(2)), (R_ERR(self._last_fix), -phi * np.eye(2))],
+                        np.zeros(2),
+                        np.eye(2) * max(sigma**2 * (1 - phi * phi), 1e-8),
+                    )
                 self._last_fix = slot.i
                 vals.insert(SEEN(slot.i), at_guess)
-                _add_linear(g, [(SEEN(slot.i), np.eye(2)), (at, -np.eye(2)), (R_ERR(slot.i), -np.eye(2))], np.zeros(2), tie)
+                _add_linear(
+                    g, [(SEEN(slot.i), np.eye(2)), (at, -np.eye(2)), (R_ERR(slot.i), -np.eye(2))], np.zeros(2), tie
+                )
                 at = SEEN(slot.i)
                 inflate *= cfg.gnss_white_frac
-            g.add(gtsam.PriorFactorPoint2(at, fixes.pos_n_m[slot.i, :2],
-                                          fix_noise(fixes, slot.i, inflate, cfg.gnss_sigma_floor_m, cfg.gnss_huber_k)))
+            g.add(
+                gtsam.PriorFactorPoint2(
+                    at,
+                    fixes.pos_n_m[slot.i, :2],
+                    fix_noise(fixes, slot.i, inflate, cfg.gnss_sigma_floor_m, cfg.gnss_huber_k),
+                )
+            )
 
     def _antenna_key(self, g, vals, kk: int, k: int, guess, prev) -> int:
         """The antenna key of epoch kk (k or k - 1), added with its tie to the hubs when first needed
@@ -644,19 +731,34 @@ class GraphInputs:
                 # Gyro bias: known to the rests' noise where the recording has a rest, else only to
                 # the turn-on spread (the guess is zero then).
                 gyr_sig = 0.005 if len(rests_of(self.rec).intervals_s) else self.cfg.gyro_bias_uncalibrated_sigma_radps
-                g.add(gtsam.PriorFactorConstantBias(kb(0), ch.bias_guess(self.t[0]), gtsam.noiseModel.Diagonal.Sigmas(
-                    np.array([0.1, 0.1, 0.1] + [gyr_sig] * 3))))
+                g.add(
+                    gtsam.PriorFactorConstantBias(
+                        kb(0),
+                        ch.bias_guess(self.t[0]),
+                        gtsam.noiseModel.Diagonal.Sigmas(np.array([0.1, 0.1, 0.1] + [gyr_sig] * 3)),
+                    )
+                )
             else:  # the first velocity and bias still need an anchor (the notes: never leave them free)
                 g.add(gtsam.PriorFactorVector(kv(0), vals.atVector(kv(0)), gtsam.noiseModel.Isotropic.Sigma(3, 1.0)))
-                g.add(gtsam.PriorFactorConstantBias(kb(0), ch.bias_guess(self.t[0]), gtsam.noiseModel.Isotropic.Sigma(6, 1.0)))
+                g.add(
+                    gtsam.PriorFactorConstantBias(
+                        kb(0), ch.bias_guess(self.t[0]), gtsam.noiseModel.Isotropic.Sigma(6, 1.0)
+                    )
+                )
         else:
             sig = 0.01 if self.cfg.priors else 1.0
             g.add(gtsam.PriorFactorPoint3(kp(0), hub, gtsam.noiseModel.Isotropic.Sigma(3, sig)))
 
     def _heading_factor(self, g, ch: Chain, k: int, yaw: float):
         left_n = rot_z(yaw)[:, 1]
-        g.add(gtsam.AttitudeFactorPose3(ch.keys[0](k), gtsam.Unit3(left_n),
-                                        gtsam.noiseModel.Isotropic.Sigma(2, self.cfg.heading_sigma_rad), gtsam.Unit3(ch.left_s)))
+        g.add(
+            gtsam.AttitudeFactorPose3(
+                ch.keys[0](k),
+                gtsam.Unit3(left_n),
+                gtsam.noiseModel.Isotropic.Sigma(2, self.cfg.heading_sigma_rad),
+                gtsam.Unit3(ch.left_s),
+            )
+        )
 
     def _rolling_displacement(self, g, ch: Chain, inp: EpochInputs, yaw_prev: float, yaw: float, ref: float = 0.0):
         """hub_k - hub_{k-1} = fwd_mid (rho D - slip E) + (R(yaw_k) - R(yaw_{k-1})) lever   (x, y);
@@ -674,7 +776,9 @@ class GraphInputs:
             A_w = np.column_stack([A_w, col, np.zeros((2, 2))])
             b = rigid + col * ref
         kp = ch.keys[3]
-        _add_linear(g, [(kp(k), E2), (kp(k - 1), -E2), (VEHICLE(k), A_w)], b, Fm @ np.diag([sig_along**2, sig_cross**2]) @ Fm.T)
+        _add_linear(
+            g, [(kp(k), E2), (kp(k - 1), -E2), (VEHICLE(k), A_w)], b, Fm @ np.diag([sig_along**2, sig_cross**2]) @ Fm.T
+        )
         if not cfg.imu:  # hub points only: nothing else holds their height (iSAM2 would call it indeterminate)
             Ez = np.eye(3)[2:]
             _add_linear(g, [(kp(k), Ez), (kp(k - 1), -Ez)], np.zeros(1), np.eye(1) * HUB_HEIGHT_STEP_SIGMA_M**2)
@@ -693,8 +797,13 @@ class GraphInputs:
             A_w = np.column_stack([A_w, col, np.zeros((3, 2))])
             b = b + col * ref
         lever_sig = 0.2 * spin_radps * ch.imu.mounting.radial_offset_m  # 0.2 rad of spin-angle doubt
-        sig = np.array([cfg.velocity_sigma_mps + cfg.rolling_sigma_rel * abs(inp.speed_mps) + lever_sig,
-                        cfg.lateral_sigma_mps, cfg.velocity_sigma_mps + lever_sig])
+        sig = np.array(
+            [
+                cfg.velocity_sigma_mps + cfg.rolling_sigma_rel * abs(inp.speed_mps) + lever_sig,
+                cfg.lateral_sigma_mps,
+                cfg.velocity_sigma_mps + lever_sig,
+            ]
+        )
         _add_linear(g, [(ch.keys[1](inp.k), F.T), (VEHICLE(inp.k), A_w)], b, np.diag(sig**2))
 
 

@@ -56,8 +56,11 @@ from wmigraph.windows import epoch_window_starts
 
 X, V, B = gtsam.symbol_shorthand.X, gtsam.symbol_shorthand.V, gtsam.symbol_shorthand.B
 #: Key character -> (what it is, factor families that touch it), for error messages.
-_KEY_ROLES = {"x": ("chassis IMU pose", "priors/imu/dnet chords/standstill"),
-              "v": ("chassis IMU velocity", "priors/imu/standstill"), "b": ("chassis IMU bias", "priors/imu")}
+_KEY_ROLES = {
+    "x": ("chassis IMU pose", "priors/imu/dnet chords/standstill"),
+    "v": ("chassis IMU velocity", "priors/imu/standstill"),
+    "b": ("chassis IMU bias", "priors/imu"),
+}
 
 
 @dataclass(frozen=True)
@@ -192,7 +195,7 @@ class ChassisSmoother:
         """Window i under rolling without side-slip: (IMU chord length [m], its direction in the body
         frame at the window start [rad], the reference point's slip angle [rad])."""
         dt = self.t_knot_s[i + 1] - self.t_knot_s[i]
-        rate_z = self.imu.gyr_radps[self._first[i]:self._end_open[i], 2]
+        rate_z = self.imu.gyr_radps[self._first[i] : self._end_open[i], 2]
         omega = float(rate_z.mean()) if len(rate_z) else 0.0
         x_nhc = self.cfg.nhc_point_x_m
         l_ref, l_imu = 0.0 - x_nhc, self.imu.mounting.lever_arm_m[0] - x_nhc
@@ -201,8 +204,11 @@ class ChassisSmoother:
         if along < 1e-4:
             return float(self.dist_m[i]), 0.0, 0.0
         across = l_imu * omega * dt
-        return float(np.hypot(along, across)), 0.5 * omega * dt + np.arctan2(across, along), \
-            float(np.arctan2(l_ref * omega * dt, along))
+        return (
+            float(np.hypot(along, across)),
+            0.5 * omega * dt + np.arctan2(across, along),
+            float(np.arctan2(l_ref * omega * dt, along)),
+        )
 
     def _fix_states(self) -> dict[int, list[tuple[int, float]]]:
         """{state: [(fix index, |fix time - state time| [s]), ...]}: each fix at its nearest state."""
@@ -228,8 +234,10 @@ class ChassisSmoother:
         for i, dt in self.fixes_at[j]:
             sh = np.hypot(max(fixes.sigma_h_m[i] * cfg.gnss_sigma_inflate, cfg.gnss_sigma_floor_m), speed_mps * dt)
             sv = max(fixes.sigma_v_m[i] * cfg.gnss_sigma_inflate, cfg.gnss_sigma_floor_m)
-            noise = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(cfg.gnss_huber_k),
-                                                   gtsam.noiseModel.Diagonal.Sigmas(np.array([sh, sh, sv])))
+            noise = gtsam.noiseModel.Robust.Create(
+                gtsam.noiseModel.mEstimator.Huber.Create(cfg.gnss_huber_k),
+                gtsam.noiseModel.Diagonal.Sigmas(np.array([sh, sh, sv])),
+            )
             g.add(gtsam.GPSFactorArm(X(j), fixes.pos_n_m[i], lever, noise))
 
     def _chord(self, i: int, pim) -> gtsam.Pose3:
@@ -268,17 +276,43 @@ class ChassisSmoother:
                 ant = np.array([np.interp(t[i], f.t_s, f.pos_n_m[:, a]) for a in range(3)])
                 R = poses[i].rotation().matrix()
                 poses[i] = gtsam.Pose3(poses[i].rotation(), ant - R @ (f.lever_arm_b_m - lever))
-        vel = [np.array(poses[min(i + 1, n - 1)].translation() - poses[max(i - 1, 0)].translation())
-               / (t[min(i + 1, n - 1)] - t[max(i - 1, 0)]) for i in range(n)]
+        vel = [
+            np.array(poses[min(i + 1, n - 1)].translation() - poses[max(i - 1, 0)].translation())
+            / (t[min(i + 1, n - 1)] - t[max(i - 1, 0)])
+            for i in range(n)
+        ]
         return poses, vel
 
     def _prior_factors(self, pose0, vel0) -> gtsam.NonlinearFactorGraph:
         cfg, g = self.cfg, gtsam.NonlinearFactorGraph()
-        g.add(gtsam.PriorFactorPose3(X(0), pose0, gtsam.noiseModel.Diagonal.Sigmas(np.array(
-            [cfg.tilt_sigma_rad, cfg.tilt_sigma_rad, cfg.yaw0_sigma_rad, cfg.xy0_sigma_m, cfg.xy0_sigma_m, cfg.z0_sigma_m]))))
+        g.add(
+            gtsam.PriorFactorPose3(
+                X(0),
+                pose0,
+                gtsam.noiseModel.Diagonal.Sigmas(
+                    np.array(
+                        [
+                            cfg.tilt_sigma_rad,
+                            cfg.tilt_sigma_rad,
+                            cfg.yaw0_sigma_rad,
+                            cfg.xy0_sigma_m,
+                            cfg.xy0_sigma_m,
+                            cfg.z0_sigma_m,
+                        ]
+                    )
+                ),
+            )
+        )
         g.add(gtsam.PriorFactorVector(V(0), vel0, gtsam.noiseModel.Isotropic.Sigma(3, cfg.velocity0_sigma_mps)))
-        g.add(gtsam.PriorFactorConstantBias(B(0), gtsam.imuBias.ConstantBias(), gtsam.noiseModel.Diagonal.Sigmas(
-            np.array([cfg.acc_bias_sigma_mps2] * 3 + [cfg.gyro_bias_sigma_radps] * 3))))
+        g.add(
+            gtsam.PriorFactorConstantBias(
+                B(0),
+                gtsam.imuBias.ConstantBias(),
+                gtsam.noiseModel.Diagonal.Sigmas(
+                    np.array([cfg.acc_bias_sigma_mps2] * 3 + [cfg.gyro_bias_sigma_radps] * 3)
+                ),
+            )
+        )
         self._gnss_factors(0, g, 0.0)
         return g
 
@@ -289,9 +323,17 @@ class ChassisSmoother:
         cfg = self.cfg
         pre = Preintegrator(self.imu, imu_params(cfg.gyro_noise_inflate, cfg.acc_noise_inflate), upsample=1)
         huber = gtsam.noiseModel.mEstimator.Huber.Create(cfg.huber_k)
-        chord_noise = gtsam.noiseModel.Robust.Create(huber, gtsam.noiseModel.Diagonal.Sigmas(np.array(
-            [cfg.chord_rotation_sigma_rad] * 3 + [cfg.dnet_sigma_m, cfg.lateral_sigma_m, cfg.vertical_sigma_m])))
-        still_noise = gtsam.noiseModel.Diagonal.Sigmas(np.array([cfg.zaru_sigma_rad] * 3 + [cfg.zupt_sigma_mps * 0.2] * 3))
+        chord_noise = gtsam.noiseModel.Robust.Create(
+            huber,
+            gtsam.noiseModel.Diagonal.Sigmas(
+                np.array(
+                    [cfg.chord_rotation_sigma_rad] * 3 + [cfg.dnet_sigma_m, cfg.lateral_sigma_m, cfg.vertical_sigma_m]
+                )
+            ),
+        )
+        still_noise = gtsam.noiseModel.Diagonal.Sigmas(
+            np.array([cfg.zaru_sigma_rad] * 3 + [cfg.zupt_sigma_mps * 0.2] * 3)
+        )
         zupt_noise = gtsam.noiseModel.Isotropic.Sigma(3, cfg.zupt_sigma_mps)
         zero_bias = gtsam.imuBias.ConstantBias()
         t, still = self.t_knot_s, self.standstill()
@@ -299,8 +341,16 @@ class ChassisSmoother:
             g = gtsam.NonlinearFactorGraph()
             pim = pre.between(t[i], t[i + 1])
             g.add(gtsam.ImuFactor(X(i), V(i), X(i + 1), V(i + 1), B(i), pim))
-            g.add(gtsam.BetweenFactorConstantBias(B(i), B(i + 1), zero_bias, gtsam.noiseModel.Diagonal.Sigmas(
-                np.sqrt(t[i + 1] - t[i]) * np.array([cfg.bias_rw_acc] * 3 + [cfg.bias_rw_gyr] * 3))))
+            g.add(
+                gtsam.BetweenFactorConstantBias(
+                    B(i),
+                    B(i + 1),
+                    zero_bias,
+                    gtsam.noiseModel.Diagonal.Sigmas(
+                        np.sqrt(t[i + 1] - t[i]) * np.array([cfg.bias_rw_acc] * 3 + [cfg.bias_rw_gyr] * 3)
+                    ),
+                )
+            )
             chord = None
             if still[i]:  # zero velocity and no rotation: the gyro's reading is its bias
                 g.add(gtsam.BetweenFactorPose3(X(i), X(i + 1), gtsam.Pose3(), still_noise))
@@ -379,8 +429,9 @@ class ChassisSmoother:
         xy = np.column_stack([np.interp(t_out, self.t_knot_s, ref[:, j]) for j in (0, 1)])
         cov = None
         if knot_cov is not None:
-            cov = np.stack([np.interp(t_out, self.t_knot_s, knot_cov[:, a, b]) for a in (0, 1) for b in (0, 1)],
-                           axis=-1).reshape(-1, 2, 2)
+            cov = np.stack(
+                [np.interp(t_out, self.t_knot_s, knot_cov[:, a, b]) for a in (0, 1) for b in (0, 1)], axis=-1
+            ).reshape(-1, 2, 2)
         return Trajectory(t_out, xy, np.interp(t_out, self.t_knot_s, yaw), cov_xy_m2=cov, runtime_s=runtime_s)
 
     @staticmethod
@@ -412,9 +463,15 @@ class IncrementalChassisSmoother:
         # relinearise past 1 m, a heading correction moving far positions by metres). QR: the
         # gyro-stiff rotations beside the loose accelerometers are what Cholesky calls indeterminate
         # here (see ChassisSmoother._position_covariances).
-        self.isam = gtsam.ISAM2(isam2_params(self.cfg.isam2_relinearize_threshold, self.cfg.isam2_relinearize_skip,
-                                             self.cfg.isam2_partial_relinearization_check,
-                                             self.cfg.isam2_wildfire_threshold, qr=True))
+        self.isam = gtsam.ISAM2(
+            isam2_params(
+                self.cfg.isam2_relinearize_threshold,
+                self.cfg.isam2_relinearize_skip,
+                self.cfg.isam2_partial_relinearization_check,
+                self.cfg.isam2_wildfire_threshold,
+                qr=True,
+            )
+        )
         poses, vel = smoother._initial_guess()
         self._first = (smoother._prior_factors(poses[0], vel[0]), poses[0], vel[0])
         self._intervals = smoother._interval_factors()
@@ -426,8 +483,10 @@ class IncrementalChassisSmoother:
 
     def push(self, i: int) -> Estimate:
         if i != self.i + 1 or i >= len(self.sm.knots) - 1:
-            raise WmigraphError(f"IncrementalChassisSmoother.push: expected interval {self.i + 1} "
-                                f"(of {len(self.sm.knots) - 1}), got {i}")
+            raise WmigraphError(
+                f"IncrementalChassisSmoother.push: expected interval {self.i + 1} "
+                f"(of {len(self.sm.knots) - 1}), got {i}"
+            )
         t = self.sm.t_knot_s
         t0 = time.perf_counter()  # the latency includes preintegrating the interval
         g, chord, pim, still = next(self._intervals)
@@ -456,7 +515,7 @@ class IncrementalChassisSmoother:
             self.bias = self.isam.calculateEstimateConstantBias(B(i + 1))
             self.latency_s.append(time.perf_counter() - t0)
             # The newest state sits at the Bayes tree's root: its marginal is cheap.
-            for j in ([0, 1] if i == 0 else [i + 1]):
+            for j in [0, 1] if i == 0 else [i + 1]:
                 self.running_knots.append(self._estimate(j))
         except RuntimeError as exc:
             raise _explain(exc, f"{self.name} state {i + 1}", _KEY_ROLES) from None
@@ -468,9 +527,14 @@ class IncrementalChassisSmoother:
         pose = self.isam.calculateEstimatePose3(X(j))
         R = pose.rotation().matrix()
         yaw = float(np.arctan2(R[1, 0], R[0, 0]))
-        cov = ((R @ self.isam.marginalCovariance(X(j))[3:, 3:] @ R.T)[:2, :2] if self.covariance
-               else np.full((2, 2), np.nan))
-        xy = point_to_reference(np.asarray(pose.translation())[None, :2], np.array([yaw]), self.sm.imu.mounting.lever_arm_m)[0]
+        cov = (
+            (R @ self.isam.marginalCovariance(X(j))[3:, 3:] @ R.T)[:2, :2]
+            if self.covariance
+            else np.full((2, 2), np.nan)
+        )
+        xy = point_to_reference(
+            np.asarray(pose.translation())[None, :2], np.array([yaw]), self.sm.imu.mounting.lever_arm_m
+        )[0]
         return Estimate(j, float(self.sm.t_knot_s[j]), xy, yaw, cov)
 
     def final(self) -> list:

@@ -38,7 +38,9 @@ def _M(v) -> np.ndarray:
     return v[0] * np.eye(2) + v[1] * _J
 
 
-def antenna_weights(lever_front_b_m, lever_rear_b_m, lever_antenna_b_m, wheelbase_m: float) -> tuple[np.ndarray, np.ndarray]:
+def antenna_weights(
+    lever_front_b_m, lever_rear_b_m, lever_antenna_b_m, wheelbase_m: float
+) -> tuple[np.ndarray, np.ndarray]:
     """(W_front, W_rear), 2x2 each: antenna_xy = W_front front_xy + W_rear rear_xy."""
     lf, lr, la = (np.asarray(v, float)[:2] for v in (lever_front_b_m, lever_rear_b_m, lever_antenna_b_m))
     A = _M(la - 0.5 * (lf + lr)) / wheelbase_m
@@ -81,5 +83,6 @@ def fix_noise(fixes: GnssFixes, i: int, inflate: float, floor_m: float, huber_k:
     sig = np.full(dim, sh)
     if dim == 3:
         sig[2] = max(float(fixes.sigma_v_m[i]) * inflate, floor_m)
-    return gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(huber_k),
-                                          gtsam.noiseModel.Diagonal.Sigmas(sig))
+    return gtsam.noiseModel.Robust.Create(
+        gtsam.noiseModel.mEstimator.Huber.Create(huber_k), gtsam.noiseModel.Diagonal.Sigmas(sig)
+    )

@@ -67,7 +67,9 @@ def batch(rec: Recording, proto: Protocol, models: dict, cfg: GraphConfig | None
 @_once_per_recording
 def _isam2(rec, proto, models):
     t0 = time.perf_counter()
-    sm = run_incremental(rec, proto, models, GraphConfig.for_recording(rec), covariance=True, covariance_every=NEES_EVERY)
+    sm = run_incremental(
+        rec, proto, models, GraphConfig.for_recording(rec), covariance=True, covariance_every=NEES_EVERY
+    )
     return sm.running_result(), sm.final(), time.perf_counter() - t0
 
 
@@ -119,14 +121,19 @@ def _gnss_config(rec: Recording, **overrides) -> GraphConfig:
     QR: Cholesky called the first epochs' wheel poses indeterminate (with the chains). Diagonal
     damping: the heading state's bias and scale trade off in a long, narrow valley that plain LM
     left 18 % above its minimum."""
-    return GraphConfig.for_recording(rec, **{"gnss": True, "nn": False, "imu": False, "isam2_qr": True,
-                                             "lm_diagonal_damping": True, **overrides})
+    return GraphConfig.for_recording(
+        rec, **{"gnss": True, "nn": False, "imu": False, "isam2_qr": True, "lm_diagonal_damping": True, **overrides}
+    )
 
 
 #: The GNSS graph's vehicle vector: (quantity, unit, factor to that unit).
-CALIBRATION = (("radius_scale", "r_eff/r_nominal", 1.0), ("over_spin", "1/(rad/s)", 1.0),
-               ("yaw_correction", "deg", np.rad2deg(1.0)), ("chassis_gyro_z_bias", "deg/s", np.rad2deg(1.0)),
-               ("chassis_gyro_z_scale_error", "1", 1.0))
+CALIBRATION = (
+    ("radius_scale", "r_eff/r_nominal", 1.0),
+    ("over_spin", "1/(rad/s)", 1.0),
+    ("yaw_correction", "deg", np.rad2deg(1.0)),
+    ("chassis_gyro_z_bias", "deg/s", np.rad2deg(1.0)),
+    ("chassis_gyro_z_scale_error", "1", 1.0),
+)
 
 
 def _calibration_rows(inputs: GraphInputs, k: int, vec: np.ndarray, cov: np.ndarray | None) -> list[dict]:
@@ -135,7 +142,7 @@ def _calibration_rows(inputs: GraphInputs, k: int, vec: np.ndarray, cov: np.ndar
     imu = inputs.chassis
     rest_bz = float(np.interp(inputs.t[k], imu.t_s, (gyro_bias_radps(inputs.rec, imu) @ R_b_s(imu).T)[:, 2]))
     rows = []
-    for i, (name, unit, f) in enumerate(CALIBRATION[:len(vec)]):
+    for i, (name, unit, f) in enumerate(CALIBRATION[: len(vec)]):
         value = vec[i] + (rest_bz if name == "chassis_gyro_z_bias" else 0.0)
         std = float(np.sqrt(cov[i, i])) * f if cov is not None else float("nan")
         rows.append({"t_s": float(inputs.t[k]), "quantity": name, "value": float(value) * f, "std": std, "unit": unit})

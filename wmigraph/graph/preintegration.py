@@ -26,8 +26,9 @@ ACC_NOISE_MPS2_RTHZ = 120e-6 * G_MPS2
 INTEGRATION_COV = 1e-7
 
 
-def imu_params(gyro_inflate: float = 3.0, acc_inflate: float = 3.0,
-               gyro_noise=GYRO_NOISE_RADPS_RTHZ, acc_noise=ACC_NOISE_MPS2_RTHZ):
+def imu_params(
+    gyro_inflate: float = 3.0, acc_inflate: float = 3.0, gyro_noise=GYRO_NOISE_RADPS_RTHZ, acc_noise=ACC_NOISE_MPS2_RTHZ
+):
     """Preintegration parameters for the ENU z-up frame.
 
     The white-noise densities are inflated to cover what the bias model does not: scale-factor and

@@ -23,17 +23,25 @@ from wmigraph.trajectory import pair_to_reference
 
 #: Key character -> (what it is, factor families that touch it), for error messages.
 _KEY_ROLES = {
-    "x": ("front pose", "priors/imu/heading"), "y": ("rear pose", "priors/imu/heading"),
-    "v": ("front velocity", "imu/physics"), "u": ("rear velocity", "imu/physics"),
-    "b": ("front IMU bias", "priors/imu"), "c": ("rear IMU bias", "priors/imu"),
-    "p": ("front hub", "nn/wc/physics/imu"), "q": ("rear hub", "nn/wc/physics/imu"),
-    "h": ("front hub offset", "imu"), "g": ("rear hub offset", "imu"),
+    "x": ("front pose", "priors/imu/heading"),
+    "y": ("rear pose", "priors/imu/heading"),
+    "v": ("front velocity", "imu/physics"),
+    "u": ("rear velocity", "imu/physics"),
+    "b": ("front IMU bias", "priors/imu"),
+    "c": ("rear IMU bias", "priors/imu"),
+    "p": ("front hub", "nn/wc/physics/imu"),
+    "q": ("rear hub", "nn/wc/physics/imu"),
+    "h": ("front hub offset", "imu"),
+    "g": ("rear hub offset", "imu"),
     "w": ("vehicle radius scale / slip (/ yaw correction, chassis z bias)", "physics/gnss"),
-    "a": ("GNSS antenna at an epoch", "gnss"), "n": ("GNSS antenna at a fix", "gnss"),
+    "a": ("GNSS antenna at an epoch", "gnss"),
+    "n": ("GNSS antenna at a fix", "gnss"),
     "m": ("GNSS antenna as the receiver sees it", "gnss"),
     "r": ("GNSS receiver error", "gnss"),
-    "j": ("front intermediate pose", "imu"), "l": ("front intermediate velocity", "imu"),
-    "e": ("rear intermediate pose", "imu"), "f": ("rear intermediate velocity", "imu"),
+    "j": ("front intermediate pose", "imu"),
+    "l": ("front intermediate velocity", "imu"),
+    "e": ("rear intermediate pose", "imu"),
+    "f": ("rear intermediate velocity", "imu"),
 }
 
 
@@ -60,8 +68,10 @@ def _check_constrained(graph, values, where: str, roles: dict = _KEY_ROLES) -> N
         sym = gtsam.Symbol(min(free, key=lambda k: gtsam.Symbol(k).index()))
         ch, idx = chr(sym.chr()), sym.index()
         what, fams = roles.get(ch, ("variable", "?"))
-        raise GraphSolveError(f"{where}: indeterminate system at epoch {idx} ({what} {ch}{idx}: no factor constrains it; "
-                              f"factor families: {fams})")
+        raise GraphSolveError(
+            f"{where}: indeterminate system at epoch {idx} ({what} {ch}{idx}: no factor constrains it; "
+            f"factor families: {fams})"
+        )
 
 
 def _explain(exc: Exception, where: str, roles: dict = _KEY_ROLES) -> GraphSolveError:
@@ -69,8 +79,10 @@ def _explain(exc: Exception, where: str, roles: dict = _KEY_ROLES) -> GraphSolve
     m = re.search(r"Symbol: ([a-z])(\d+)", msg)
     if m:
         what, fams = roles.get(m.group(1), ("variable", "?"))
-        return GraphSolveError(f"{where}: indeterminate system at epoch {m.group(2)} ({what} {m.group(1)}{m.group(2)}; "
-                               f"factor families: {fams}): {msg[:200]}")
+        return GraphSolveError(
+            f"{where}: indeterminate system at epoch {m.group(2)} ({what} {m.group(1)}{m.group(2)}; "
+            f"factor families: {fams}): {msg[:200]}"
+        )
     return GraphSolveError(f"{where}: solve failed: {msg[:200] if msg else type(exc).__name__}")
 
 
@@ -110,7 +122,9 @@ def latency_percentiles_ms(latency_s, prefix: str = "isam2") -> dict:
     return {f"{prefix}_p50_ms": float(np.percentile(lat_ms, 50)), f"{prefix}_p99_ms": float(np.percentile(lat_ms, 99))}
 
 
-def lm_params(max_iterations: int, relative_error_tol: float, diagonal_damping: bool = False) -> gtsam.LevenbergMarquardtParams:
+def lm_params(
+    max_iterations: int, relative_error_tol: float, diagonal_damping: bool = False
+) -> gtsam.LevenbergMarquardtParams:
     """Levenberg-Marquardt settings shared by the two-chain and the chassis smoothers."""
     params = gtsam.LevenbergMarquardtParams()
     if diagonal_damping:
@@ -123,8 +137,15 @@ def lm_params(max_iterations: int, relative_error_tol: float, diagonal_damping: 
 class BatchSmoother:
     """Whole-recording graph, Levenberg-Marquardt."""
 
-    def __init__(self, rec: Recording, proto: Protocol, models: dict, cfg: GraphConfig | None = None,
-                 covariance: bool = True, covariance_every: int = 1):
+    def __init__(
+        self,
+        rec: Recording,
+        proto: Protocol,
+        models: dict,
+        cfg: GraphConfig | None = None,
+        covariance: bool = True,
+        covariance_every: int = 1,
+    ):
         """``covariance_every`` > 1: the reference point's covariance at every n-th epoch only (and
         the last; NaN elsewhere), and a failed marginal leaves NaN instead of raising (a sample for
         the consistency check, not an output)."""
@@ -180,9 +201,14 @@ class BatchSmoother:
         except RuntimeError as exc:
             raise _explain(exc, f"{name}: graph_batch") from None
         self.estimate = est
-        stats = {"build_s": getattr(self, "_build_s", float("nan")), "solve_s": time.perf_counter() - t0,
-                 "iterations": opt.iterations(), "error_initial": self.graph.error(self.initial),
-                 "error_final": self.graph.error(est), "factors": self.graph.size()}
+        stats = {
+            "build_s": getattr(self, "_build_s", float("nan")),
+            "solve_s": time.perf_counter() - t0,
+            "iterations": opt.iterations(),
+            "error_initial": self.graph.error(self.initial),
+            "error_final": self.graph.error(est),
+            "factors": self.graph.size(),
+        }
         return self._result(est, stats, name)
 
     def _result(self, est, stats, name):
@@ -283,20 +309,41 @@ def _threshold_map(rotation_rad: float, vehicle_dim: int = 2):
     A uniform 0.01 made each new radius estimate, which shifts every far position by a centimetre,
     relinearise the whole graph: 0.6 s updates."""
     pose = np.array([rotation_rad] * 3 + [1.0] * 3)  # Pose3 tangent: rotation first
-    dims = {"x": pose, "y": pose, "j": pose, "e": pose,
-            "b": np.full(6, rotation_rad), "c": np.full(6, rotation_rad),
-            "v": np.full(3, 0.1), "u": np.full(3, 0.1), "l": np.full(3, 0.1), "f": np.full(3, 0.1),
-            "p": np.full(3, 1.0), "q": np.full(3, 1.0), "h": np.full(3, 1.0), "g": np.full(3, 1.0),
-            "w": np.full(vehicle_dim, 1e9), "n": np.full(2, 1.0), "r": np.full(2, 1.0),
-            "a": np.full(2, 1.0), "m": np.full(2, 1.0)}
+    dims = {
+        "x": pose,
+        "y": pose,
+        "j": pose,
+        "e": pose,
+        "b": np.full(6, rotation_rad),
+        "c": np.full(6, rotation_rad),
+        "v": np.full(3, 0.1),
+        "u": np.full(3, 0.1),
+        "l": np.full(3, 0.1),
+        "f": np.full(3, 0.1),
+        "p": np.full(3, 1.0),
+        "q": np.full(3, 1.0),
+        "h": np.full(3, 1.0),
+        "g": np.full(3, 1.0),
+        "w": np.full(vehicle_dim, 1e9),
+        "n": np.full(2, 1.0),
+        "r": np.full(2, 1.0),
+        "a": np.full(2, 1.0),
+        "m": np.full(2, 1.0),
+    }
     m = gtsam.ISAM2ThresholdMap()
     for ch, th in dims.items():
         m.insert((ch, th))
     return m
 
 
-def isam2_params(rotation_threshold_rad: float, relinearize_skip: int, partial_check: bool,
-                 wildfire_threshold: float, qr: bool = False, vehicle_dim: int = 2) -> gtsam.ISAM2Params:
+def isam2_params(
+    rotation_threshold_rad: float,
+    relinearize_skip: int,
+    partial_check: bool,
+    wildfire_threshold: float,
+    qr: bool = False,
+    vehicle_dim: int = 2,
+) -> gtsam.ISAM2Params:
     """iSAM2 settings shared by the two-chain and the chassis smoothers: per-type relinearisation
     thresholds (:func:`_threshold_map`), relinearisation every ``relinearize_skip`` updates, the
     partial relinearisation check, back-substitution down to ``wildfire_threshold``, QR or Cholesky."""
@@ -320,9 +367,14 @@ class IncrementalSmoother:
     def __init__(self, inputs: GraphInputs, covariance: bool = True, covariance_every: int = 1):
         self.inputs, self.cfg, self.covariance = inputs, inputs.cfg, covariance
         self.covariance_every = int(covariance_every)
-        params = isam2_params(self.cfg.isam2_relinearize_threshold, self.cfg.isam2_relinearize_skip,
-                              self.cfg.isam2_partial_relinearization_check, self.cfg.isam2_wildfire_threshold,
-                              self.cfg.isam2_qr, inputs.vehicle_dim)
+        params = isam2_params(
+            self.cfg.isam2_relinearize_threshold,
+            self.cfg.isam2_relinearize_skip,
+            self.cfg.isam2_partial_relinearization_check,
+            self.cfg.isam2_wildfire_threshold,
+            self.cfg.isam2_qr,
+            inputs.vehicle_dim,
+        )
         self.lag = self.cfg.fixed_lag_s
         if self.lag is not None:
             # Network steps arrive up to one window late and must still find their states.
@@ -438,12 +490,19 @@ class IncrementalSmoother:
         return SmootherResult(np.array([e.t_s for e in self.running]), {}, xy, yaw, cov, {}, None, {})
 
 
-def run_incremental(rec: Recording, proto: Protocol, models: dict, cfg: GraphConfig | None = None,
-                    covariance: bool = False, progress=None, covariance_every: int = 1) -> IncrementalSmoother:
+def run_incremental(
+    rec: Recording,
+    proto: Protocol,
+    models: dict,
+    cfg: GraphConfig | None = None,
+    covariance: bool = False,
+    progress=None,
+    covariance_every: int = 1,
+) -> IncrementalSmoother:
     """Feed a whole recording epoch by epoch through an :class:`IncrementalSmoother`."""
     inputs = GraphInputs(rec, proto, models, cfg)
     sm = IncrementalSmoother(inputs, covariance=covariance, covariance_every=covariance_every)
     epochs = range(inputs.K)
-    for k in (progress(epochs) if progress else epochs):
+    for k in progress(epochs) if progress else epochs:
         sm.push(inputs.epoch(k))
     return sm

@@ -34,7 +34,10 @@ def apply_defects(imus: dict[str, ImuStream], at_rest, spec: dict, rng: np.rando
     truth: dict = {"warmup_drift_radps": {}, "gaps_s": {}}
     for name, s in imus.items():
         rest = at_rest(s.t_s)
-        acc_std, gyr_std = float(spec.get("idle_vibration_acc_mps2", 0.0)), float(spec.get("idle_vibration_gyr_radps", 0.0))
+        acc_std, gyr_std = (
+            float(spec.get("idle_vibration_acc_mps2", 0.0)),
+            float(spec.get("idle_vibration_gyr_radps", 0.0)),
+        )
         if acc_std > 0:
             s.acc_mps2 = s.acc_mps2 + rng.normal(0.0, acc_std, s.acc_mps2.shape) * rest[:, None]
         if gyr_std > 0:

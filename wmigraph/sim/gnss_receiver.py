@@ -19,12 +19,28 @@ from wmigraph.frames import rot_z
 from wmigraph.recording import GnssFixes
 
 RECEIVERS = {
-    "rtk": {"rate_hz": 1.0, "sigma_h_m": [0.02, 0.02], "vertical_factor": 1.5, "correlation_s": 1.0,
-            "outlier_rate_per_min": 0.0, "outlier_m": [5.0, 20.0], "outlier_s": [1.0, 5.0],
-            "dropout_rate_per_min": 0.0, "dropout_s": [2.0, 10.0]},
-    "standard": {"rate_hz": 1.0, "sigma_h_m": [1.0, 3.0], "vertical_factor": 1.5, "correlation_s": 60.0,
-                 "outlier_rate_per_min": 0.5, "outlier_m": [5.0, 20.0], "outlier_s": [1.0, 5.0],
-                 "dropout_rate_per_min": 0.2, "dropout_s": [2.0, 10.0]},
+    "rtk": {
+        "rate_hz": 1.0,
+        "sigma_h_m": [0.02, 0.02],
+        "vertical_factor": 1.5,
+        "correlation_s": 1.0,
+        "outlier_rate_per_min": 0.0,
+        "outlier_m": [5.0, 20.0],
+        "outlier_s": [1.0, 5.0],
+        "dropout_rate_per_min": 0.0,
+        "dropout_s": [2.0, 10.0],
+    },
+    "standard": {
+        "rate_hz": 1.0,
+        "sigma_h_m": [1.0, 3.0],
+        "vertical_factor": 1.5,
+        "correlation_s": 60.0,
+        "outlier_rate_per_min": 0.5,
+        "outlier_m": [5.0, 20.0],
+        "outlier_s": [1.0, 5.0],
+        "dropout_rate_per_min": 0.2,
+        "dropout_s": [2.0, 10.0],
+    },
 }
 
 
@@ -81,6 +97,12 @@ def simulate_fixes(cfg: dict, t_end_s: float, state, lever_arm_b_m, rng) -> tupl
         keep &= ~((t >= a) & (t < b))
     n = int(keep.sum())
     fixes = GnssFixes(t[keep], (antenna + err)[keep], np.full(n, sigma_h), np.full(n, sigma_v), lever.copy())
-    truth = {"receiver": cfg["receiver"], "sigma_h_m": sigma_h, "sigma_v_m": sigma_v, "correlation_s": tau,
-             "outliers_s": [[a, b] for a, b in outliers], "dropouts_s": [[a, b] for a, b in dropouts]}
+    truth = {
+        "receiver": cfg["receiver"],
+        "sigma_h_m": sigma_h,
+        "sigma_v_m": sigma_v,
+        "correlation_s": tau,
+        "outliers_s": [[a, b] for a, b in outliers],
+        "dropouts_s": [[a, b] for a, b in dropouts],
+    }
     return fixes, truth

@@ -66,7 +66,11 @@ class WheelKinematics:
         st = state if state is not None else self.motion.state(t)
         spec = self.spec
         v_ref_b = _matvec(_transpose(st.R_n_b), st.vel_n_mps)
-        v_hub_fwd = v_ref_b[:, 0] - st.omega_b_radps[:, 2] * spec.lever_arm_b_m[1] + st.omega_b_radps[:, 1] * spec.lever_arm_b_m[2]
+        v_hub_fwd = (
+            v_ref_b[:, 0]
+            - st.omega_b_radps[:, 2] * spec.lever_arm_b_m[1]
+            + st.omega_b_radps[:, 1] * spec.lever_arm_b_m[2]
+        )
         # Skid-steer: in a turn each side's wheels spin faster/slower than a rigid body would need.
         turn_slip = -(spec.effective_track_factor - 1.0) * st.omega_b_radps[:, 2] * spec.lever_arm_b_m[1]
         # |yaw rate|, smoothed at zero (slip builds up continuously, and the signals stay smooth).

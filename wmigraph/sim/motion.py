@@ -91,7 +91,11 @@ class LegPiece:
 
     def heading(self, u):
         k = 2.0 * np.pi / self.wavelength_m
-        g, dg, ddg = self.swing_rad * np.sin(k * u), self.swing_rad * k * np.cos(k * u), -self.swing_rad * k * k * np.sin(k * u)
+        g, dg, ddg = (
+            self.swing_rad * np.sin(k * u),
+            self.swing_rad * k * np.cos(k * u),
+            -self.swing_rad * k * k * np.sin(k * u),
+        )
         ramp = max(min(0.5 * self.wavelength_m, 0.5 * self.length_m), 1e-6)
         f_in, df_in, ddf_in = smootherstep(u / ramp)
         f_out, df_out, ddf_out = smootherstep((self.length_m - u) / ramp)
@@ -115,7 +119,11 @@ class TurnPiece:
 
     def heading(self, u):
         f, df, ddf = smootherstep(u / self.length_m)
-        return self.heading_rad + self.delta_rad * f, self.delta_rad * df / self.length_m, self.delta_rad * ddf / self.length_m**2
+        return (
+            self.heading_rad + self.delta_rad * f,
+            self.delta_rad * df / self.length_m,
+            self.delta_rad * ddf / self.length_m**2,
+        )
 
     @property
     def end_heading_rad(self) -> float:

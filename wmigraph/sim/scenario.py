@@ -71,8 +71,13 @@ def _speed_profile(group, standstill_s, rng) -> SpeedProfile:
             raise ConfigError(f"simulator group {group.get('name', '?')!r}: creep does not fit in start_standstill_s")
     n_stops = int(round(_uniform(rng, group, "stops", 0)))
     stops = [_uniform(rng, group, "stop_s") for _ in range(n_stops)]
-    hold_total = (duration - sum(d for d, _ in start) - standstill_s - sum(stops)
-                  - (len(start) + n_levels + 2 * n_stops) * transition)
+    hold_total = (
+        duration
+        - sum(d for d, _ in start)
+        - standstill_s
+        - sum(stops)
+        - (len(start) + n_levels + 2 * n_stops) * transition
+    )
     if hold_total <= 0:
         raise ConfigError(f"simulator group {group.get('name', '?')!r}: duration_s too short for the standstills")
     fractions = rng.dirichlet(np.full(n_levels + n_stops, 4.0))
@@ -164,7 +169,9 @@ def _leg_for_progress(leg: LegPiece, progress_m: float) -> LegPiece:
 def _fixed_course_run(group, standstill_s, rng):
     """A one-way course of given progress; the cruise speed follows from the duration."""
     if int(group.get("speed_changes", 0)):
-        raise ConfigError(f"simulator group {group.get('name', '?')!r}: course_length_m does not combine with speed_changes")
+        raise ConfigError(
+            f"simulator group {group.get('name', '?')!r}: course_length_m does not combine with speed_changes"
+        )
     duration = _uniform(rng, group, "duration_s")
     transition = _uniform(rng, group, "speed_transition_s", 2.0)
     leg = _course(group, 1.0, rng)[0]
@@ -175,7 +182,9 @@ def _fixed_course_run(group, standstill_s, rng):
     if hold <= 0:
         raise ConfigError(f"simulator group {group.get('name', '?')!r}: duration_s too short for the standstills")
     # Distance of (ramp up, hold, ramp down) at speed v is v * (hold + transition).
-    speed = SpeedProfile([(standstill_s, 0.0), (hold, leg.length_m / (hold + transition)), (standstill_s, 0.0)], transition)
+    speed = SpeedProfile(
+        [(standstill_s, 0.0), (hold, leg.length_m / (hold + transition)), (standstill_s, 0.0)], transition
+    )
     return speed, [leg]
 
 
@@ -194,8 +203,6 @@ def draw_run(group: dict, name: str, standstill_s: float, rng: np.random.Generat
         "duration_s": speed.t_end_s,
         "distance_m": speed.distance_m,
         "speed_levels_mps": [lv for _, _, lv, lv2, _ in speed.segments if lv == lv2 and lv > 0],
-        "pieces": [
-            {"type": type(p).__name__, **{k: float(v) for k, v in vars(p).items()}} for p in pieces
-        ],
+        "pieces": [{"type": type(p).__name__, **{k: float(v) for k, v in vars(p).items()}} for p in pieces],
     }
     return RunSpec(name=name, split=group.get("split"), speed=speed, path=HeadingPath(pieces), description=description)

@@ -69,7 +69,9 @@ class SensorErrorModel:
     def scaled(self, factor: float) -> "SensorErrorModel":
         """All error magnitudes times ``factor`` (0 gives a perfect sensor); ranges unchanged."""
         keep = {"bias_correlation_time_s", "gyro_range_radps", "acc_range_mps2"}
-        return SensorErrorModel(**{f.name: getattr(self, f.name) * (1.0 if f.name in keep else factor) for f in fields(self)})
+        return SensorErrorModel(
+            **{f.name: getattr(self, f.name) * (1.0 if f.name in keep else factor) for f in fields(self)}
+        )
 
 
 @dataclass

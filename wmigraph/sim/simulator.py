@@ -56,8 +56,9 @@ class SimConfig:
     gnss: dict | None = None  # the resolved receiver (wmigraph.sim.gnss_receiver), None: no gnss.csv
 
     @classmethod
-    def load(cls, preset: str | Path, seed: int | None = None, defects: bool = True,
-             gnss_receiver: str | None = None) -> "SimConfig":
+    def load(
+        cls, preset: str | Path, seed: int | None = None, defects: bool = True, gnss_receiver: str | None = None
+    ) -> "SimConfig":
         """``gnss_receiver``: the same runs with this receiver (``rtk``, ``standard``) in place of
         the preset's (a preset without a ``gnss:`` section then gets that receiver's defaults)."""
         raw = load_preset("sim", preset)
@@ -83,8 +84,11 @@ class SimConfig:
                 groups=list(raw["groups"]),
                 raw={**raw, "seed": int(raw.get("seed", 0) if seed is None else seed)},
                 defects=defects,
-                gnss=(receiver_config(raw.get("gnss") or {}, gnss_receiver)
-                      if raw.get("gnss") is not None or gnss_receiver else None),
+                gnss=(
+                    receiver_config(raw.get("gnss") or {}, gnss_receiver)
+                    if raw.get("gnss") is not None or gnss_receiver
+                    else None
+                ),
             )
         except KeyError as exc:
             raise ConfigError(f"simulator preset {preset!r}: missing field {exc}") from None
@@ -189,8 +193,13 @@ def simulate_run(cfg: SimConfig, spec: RunSpec, seed_seq: np.random.SeedSequence
                 spin_angle0_rad=float(vrng.uniform(0.0, 2.0 * np.pi)),
             )
             kin = wheels[name] = WheelKinematics(motion, wspec)
-            mounting = Mounting(name, mounting.lever_arm_m, mounting.spin_axis_sensor, radial,
-                                tuple(_rpy_of(mounting.R_b_w() @ R_w_s_nominal)))
+            mounting = Mounting(
+                name,
+                mounting.lever_arm_m,
+                mounting.spin_axis_sensor,
+                radial,
+                tuple(_rpy_of(mounting.R_b_w() @ R_w_s_nominal)),
+            )
             truth["imus"][name] = {"effective_radius_m": r_eff, "spin_angle0_rad": wspec.spin_angle0_rad}
         else:
             lever = np.asarray(mount.get("chassis_imu_lever_arm_m", [0.0, 0.0, 0.0]), float)
@@ -220,13 +229,21 @@ def simulate_run(cfg: SimConfig, spec: RunSpec, seed_seq: np.random.SeedSequence
     dt_gt = 1.0 / cfg.gt_rate_hz
     tau = float(sim.get("rtk_noise_correlation_s", 1.0))
     sig_h, sig_v = float(sim.get("rtk_noise_m", 0.0)), float(sim.get("rtk_noise_vertical_m", 0.0))
-    noise = np.column_stack(
-        [_gauss_markov_1d(grng, n_gt, dt_gt, s, tau) for s in (sig_h, sig_h, sig_v)]
-    ) if sig_h > 0 or sig_v > 0 else np.zeros((n_gt, 3))
+    noise = (
+        np.column_stack([_gauss_markov_1d(grng, n_gt, dt_gt, s, tau) for s in (sig_h, sig_h, sig_v)])
+        if sig_h > 0 or sig_v > 0
+        else np.zeros((n_gt, 3))
+    )
     yaw = np.unwrap(st.yaw_rad) + grng.normal(0.0, np.deg2rad(float(sim.get("gt_yaw_noise_deg", 0.0))), n_gt)
     hubs = {w: kin.hub_position_n_m(t_gt)[:, :2] + noise[:, :2] for w, kin in wheels.items()}
-    gt = GroundTruth(t_s=t_gt, pos_n_m=st.pos_n_m + noise, yaw_rad=yaw, hub_xy_n_m=hubs,
-                     exact_xy_n_m=st.pos_n_m[:, :2].copy(), exact_yaw_rad=np.unwrap(st.yaw_rad))
+    gt = GroundTruth(
+        t_s=t_gt,
+        pos_n_m=st.pos_n_m + noise,
+        yaw_rad=yaw,
+        hub_xy_n_m=hubs,
+        exact_xy_n_m=st.pos_n_m[:, :2].copy(),
+        exact_yaw_rad=np.unwrap(st.yaw_rad),
+    )
 
     meta = {
         "source": "wmigraph simulator",
@@ -244,8 +261,12 @@ def simulate_run(cfg: SimConfig, spec: RunSpec, seed_seq: np.random.SeedSequence
     gnss = None
     if cfg.gnss is not None:
         # Its own seed (not a spawn of the run's): the IMUs and truth stay the same with any receiver.
-        g_rng = np.random.default_rng(np.random.SeedSequence(seed_seq.entropy, spawn_key=tuple(seed_seq.spawn_key) + (1000,)))
-        gnss, truth["gnss"] = simulate_fixes(cfg.gnss, duration, motion.state, mount.get("rtk_lever_arm_m", [0.0, 0.0, 0.0]), g_rng)
+        g_rng = np.random.default_rng(
+            np.random.SeedSequence(seed_seq.entropy, spawn_key=tuple(seed_seq.spawn_key) + (1000,))
+        )
+        gnss, truth["gnss"] = simulate_fixes(
+            cfg.gnss, duration, motion.state, mount.get("rtk_lever_arm_m", [0.0, 0.0, 0.0]), g_rng
+        )
     rec = Recording(spec.name, imus, geometry, gt, spec.split, meta, gnss=gnss)
     return SimulatedRun(rec, motion, wheels, chassis)
 
@@ -265,8 +286,14 @@ def simulate_recording(cfg: SimConfig, spec: RunSpec, seed_seq: np.random.SeedSe
 
 
 def simulate_preset(
-    preset: str | Path, out_dir: str | Path, seed: int | None = None, overwrite: bool = False, progress: bool = True,
-    defects: bool = True, gnss_receiver: str | None = None, executor=None,
+    preset: str | Path,
+    out_dir: str | Path,
+    seed: int | None = None,
+    overwrite: bool = False,
+    progress: bool = True,
+    defects: bool = True,
+    gnss_receiver: str | None = None,
+    executor=None,
 ) -> list[Path]:
     """Simulate every recording of ``preset`` into ``out_dir`` (atomically); return the folders.
     ``defects=False``: the same runs (same seed, same motion) without the preset's sensor defects;
@@ -280,6 +307,7 @@ def simulate_preset(
     longest_first = sorted(runs, key=lambda r: -r[0].speed.t_end_s)
     units = [Unit(spec.name, simulate_recording, (cfg, spec, ss)) for spec, ss in longest_first]
     with atomic_dir(out_dir, overwrite=overwrite) as tmp:
+
         def write(outcome):
             if outcome.ok:
                 folder = tmp / outcome.key
@@ -289,8 +317,10 @@ def simulate_preset(
         outcomes = run_units(executor or InProcess(), units, f"simulate {cfg.name}", progress, write)
         failed = [o for o in outcomes if not o.ok]
         if failed:  # a simulation that fails is a bug or a bad preset: nothing is written
-            raise ConfigError(f"{preset}: simulating {failed[0].key} failed: {failed[0].error}"
-                              + (f" (and {len(failed) - 1} more)" if len(failed) > 1 else ""))
+            raise ConfigError(
+                f"{preset}: simulating {failed[0].key} failed: {failed[0].error}"
+                + (f" (and {len(failed) - 1} more)" if len(failed) > 1 else "")
+            )
         raw = cfg.raw if defects else {k: v for k, v in cfg.raw.items() if k != "defects"}
         if cfg.gnss is not None:
             raw = {**raw, "gnss": cfg.gnss}
