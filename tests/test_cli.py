@@ -9,7 +9,7 @@ from typer.testing import CliRunner
 
 from wmigraph.cli import app
 
-COMMANDS = ["simulate", "check", "presets", "train", "calibrate", "evaluate", "smooth", "demo"]
+COMMANDS = ["simulate", "check", "presets", "train", "calibrate", "evaluate", "smooth", "convert", "demo"]
 
 
 @pytest.mark.parametrize("command", COMMANDS)

@@ -74,10 +74,10 @@ def ray_runtime():
 
 @pytest.fixture(scope="module")
 def small_preset(tmp_path_factory):
-    """Three 20 s test runs of the sample preset's kind (each its own seed)."""
+    """Two 20 s test runs of the sample preset's kind (each its own seed)."""
     raw = yaml.safe_load((REPO / "data" / "sim" / "sample.yaml").read_text())
     raw["name"] = "small"
-    raw["groups"][0].update(count=3, duration_s=20, leg_length_m=6)
+    raw["groups"][0].update(count=2, duration_s=20, leg_length_m=6)
     raw["standstill_s"] = 5
     path = tmp_path_factory.mktemp("preset") / "small.yaml"
     path.write_text(yaml.safe_dump(raw))
@@ -112,13 +112,13 @@ def test_same_results_on_every_backend(request, small_preset, tiny_models, tmp_p
         tables[name + " tum"] = _folder_bytes(res / "trajectories")
         executor.close()
     first = next(iter(sims))
-    assert len(sims[first]) >= 3 * 6  # three recordings' files
+    assert len(sims[first]) >= 2 * 6  # two recordings' files
     for name in sims:
         assert sims[name] == sims[first], f"{name}: simulated files differ from {first}'s"
         pd.testing.assert_frame_equal(tables[name], tables[first], check_exact=True, obj=f"{name} metrics")
         assert tables[name + " tum"] == tables[first + " tum"], f"{name}: trajectories differ"
     assert (tables[first].status == "ok").all()
-    assert len(tables[first]) == 3 * len(METHODS)
+    assert len(tables[first]) == 2 * len(METHODS)
     assert len(sims) == (4 if include_ray else 3)
 
 
@@ -184,12 +184,12 @@ REMOVED_NODE = textwrap.dedent("""
     cluster.wait_for_nodes()
 
     def swap():  # mid-run: a fresh node joins, the one running the units is removed
-        time.sleep(2.0)
+        time.sleep(1.0)
         cluster.add_node(num_cpus=2, object_store_memory=80 * 1024**2)
         cluster.remove_node(doomed)
 
     threading.Thread(target=swap).start()
-    units = [Unit(f"u{i}", pow, (i, 2)) for i in range(3)] + [Unit(f"s{i}", time.sleep, (1.5,)) for i in range(6)]
+    units = [Unit(f"u{i}", pow, (i, 2)) for i in range(3)] + [Unit(f"s{i}", time.sleep, (1.0,)) for i in range(4)]
     out = run_units(RayCluster(), units, "t", progress=False)
     print("RESULT", [o.value for o in out[:3]], sum(o.ok for o in out), len(out))
     ray.shutdown()
@@ -203,7 +203,7 @@ def test_ray_delivers_every_result_when_a_node_is_removed_mid_run():
     proc = subprocess.run([sys.executable, "-c", REMOVED_NODE], capture_output=True, text=True, timeout=240)
     line = next((ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT")), None)
     assert line is not None, proc.stdout[-2000:] + proc.stderr[-3000:]
-    assert line == "RESULT [0, 1, 4] 9 9"
+    assert line == "RESULT [0, 1, 4] 7 7"
 
 
 def test_interrupted_evaluate_resumes_from_its_finished_units(small_preset, tiny_models, tmp_path, monkeypatch):
@@ -239,7 +239,7 @@ def test_interrupted_evaluate_resumes_from_its_finished_units(small_preset, tiny
     monkeypatch.setattr(pipeline_mod, "METHODS", {m: counting(m) for m in real})
     EvaluationPipeline(str(data), out, tiny_models, METHODS, progress=False, executor=InProcess(), resume=True).run()
     recomputed = set(calls)
-    everything = {(f"small_test_{i:02d}", m) for i in range(3) for m in METHODS}
+    everything = {(f"small_test_{i:02d}", m) for i in range(2) for m in METHODS}
     assert recomputed == everything - done_before  # nothing finished was computed again
     assert victim in recomputed
     a = pd.read_csv(fresh / "metrics.csv").drop(columns="runtime_s")

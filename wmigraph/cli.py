@@ -31,6 +31,22 @@ RAY = typer.Option(
 )
 
 
+RIG = typer.Option(
+    None,
+    "--rig",
+    help="With --data rosbag:BAG: the rig file (YAML) mapping the bag's topics to IMUs, mountings, geometry.",
+)
+
+
+def _with_rig(data: str, rig) -> str:
+    """``--data rosbag:BAG --rig RIG`` as the data spec ``rosbag:BAG?rig=RIG``."""
+    if rig is None:
+        return data
+    if not data.startswith("rosbag:") or "?rig=" in data:
+        raise WmigraphError(f"--rig goes with --data rosbag:BAG, got {data!r}")
+    return f"{data}?rig={rig}"
+
+
 def _executor(workers, ray):
     from wmigraph.execution import make_executor
 
@@ -83,12 +99,15 @@ def simulate(
 
 @app.command()
 def check(
-    data: str = typer.Argument(..., help="A recording folder, a folder of them, or morpinet:PATH / wid:PATH."),
+    data: str = typer.Argument(
+        ..., help="A recording folder, a folder of them, or morpinet:PATH / wid:PATH / rosbag:BAG."
+    ),
+    rig: Optional[Path] = RIG,
 ):
     """Read and validate recordings; print one summary line per recording."""
     from wmigraph.summary import summarize_recordings
 
-    table = summarize_recordings(data)
+    table = summarize_recordings(_with_rig(data, rig))
     typer.echo(table.to_string(index=False, float_format=lambda v: f"{v:.2f}"))
 
 
@@ -147,6 +166,7 @@ def train(
         "--ensemble",
         help="Train this many members per model (seeds seed, seed+1, ...; each holds out its own validation recordings) and save their average.",
     ),
+    rig: Optional[Path] = RIG,
     workers: Optional[int] = WORKERS,
     ray: Optional[str] = RAY,
 ):
@@ -158,7 +178,7 @@ def train(
         raise WmigraphError("train: give exactly one of --config FILE or --model NAME|all")
     if ensemble != 1 and resume:
         raise WmigraphError("train: --resume continues one training; it cannot be combined with --ensemble")
-    data = _wid_trials(data, trials, train=True)
+    data = _wid_trials(_with_rig(data, rig), trials, train=True)
     jobs = (
         [(TrainConfig.from_yaml(config), out)]
         if config
@@ -249,6 +269,7 @@ def evaluate(
         "--resume",
         help="Reuse the (recording, method) results an interrupted run of this command left beside OUT (same data, checkpoints and code).",
     ),
+    rig: Optional[Path] = RIG,
     workers: Optional[int] = WORKERS,
     ray: Optional[str] = RAY,
 ):
@@ -257,7 +278,7 @@ def evaluate(
     from wmigraph.report import summary_number
 
     chosen = [m.strip() for m in methods.split(",")] if methods else default_methods(gnss_outages is not None)
-    data = _wid_trials(data, trials, train=False)
+    data = _wid_trials(_with_rig(data, rig), trials, train=False)
     with _executor(workers, ray) as executor:
         pipeline = EvaluationPipeline(
             data,
@@ -295,6 +316,12 @@ def smooth(
     y0: float = typer.Option(0.0, "--y0", help="Start north [m] when the recording has no ground truth."),
     yaw0: float = typer.Option(0.0, "--yaw0", help="Start heading [rad, from east] when there is no ground truth."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it exists."),
+    rig: Optional[Path] = RIG,
+    out_bag: Optional[Path] = typer.Option(
+        None,
+        "--out-bag",
+        help="Also write each smoothed trajectory as a ROS bag (nav_msgs/msg/Odometry with covariance, and nav_msgs/msg/Path) into this folder, in the input bag's format (ROS 2 otherwise).",
+    ),
     workers: Optional[int] = WORKERS,
     ray: Optional[str] = RAY,
 ):
@@ -302,9 +329,38 @@ def smooth(
     from wmigraph.smooth import smooth as run_smooth
 
     with _executor(workers, ray) as executor:
-        table = run_smooth(data, models, out, incremental, lag, (x0, y0), yaw0, overwrite, executor=executor)
+        table = run_smooth(
+            _with_rig(data, rig),
+            models,
+            out,
+            incremental,
+            lag,
+            (x0, y0),
+            yaw0,
+            overwrite,
+            executor=executor,
+            out_bag=out_bag,
+        )
     typer.echo(table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
-    typer.echo(f"wrote {out}")
+    typer.echo(f"wrote {out}" + (f" and {out_bag}" if out_bag else ""))
+
+
+@app.command()
+def convert(
+    data: str = typer.Option(..., "--data", help="rosbag:BAG (a ROS 1 .bag or a ROS 2 bag folder)."),
+    rig: Optional[Path] = RIG,
+    out: Path = typer.Option(..., "--out", help="The recording folder to write (atomically)."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it exists."),
+):
+    """Write a ROS bag as a recording folder (the on-disk recording format), validated."""
+    from wmigraph.datasets.rosbag import convert_to_folder
+
+    data = _with_rig(data, rig)
+    if not data.startswith("rosbag:"):
+        raise WmigraphError(f"convert reads ROS bags: --data rosbag:BAG, got {data!r}")
+    rec = convert_to_folder(data[len("rosbag:") :], out, overwrite)
+    span = max(s.t_s[-1] for s in rec.imus.values()) - min(s.t_s[0] for s in rec.imus.values())
+    typer.echo(f"wrote {out}: {len(rec.imus)} IMUs ({', '.join(rec.imus)}), {span:.1f} s")
 
 
 @app.command()

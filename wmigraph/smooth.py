@@ -143,10 +143,13 @@ def smooth(
     overwrite: bool = False,
     progress: bool = True,
     executor=None,
+    out_bag: Path | None = None,
 ) -> pd.DataFrame:
     """Every recording of ``data`` smoothed, one unit of work each (``executor``, default in this
     process; :mod:`wmigraph.execution`). A recording whose smoothing fails is an error naming it:
-    ``smooth`` writes a trajectory for every recording or nothing."""
+    ``smooth`` writes a trajectory for every recording or nothing. ``out_bag``: also a folder of
+    bags, one per recording (:func:`wmigraph.bags.write_trajectory_bag`), in the input bag's format
+    (``rosbag:`` data) or ROS 2 (SQLite) otherwise."""
     from wmigraph.pipeline import load_models
 
     base = GraphConfig(fixed_lag_s=fixed_lag_s)
@@ -187,6 +190,8 @@ def smooth(
             + (f" (and {len(failed) - 1} more recording(s))" if len(failed) > 1 else "")
         )
     rows, configs = [], {}
+    if out_bag is not None:
+        write_bags(out_bag, data, outcomes, overwrite)
     with atomic_dir(out, overwrite=overwrite) as tmp:
         for o in outcomes:
             row, config, res = o.value
@@ -212,6 +217,23 @@ def smooth(
             )
         )
     return table
+
+
+def write_bags(folder: Path, data: str, outcomes, overwrite: bool) -> None:
+    """Each smoothed recording as a bag in ``folder`` (atomically): ``<rec>.bag`` (ROS 1) or a
+    ``<rec>`` bag folder (ROS 2)."""
+    from wmigraph.bags import bag_format, write_trajectory_bag
+
+    fmt = "ros2"
+    if str(data).startswith("rosbag:"):
+        from wmigraph.datasets.rosbag import parse_spec
+
+        fmt = bag_format(parse_spec(str(data)[len("rosbag:") :])[0])
+    with atomic_dir(folder, overwrite=overwrite) as tmp:
+        for o in outcomes:
+            res = o.value[2]
+            target = tmp / (f"{o.key}.bag" if fmt == "ros1" else o.key)
+            write_trajectory_bag(target, fmt, res.t_s, res.xy_n_m, res.yaw_rad, res.cov_xy_m2)
 
 
 def _has_pair(rec, wanted) -> bool:

@@ -3,7 +3,8 @@
 A data argument is either a folder in wmigraph's own format (a recording, or a folder of them) or
 ``<dataset>:<path>`` naming an adapter: ``morpinet:PATH`` (one recording per mission, every DOT),
 ``morpinet-dots:PATH`` (one recording per mission and DOT, as the published tester scores them) or
-``wid:PATH`` (a trial folder or a folder of trials). ``@b,c,i`` after the path marks those missions
+``wid:PATH`` (a trial folder or a folder of trials) or ``rosbag:BAG?rig=RIG.yaml`` (a ROS 1 or ROS 2
+bag through a rig file; :mod:`wmigraph.datasets.rosbag`). ``@b,c,i`` after the path marks those missions
 (``wid:PATH@02,08``: trials) as the test recordings; MoRPINet's default is b, c, i.
 """
 
@@ -54,7 +55,12 @@ def recording_loaders(spec: str | Path, tests_only: bool = False) -> list[tuple[
                 (f"wid_{p.name}", partial(load_trial, p, test=p.name in tests or p.name.replace("trial", "") in tests))
                 for p in list_trials(path)
             ]
-        raise WmigraphError(f"unknown dataset {kind!r} in {text!r}; known: morpinet, morpinet-dots, wid")
+        if kind == "rosbag":
+            from wmigraph.datasets.rosbag import load_bag, parse_spec
+
+            bag, rig = parse_spec(path)
+            return [(bag.name.removesuffix(".bag"), partial(load_bag, bag, rig))]
+        raise WmigraphError(f"unknown dataset {kind!r} in {text!r}; known: morpinet, morpinet-dots, wid, rosbag")
     folders = list_recordings(text)
     if tests_only and any(peek_split(p) == "test" for p in folders):
         folders = [p for p in folders if peek_split(p) in ("test", None)]  # unreadable: read_recording says why

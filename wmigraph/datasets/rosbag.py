@@ -1,0 +1,203 @@
+"""ROS bags as recordings: a rig file maps a bag's topics to wmigraph's IMUs and says how they are
+mounted; ``rosbag:BAG?rig=RIG.yaml`` (the CLI's ``--data rosbag:BAG --rig RIG.yaml``) loads it,
+``wmigraph convert`` writes it in the recording format.
+
+Rig file (YAML)::
+
+    name: run_07                      # optional; default: the bag's name
+    split: test                       # optional
+    geometry: {wheel_radius_m: 0.0485, wheelbase_m: 0.17, track_m: 0.27}
+    imus:                             # wmigraph IMU name -> topic (sensor_msgs/msg/Imu) and mounting
+      front_left:
+        topic: /wheel/front_left/imu
+        mounting: {location: front_left, lever_arm_m: [0.085, 0.135, 0.0], spin_axis_sensor: [0, 0, 1],
+                   radial_offset_m: 0.02, rpy_body_sensor_rad: [-1.5708, 0, 0], rate_hz: 120}
+      chassis: {topic: /imu/data, mounting: {location: chassis, lever_arm_m: [0, 0, 0.05], rate_hz: 120}}
+    ground_truth: {topic: /ground_truth/odom}   # optional: nav_msgs/msg/Odometry or geometry_msgs/msg/PoseStamped (ENU)
+    gnss:                             # optional: sensor_msgs/msg/NavSatFix
+      topic: /gnss/fix
+      lever_arm_m: [0.0, 0.0, 0.3]    # antenna from the reference point, body frame
+      origin_llh: [52.1, 5.2, 10.0]   # optional: the ENU origin [deg, deg, m]; default: the first fix
+      sigma_h_m: 1.0                  # used when a fix's covariance is unknown
+      sigma_v_m: 2.0
+
+A mounting is exactly a ``meta.json`` IMU entry (README, "On-disk recording format"). Times are the
+messages' header stamps, not the bag's arrival times; samples are sorted by stamp (their count in
+``meta["source"]["reordered_samples"]``) and then read as any recording is: duplicated stamps,
+non-finite values, holes and a rate far from the declared one are handled and reported the same
+way, each problem one line naming the bag, the topic and the field.
+"""
+
+from __future__ import annotations
+
+import json
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from wmigraph.bags import IMU, NAV_SAT_FIX, ODOMETRY, POSE_STAMPED, bag_format, read_topics, stamp_s, yaw_of_quaternion
+from wmigraph.errors import DataError
+from wmigraph.recording import Recording
+from wmigraph.recording_io import GNSS_COLUMNS, GNSS_LEVER_FIELD, GT_COLUMNS, IMU_COLUMNS, read_recording
+
+
+def read_rig(path: str | Path) -> dict:
+    """The rig file, checked for what the conversion needs (mountings are checked on reading)."""
+    p = Path(path)
+    if not p.is_file():
+        raise DataError(p, None, "no such rig file")
+    try:
+        rig = yaml.safe_load(p.read_text())
+    except yaml.YAMLError as exc:
+        raise DataError(p, None, f"not valid YAML ({' '.join(str(exc).split())[:150]})") from None
+    if not isinstance(rig, dict):
+        raise DataError(p, None, "must be a mapping")
+    for key in ("geometry", "imus"):
+        if not isinstance(rig.get(key), dict) or not rig[key]:
+            raise DataError(p, key, "missing (a mapping)")
+    for name, entry in rig["imus"].items():
+        if not isinstance(entry, dict) or not isinstance(entry.get("topic"), str):
+            raise DataError(p, f"imus.{name}.topic", "missing (the topic of its sensor_msgs/msg/Imu messages)")
+        if not isinstance(entry.get("mounting"), dict):
+            raise DataError(p, f"imus.{name}.mounting", "missing (a meta.json IMU entry)")
+    for key in ("ground_truth", "gnss"):
+        if key in rig and not (isinstance(rig[key], dict) and isinstance(rig[key].get("topic"), str)):
+            raise DataError(p, f"{key}.topic", "missing")
+    if "gnss" in rig and not isinstance(rig["gnss"].get("lever_arm_m"), list):
+        raise DataError(p, "gnss.lever_arm_m", "missing (the antenna's body-frame lever arm [m])")
+    return rig
+
+
+def _save(path: Path, columns, data: np.ndarray) -> None:
+    np.savetxt(path, data, delimiter=",", header=",".join(columns), comments="", fmt="%.10g")
+
+
+def convert_bag(bag: str | Path, rig_path: str | Path, folder: Path) -> None:
+    """Write the bag's recording into the existing empty ``folder`` (the recording format)."""
+    bag, rig_path = Path(bag), Path(rig_path)
+    rig = read_rig(rig_path)
+    wanted = [(e["topic"], (IMU,)) for e in rig["imus"].values()]
+    if "ground_truth" in rig:
+        wanted.append((rig["ground_truth"]["topic"], (ODOMETRY, POSE_STAMPED)))
+    if "gnss" in rig:
+        wanted.append((rig["gnss"]["topic"], (NAV_SAT_FIX,)))
+    msgs = read_topics(bag, wanted)
+    reordered = {}
+    for name, entry in rig["imus"].items():
+        topic = entry["topic"]
+        rows = np.array(
+            [
+                (
+                    stamp_s(m.header.stamp),
+                    m.linear_acceleration.x,
+                    m.linear_acceleration.y,
+                    m.linear_acceleration.z,
+                    m.angular_velocity.x,
+                    m.angular_velocity.y,
+                    m.angular_velocity.z,
+                )
+                for m in msgs[topic]
+            ],
+            float,
+        ).reshape(-1, 7)
+        if len(rows) < 2:
+            raise DataError(bag, topic, f"{len(rows)} messages: nothing to read for IMU {name}")
+        order = np.argsort(rows[:, 0], kind="stable")
+        if (order != np.arange(len(order))).any():
+            reordered[name] = int(np.sum(order != np.arange(len(order))))
+        _save(folder / f"imu_{name}.csv", IMU_COLUMNS, rows[order])
+    meta = {
+        "name": rig.get("name") or bag.name.removesuffix(".bag"),
+        "geometry": rig["geometry"],
+        "imus": {name: entry["mounting"] for name, entry in rig["imus"].items()},
+        "source": {"rosbag": str(bag), "format": bag_format(bag), "rig": str(rig_path), "reordered_samples": reordered},
+    }
+    if rig.get("split") is not None:
+        meta["split"] = rig["split"]
+    if "ground_truth" in rig:
+        gt = msgs[rig["ground_truth"]["topic"]]
+        poses = [(stamp_s(m.header.stamp), m.pose.pose if hasattr(m.pose, "pose") else m.pose) for m in gt]
+        rows = np.array(
+            [(t, p.position.x, p.position.y, p.position.z, yaw_of_quaternion(p.orientation)) for t, p in poses], float
+        ).reshape(-1, 5)
+        _save(folder / "gt.csv", GT_COLUMNS, rows[np.argsort(rows[:, 0], kind="stable")])
+    if "gnss" in rig:
+        g = rig["gnss"]
+        fixes = [m for m in msgs[g["topic"]] if m.status.status >= 0]  # -1: no fix
+        if fixes:
+            import pymap3d
+
+            lat0, lon0, h0 = g.get("origin_llh") or (fixes[0].latitude, fixes[0].longitude, fixes[0].altitude)
+            rows = []
+            for m in fixes:
+                e, n, u = pymap3d.geodetic2enu(m.latitude, m.longitude, m.altitude, lat0, lon0, h0)
+                c = np.asarray(m.position_covariance, float)
+                if m.position_covariance_type > 0 and np.isfinite(c).all():
+                    sh, sv = float(np.sqrt(max(c[0], c[4]))), float(np.sqrt(c[8]))
+                elif "sigma_h_m" in g and "sigma_v_m" in g:
+                    sh, sv = float(g["sigma_h_m"]), float(g["sigma_v_m"])
+                else:
+                    raise DataError(
+                        bag, g["topic"], "a fix without covariance and no gnss.sigma_h_m / sigma_v_m in the rig"
+                    )
+                rows.append((stamp_s(m.header.stamp), e, n, u, sh, sv))
+            rows = np.array(rows, float)
+            _save(folder / "gnss.csv", GNSS_COLUMNS, rows[np.argsort(rows[:, 0], kind="stable")])
+            meta[GNSS_LEVER_FIELD] = [float(v) for v in g["lever_arm_m"]]
+    (folder / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
+
+
+def _relabel(exc: DataError, folder: Path, bag: Path, rig_path: Path, rig: dict) -> DataError:
+    """A reading error on the converted files, told in terms of the bag and the rig."""
+    name = Path(exc.path).name
+    problem = exc.problem.replace("meta.json", rig_path.name)
+    for imu, entry in rig["imus"].items():
+        if name == f"imu_{imu}.csv":
+            return DataError(f"{bag}: {entry['topic']} ({imu})", exc.field, problem)
+    if name == "gt.csv" and "ground_truth" in rig:
+        return DataError(f"{bag}: {rig['ground_truth']['topic']}", exc.field, problem)
+    if name == "gnss.csv" and "gnss" in rig:
+        return DataError(f"{bag}: {rig['gnss']['topic']}", exc.field, problem)
+    if name == "meta.json" or Path(exc.path) == folder:
+        return DataError(rig_path, exc.field, problem)
+    return exc
+
+
+def load_bag(bag: str | Path, rig_path: str | Path) -> Recording:
+    """The bag as a recording, validated as a recording folder is."""
+    bag, rig_path = Path(bag), Path(rig_path)
+    with tempfile.TemporaryDirectory(prefix="wmigraph-bag-") as tmp:
+        folder = Path(tmp)
+        convert_bag(bag, rig_path, folder)
+        try:
+            return read_recording(folder)
+        except DataError as exc:
+            raise _relabel(exc, folder, bag, rig_path, read_rig(rig_path)) from None
+
+
+def convert_to_folder(spec: str, out: str | Path, overwrite: bool = False) -> Recording:
+    """``wmigraph convert``: the bag of ``BAG?rig=RIG`` written as the recording folder ``out``
+    (atomically, and only once it reads back as a valid recording)."""
+    from wmigraph.atomic import atomic_dir
+
+    bag, rig_path = parse_spec(spec)
+    with atomic_dir(out, overwrite=overwrite) as tmp:
+        convert_bag(bag, rig_path, tmp)
+        try:
+            return read_recording(tmp)
+        except DataError as exc:
+            raise _relabel(exc, tmp, bag, rig_path, read_rig(rig_path)) from None
+
+
+def parse_spec(path_part: str) -> tuple[Path, Path]:
+    """``BAG?rig=RIG`` -> (bag, rig); without ``?rig=``, ``rig.yaml`` beside the bag."""
+    bag, _, query = path_part.partition("?")
+    rig = query[len("rig=") :] if query.startswith("rig=") else None
+    bag = Path(bag)
+    if rig is None:
+        rig = bag.parent / "rig.yaml"
+        if not rig.is_file():
+            raise DataError(bag, None, "a bag needs its rig file: pass --rig RIG.yaml (or put rig.yaml beside the bag)")
+    return bag, Path(rig)
