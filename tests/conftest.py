@@ -86,3 +86,28 @@ def sample():
 
     rec = read_recording(SAMPLE)
     return rec, Protocol.from_recording(rec)
+
+
+def run_cli(*args):
+    """``wmigraph ARGS`` through the real entry point (``wmigraph.cli.main``: one-line errors, exit
+    codes) in this process, stdout and stderr captured: what ``python -m wmigraph.cli`` does without
+    the 2-3 s of importing torch and GTSAM again (tests/test_cli.py runs the real subprocess)."""
+    import contextlib
+    import io
+    import subprocess
+    import sys
+
+    from wmigraph.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    argv = sys.argv
+    sys.argv = ["wmigraph", *map(str, args)]
+    code = 0
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            main()
+    except SystemExit as exc:
+        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    finally:
+        sys.argv = argv
+    return subprocess.CompletedProcess(["wmigraph", *args], code, out.getvalue(), err.getvalue())

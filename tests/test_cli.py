@@ -1,10 +1,8 @@
 """The command line: help everywhere, simulate end to end, errors as one line."""
 
-import subprocess
-import sys
-
 import pandas as pd
 import pytest
+from conftest import run_cli
 from typer.testing import CliRunner
 
 from wmigraph.cli import app
@@ -38,7 +36,9 @@ def test_simulate_writes_recordings_plain_pandas_reads(tmp_path):
 
 
 def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "wmigraph.cli", *args], capture_output=True, text=True)
+    # In this process (tests/test_recording_io.py and tests/test_robust_input.py run the real
+    # ``python -m wmigraph.cli`` subprocess for a refusal and for a partial run).
+    return run_cli(*args)
 
 
 def test_simulate_refuses_non_empty_out_without_overwrite(tmp_path):

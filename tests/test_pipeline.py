@@ -9,7 +9,7 @@ import matplotlib.colors
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import SAMPLE
+from conftest import SAMPLE, run_cli
 from evo.tools import file_interface
 
 from wmigraph.pipeline import GNSS_METHODS, METHODS, METRIC_COLUMNS, EvaluationPipeline, default_methods
@@ -120,7 +120,7 @@ def test_evo_ape_cli_reads_them(results):
 
 
 def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "wmigraph.cli", *args], capture_output=True, text=True)
+    return run_cli(*args)
 
 
 def _refused(proc, out, needle):

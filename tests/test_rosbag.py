@@ -4,14 +4,12 @@ graph_batch trajectory as the CSV folder; a smoothed trajectory's bag reads back
 
 import json
 import shutil
-import subprocess
-import sys
 
 import numpy as np
 import pymap3d
 import pytest
 import yaml
-from conftest import SAMPLE
+from conftest import SAMPLE, run_cli
 
 from wmigraph.bags import (
     IMU,
@@ -124,7 +122,7 @@ def test_graph_batch_on_the_bag_is_graph_batch_on_the_csv(bag, csv_rec, tiny_mod
 
 
 def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "wmigraph.cli", *args], capture_output=True, text=True)
+    return run_cli(*args)
 
 
 def _refused(spec, *needles):

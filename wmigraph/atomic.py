@@ -17,6 +17,15 @@ def _umask() -> int:
     return mask
 
 
+def check_writable_dir(target: str | Path, overwrite: bool = False) -> None:
+    """Refuse, before any work, a results folder that :func:`atomic_dir` would refuse at the end."""
+    target = Path(target)
+    if target.exists() and not target.is_dir():
+        raise WmigraphError(f"{target}: exists and is not a folder")
+    if target.exists() and any(target.iterdir()) and not overwrite:
+        raise WmigraphError(f"{target}: folder exists and is not empty (pass --overwrite to replace it)")
+
+
 @contextlib.contextmanager
 def atomic_dir(target: str | Path, overwrite: bool = False):
     """Yield a temporary folder beside ``target``; on success it replaces ``target``.
@@ -25,10 +34,7 @@ def atomic_dir(target: str | Path, overwrite: bool = False):
     run never leaves a half-written result.
     """
     target = Path(target)
-    if target.exists() and not target.is_dir():
-        raise WmigraphError(f"{target}: exists and is not a folder")
-    if target.exists() and any(target.iterdir()) and not overwrite:
-        raise WmigraphError(f"{target}: folder exists and is not empty (pass --overwrite to replace it)")
+    check_writable_dir(target, overwrite)
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
     os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes it private; results are ordinary folders

@@ -24,7 +24,7 @@ import yaml
 from tqdm import tqdm
 
 import wmigraph
-from wmigraph.atomic import atomic_dir
+from wmigraph.atomic import atomic_dir, check_writable_dir
 from wmigraph.baselines.gnss_odometry import (
     gnss_odometry,
     gnss_odometry_closed,
@@ -230,6 +230,7 @@ class EvaluationPipeline:
         return chosen
 
     def run(self) -> pd.DataFrame:
+        check_writable_dir(self.out, self.overwrite)  # now, not after the work
         recs = self._recordings()
         for name, reason in self.refused:
             tqdm.write(f"refused {name}: {reason}", file=sys.stderr)

@@ -366,6 +366,16 @@ def _distance_along(xy: np.ndarray) -> np.ndarray:
     return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))])
 
 
+def _truth_track(ax, truth: np.ndarray, title: str) -> None:
+    """The ground truth on top of the methods' tracks, its start and end marked, equal axes."""
+    colour, dash = HEADLINE_STYLES["ground truth"]
+    ax.plot(truth[:, 0], truth[:, 1], color=colour, ls=dash, lw=1.0, zorder=10, label="ground truth")
+    ax.plot(*truth[0], marker="o", color="tab:green", ms=8, ls="none", zorder=11, label="start")
+    ax.plot(*truth[-1], marker="s", color=colour, ms=7, ls="none", zorder=11, label="end (x: each method's end)")
+    ax.set(title=title, xlabel="east [m]", ylabel="north [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+
+
 def headline_figure(rec, trajectories: dict, table: pd.DataFrame, methods: list[str]):
     """Trajectories (ground truth on top, start and end marked, equal axes) and the error over the
     distance travelled, with the smoothed graph's 3-sigma envelope when it reports a covariance."""
@@ -402,16 +412,7 @@ def headline_figure(rec, trajectories: dict, table: pd.DataFrame, methods: list[
             continue
         ax.plot(traj.xy_n_m[:, 0], traj.xy_n_m[:, 1], color=colour, ls=dash, lw=1.3)
         ax.plot(*traj.xy_n_m[-1], marker="x", color=colour, ms=7, ls="none")
-    colour, dash = HEADLINE_STYLES["ground truth"]
-    ax.plot(truth[:, 0], truth[:, 1], color=colour, ls=dash, lw=1.0, zorder=10, label="ground truth")
-    ax.plot(*truth[0], marker="o", color="tab:green", ms=8, ls="none", zorder=11, label="start")
-    ax.plot(*truth[-1], marker="s", color=colour, ms=7, ls="none", zorder=11, label="end (x: each method's end)")
-    ax.set(
-        title=f"{rec.name}" + (f" (off the chart: {', '.join(left_off)})" if left_off else ""),
-        xlabel="east [m]",
-        ylabel="north [m]",
-    )
-    ax.set_aspect("equal", adjustable="datalim")
+    _truth_track(ax, truth, f"{rec.name}" + (f" (off the chart: {', '.join(left_off)})" if left_off else ""))
     ax_err.set(
         title="horizontal error over the distance travelled", xlabel="distance travelled [m]", ylabel="error [m]"
     )
@@ -443,17 +444,10 @@ def _error_figure(rec, trajectories: dict, chosen: list[str], title: str, with_t
                 left_off.append(m)
             else:
                 axes[0, 0].plot(xy[:, 0], xy[:, 1], color=colour, ls=dash, lw=1.1)
+                axes[0, 0].plot(*xy[-1], marker="x", color=colour, ms=7, ls="none")
     if with_tracks:
-        ax = axes[0, 0]
-        ax.plot(truth[:, 0], truth[:, 1], "k-", lw=1.0, zorder=10, label="ground truth")
-        ax.plot(*truth[0], marker="o", color="tab:green", ms=8, ls="none", zorder=11)
-        ax.plot(*truth[-1], marker="s", color="black", ms=7, ls="none", zorder=11)
-        ax.set(
-            title=f"{rec.name}: {title}" + (f"\n(off the chart: {', '.join(left_off)})" if left_off else ""),
-            xlabel="east [m]",
-            ylabel="north [m]",
-        )
-        ax.set_aspect("equal", adjustable="datalim")
+        off = f"\n(off the chart: {', '.join(left_off)})" if left_off else ""
+        _truth_track(axes[0, 0], truth, f"{rec.name}: {title}{off}")
     ax_err.set(
         title="horizontal error over the distance travelled" if with_tracks else f"{rec.name}: {title}",
         xlabel="distance travelled [m]",
