@@ -263,3 +263,15 @@ def test_interrupted_evaluate_resumes_from_its_finished_units(small_preset, tiny
     ).run()
     assert {m for r, m in calls if r == "small_test_00"} == set(METHODS)
     assert not np.isnan(pd.read_csv(out / "metrics.csv").prmse_m).any()
+
+
+def test_a_local_worker_that_died_while_idle_is_replaced():
+    executor = LocalProcesses(1)
+    dead = executor._start()
+    dead[0].kill()
+    dead[0].join()
+    fresh = executor._start
+    starts = iter([dead])
+    executor._start = lambda: next(starts, None) or fresh()  # the first worker handed out is already dead
+    out = run_units(executor, [Unit("a", square, (4,)), Unit("b", square, (5,))], "t", progress=False)
+    assert [o.value for o in out] == [16, 25]

@@ -148,8 +148,11 @@ class LocalProcesses(Executor):
         self.workers = available_cores() if workers is None else int(workers)
         if self.workers < 1:
             raise WmigraphError(f"--workers must be at least 1 for worker processes (0: in-process), got {workers}")
-        self._ctx = multiprocessing.get_context("forkserver")
-        self._ctx.set_forkserver_preload(PRELOAD)
+        if "forkserver" in multiprocessing.get_all_start_methods():
+            self._ctx = multiprocessing.get_context("forkserver")
+            self._ctx.set_forkserver_preload(PRELOAD)
+        else:  # not POSIX: each worker imports what its units need itself
+            self._ctx = multiprocessing.get_context("spawn")
 
     def _start(self):
         parent, child = self._ctx.Pipe()
@@ -180,7 +183,14 @@ class LocalProcesses(Executor):
                         idle.append((proc, conn))
                         yield Outcome(u.key, error=f"could not send the unit to a worker: {reason_of(exc)}")
                         continue
-                    conn.send(message)
+                    try:
+                        conn.send(message)
+                    except (BrokenPipeError, ConnectionResetError, OSError):  # died while idle: a fresh one
+                        conn.close()
+                        proc.join()
+                        pending.appendleft(u)
+                        idle.append(self._start())
+                        continue
                     busy[conn] = (proc, u.key)
                 if not busy:
                     continue
