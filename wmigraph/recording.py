@@ -7,6 +7,7 @@ All arrays are float64 numpy arrays; times are seconds on the recording's common
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -37,6 +38,12 @@ class VehicleGeometry:
 
     def to_dict(self) -> dict:
         return {"wheel_radius_m": self.wheel_radius_m, "wheelbase_m": self.wheelbase_m, "track_m": self.track_m}
+
+
+@lru_cache(maxsize=64)
+def _spin_axis_rotation(spin_axis_sensor: tuple) -> np.ndarray:
+    # A mounting's constant, asked for at every graph epoch: computed once per spin axis.
+    return rotation_between(np.asarray(spin_axis_sensor, float), [0.0, 0.0, 1.0])
 
 
 @dataclass(frozen=True)
@@ -75,7 +82,7 @@ class Mounting:
 
     def R_w_s(self) -> np.ndarray:
         """Nominal sensor-to-wheel rotation: the spin axis onto the wheel frame's z."""
-        return rotation_between(np.asarray(self.spin_axis_sensor, float), [0.0, 0.0, 1.0])
+        return _spin_axis_rotation(tuple(self.spin_axis_sensor)).copy()
 
     def R_b_w(self) -> np.ndarray:
         return R_B_W[self.side]

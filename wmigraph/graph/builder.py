@@ -253,6 +253,7 @@ class Chain:
         m = imu.mounting
         self.role, self.imu, self.keys = role, imu, KEYS[role]
         self.bias_s = gyro_bias_radps(rec, imu)  # (N, 3) at the IMU's samples, from the rests
+        self._bias_memo: dict[float, np.ndarray] = {}
         self.acc_rest = rest_specific_force_mps2(rec, imu, t0_s)
         self.hub_s = -m.radial_offset_m * m.radial_direction_s()
         self.lever = np.asarray(m.lever_arm_m, float)
@@ -260,7 +261,10 @@ class Chain:
         self.pre = Preintegrator(imu, imu_params(cfg.gyro_noise_inflate, cfg.acc_noise_inflate), cfg.upsample)
 
     def bias_at(self, t: float) -> np.ndarray:
-        return np.array([np.interp(t, self.imu.t_s, self.bias_s[:, i]) for i in range(3)])
+        # Asked for the same epoch times by every sub-interval and factor: interpolated once each.
+        if t not in self._bias_memo:
+            self._bias_memo[t] = np.array([np.interp(t, self.imu.t_s, self.bias_s[:, i]) for i in range(3)])
+        return self._bias_memo[t].copy()
 
     def bias_guess(self, t: float):
         return gtsam.imuBias.ConstantBias(np.zeros(3), self.bias_at(t))
@@ -275,6 +279,12 @@ class Chain:
         f = self.pre.acc_at(t)
         f = f + spin**2 * self.imu.mounting.radial_offset_m * self.imu.mounting.radial_direction_s()
         return wheel_spin_angle0_rad(self.imu, f)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` of two 3-vectors, the same products and differences without its 50 us of
+    argument handling (called per chain and epoch)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
 class GraphInputs:
@@ -517,7 +527,7 @@ class GraphInputs:
                     F[:, 0] * (inp.speed_mps - inp.yaw_rate_radps * ch.lever[1])
                     + F[:, 1] * inp.yaw_rate_radps * ch.lever[0]
                 )
-                lever_v = R @ np.cross(ce.gyr_s_radps, -ch.hub_s)  # sensor = hub - R hub_s
+                lever_v = R @ _cross(ce.gyr_s_radps, -ch.hub_s)  # sensor = hub - R hub_s
                 vals.insert(kx(k), gtsam.Pose3(gtsam.Rot3(R), hub - R @ ch.hub_s))
                 vals.insert(kv(k), v_roll + lever_v)
                 vals.insert(kb(k), ch.bias_guess(inp.t_s))
