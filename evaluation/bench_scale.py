@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import tempfile
 import time
 from pathlib import Path
@@ -22,7 +21,7 @@ import pandas as pd
 import yaml
 
 from wmigraph.demo import shipped_checkpoints
-from wmigraph.execution import LocalProcesses, RayCluster
+from wmigraph.execution import LocalProcesses, RayCluster, available_cores
 from wmigraph.pipeline import EvaluationPipeline, default_methods
 from wmigraph.presets import data_dir
 from wmigraph.sim.simulator import simulate_preset
@@ -79,7 +78,7 @@ def main() -> None:
     first = tables[("local", 1)]
     same = all(t.equals(first) for t in tables.values())
     one, two, ray = (r["wall_s"] for r in rows)
-    print(f"\n{RECORDINGS} recordings, {len(methods)} methods, {os.cpu_count()} cores")
+    print(f"\n{RECORDINGS} recordings, {len(methods)} methods, {available_cores()} cores")
     print(f"2 local workers: {one / two:.2f}x faster than 1; Ray (2 CPUs) / local x2: {ray / two:.2f}")
     print(f"results identical on every backend: {same}")
     if args.json:

@@ -101,9 +101,6 @@ class Executor:
     def __exit__(self, *exc):
         self.close()
 
-    def describe(self) -> str:
-        return f"{self.name} ({self.workers} worker{'s' if self.workers != 1 else ''})"
-
 
 class InProcess(Executor):
     """Units one after another in this process (``--workers 0``): for debugging and profiling."""

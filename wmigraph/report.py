@@ -12,6 +12,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
+from wmigraph.metrics import travelled_m  # noqa: E402
+
 # The WMINet paper's own results on its two ROSbot-XL test trajectories (Tables 3 and 4), for reference.
 PAPER_TABLE3 = {
     "WMIN (model-based)": [(186.63, 99.00), (168.35, 99.00), (177.49, 99.00)],
@@ -362,10 +364,6 @@ def headline_methods(rec_name: str, trajectories: dict, table: pd.DataFrame, met
     return roles
 
 
-def _distance_along(xy: np.ndarray) -> np.ndarray:
-    return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))])
-
-
 def _truth_track(ax, truth: np.ndarray, title: str) -> None:
     """The ground truth on top of the methods' tracks, its start and end marked, equal axes."""
     colour, dash = HEADLINE_STYLES["ground truth"]
@@ -381,7 +379,7 @@ def headline_figure(rec, trajectories: dict, table: pd.DataFrame, methods: list[
     distance travelled, with the smoothed graph's 3-sigma envelope when it reports a covariance."""
     gt = rec.ground_truth
     truth = gt.score_xy_n_m
-    dist = _distance_along(truth)
+    dist = travelled_m(truth)
     roles = headline_methods(rec.name, trajectories, table, methods)
     span = max(np.ptp(truth, axis=0).max(), 1e-3)
     centre = truth.mean(axis=0)
@@ -427,7 +425,7 @@ def _error_figure(rec, trajectories: dict, chosen: list[str], title: str, with_t
     """Error over the distance travelled of ``chosen`` (and with ``with_tracks`` their trajectories
     beside the ground truth), each line its own colour x dash, the legend outside the data."""
     truth = rec.ground_truth.score_xy_n_m
-    dist = _distance_along(truth)
+    dist = travelled_m(truth)
     span = max(np.ptp(truth, axis=0).max(), 1e-3)
     centre = truth.mean(axis=0)
     fig, axes = plt.subplots(1, 2 if with_tracks else 1, figsize=(13 if with_tracks else 9, 5.6), squeeze=False)

@@ -455,12 +455,10 @@ def train_ensemble(
         for i in range(members)
     ]
     outcomes = run_units(executor, units, f"train {cfg.model} x{members}", progress)
-    failed = [o for o in outcomes if not o.ok]
+    failed = [(i, o) for i, o in enumerate(outcomes) if not o.ok]
     if failed:
-        raise WmigraphError(
-            f"{cfg.model} {failed[0].key} (seed {cfg.seed + int(failed[0].key[6:])}): training failed: "
-            f"{failed[0].error}"
-        )
+        i, o = failed[0]
+        raise WmigraphError(f"{cfg.model} {o.key} (seed {cfg.seed + i}): training failed: {o.error}")
     trained = [o.value for o in outcomes]
     mean = lambda key: float(np.mean([m["metrics"][key] for m in trained]))  # noqa: E731
     ckpt = {

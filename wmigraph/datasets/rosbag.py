@@ -40,7 +40,7 @@ import yaml
 from wmigraph.bags import IMU, NAV_SAT_FIX, ODOMETRY, POSE_STAMPED, bag_format, read_topics, stamp_s, yaw_of_quaternion
 from wmigraph.errors import DataError
 from wmigraph.recording import Recording
-from wmigraph.recording_io import GNSS_COLUMNS, GNSS_LEVER_FIELD, GT_COLUMNS, IMU_COLUMNS, read_recording
+from wmigraph.recording_io import GNSS_COLUMNS, GNSS_LEVER_FIELD, GT_COLUMNS, IMU_COLUMNS, _write_csv, read_recording
 
 
 def read_rig(path: str | Path) -> dict:
@@ -71,11 +71,13 @@ def read_rig(path: str | Path) -> dict:
 
 
 def _save(path: Path, columns, data: np.ndarray) -> None:
-    np.savetxt(path, data, delimiter=",", header=",".join(columns), comments="", fmt="%.10g")
+    # Ten significant digits: a bag's float64 samples and nanosecond stamps survive the CSV.
+    _write_csv(path, tuple(columns), data, ["%.10g"] * len(columns))
 
 
-def convert_bag(bag: str | Path, rig_path: str | Path, folder: Path) -> None:
-    """Write the bag's recording into the existing empty ``folder`` (the recording format)."""
+def convert_bag(bag: str | Path, rig_path: str | Path, folder: Path) -> dict:
+    """Write the bag's recording into the existing empty ``folder`` (the recording format); return
+    the rig it read."""
     bag, rig_path = Path(bag), Path(rig_path)
     rig = read_rig(rig_path)
     wanted = [(e["topic"], (IMU,)) for e in rig["imus"].values()]
@@ -147,6 +149,7 @@ def convert_bag(bag: str | Path, rig_path: str | Path, folder: Path) -> None:
             _save(folder / "gnss.csv", GNSS_COLUMNS, rows[np.argsort(rows[:, 0], kind="stable")])
             meta[GNSS_LEVER_FIELD] = [float(v) for v in g["lever_arm_m"]]
     (folder / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
+    return rig
 
 
 def _relabel(exc: DataError, folder: Path, bag: Path, rig_path: Path, rig: dict) -> DataError:
@@ -165,16 +168,19 @@ def _relabel(exc: DataError, folder: Path, bag: Path, rig_path: Path, rig: dict)
     return exc
 
 
+def _convert_and_read(bag: Path, rig_path: Path, folder: Path) -> Recording:
+    """Convert into ``folder`` and read it back, errors told in terms of the bag and the rig."""
+    rig = convert_bag(bag, rig_path, folder)
+    try:
+        return read_recording(folder)
+    except DataError as exc:
+        raise _relabel(exc, folder, bag, rig_path, rig) from None
+
+
 def load_bag(bag: str | Path, rig_path: str | Path) -> Recording:
     """The bag as a recording, validated as a recording folder is."""
-    bag, rig_path = Path(bag), Path(rig_path)
     with tempfile.TemporaryDirectory(prefix="wmigraph-bag-") as tmp:
-        folder = Path(tmp)
-        convert_bag(bag, rig_path, folder)
-        try:
-            return read_recording(folder)
-        except DataError as exc:
-            raise _relabel(exc, folder, bag, rig_path, read_rig(rig_path)) from None
+        return _convert_and_read(Path(bag), Path(rig_path), Path(tmp))
 
 
 def convert_to_folder(spec: str, out: str | Path, overwrite: bool = False) -> Recording:
@@ -184,11 +190,7 @@ def convert_to_folder(spec: str, out: str | Path, overwrite: bool = False) -> Re
 
     bag, rig_path = parse_spec(spec)
     with atomic_dir(out, overwrite=overwrite) as tmp:
-        convert_bag(bag, rig_path, tmp)
-        try:
-            return read_recording(tmp)
-        except DataError as exc:
-            raise _relabel(exc, tmp, bag, rig_path, read_rig(rig_path)) from None
+        return _convert_and_read(bag, rig_path, tmp)
 
 
 def parse_spec(path_part: str) -> tuple[Path, Path]:
