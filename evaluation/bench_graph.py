@@ -1,13 +1,21 @@
-"""Cost of the two-chain smoother on recordings of 1, 5 and 20 minutes (simulated, varied preset).
+"""Cost of the two-chain smoother on simulated recordings of 1, 5, 20 and 120 minutes (varied preset).
 
-    python evaluation/bench_graph.py [--minutes 1,5,20] [--threads 2] [--json FILE]
+    python evaluation/bench_graph.py [--minutes 1,5,20,120] [--threads 2] [--json FILE] [--window-check 20]
 
-Per length: graph build time (network inference, preintegration, factors), batch Levenberg-Marquardt
-solve time, iSAM2 per-update latency p50/p99 (one update per 5 Hz epoch, no lag; the latency
-includes building the epoch's factors and reading its estimate), peak resident memory of the
-process that did it, and the same latencies with a 4 s fixed lag. Each length runs in its own
-process so its peak memory is its own. Targets (issue #5, 2 cores): batch under 10 s at 20 minutes,
-iSAM2 p50 under 5 ms and p99 under 50 ms.
+Per length, each part in its own process (so that its peak memory is its own), on the same
+recording (simulated once, handed over in a temporary file):
+
+- batch: graph build time (inputs, network inference, preintegration, factors) and smoothing time
+  (Levenberg-Marquardt; past ``GraphConfig.batch_max_s`` in windows, :mod:`wmigraph.graph.windowed`,
+  whose build and solve times are summed over its forward and backward passes), peak resident memory;
+- isam2: per-update latency p50/p99 (one update per 5 Hz epoch, no lag; the latency includes
+  building the epoch's factors and reading its estimate), peak memory, and up to 20 minutes the
+  final estimate's RMS distance from the batch's;
+- lag: the same latencies with a 4 s fixed lag.
+
+``--window-check M``: at M minutes also the windowed smoother (10-minute windows, as a longer
+recording gets them) against the whole batch: the largest and mean distance of the reference
+point, and its time. Targets (issue #16, 2 cores): see evaluation/README.md.
 """
 
 from __future__ import annotations
@@ -15,17 +23,33 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import pickle
 import resource
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
-KEYS = ["minutes", "epochs", "build_s", "batch_solve_s", "isam2_p50_ms", "isam2_p99_ms", "peak_rss_mb"]
+KEYS = [
+    "minutes",
+    "epochs",
+    "build_s",
+    "batch_solve_s",
+    "windows",
+    "peak_rss_mb",
+    "isam2_p50_ms",
+    "isam2_p99_ms",
+    "isam2_peak_rss_mb",
+    "lag_p50_ms",
+    "lag_p99_ms",
+    "lag_peak_rss_mb",
+]
 LAG_S = 4.0
+FINAL_UP_TO_MIN = 20.0
 
 
 def _recording(minutes: float):
@@ -45,74 +69,111 @@ def _recording(minutes: float):
     return simulate_run(cfg, spec, ss).recording
 
 
-def one(minutes: float) -> dict:
+def _peak_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def part(name: str, rec_file: Path, work: Path) -> dict:
     from wmigraph.graph.builder import GraphConfig
-    from wmigraph.graph.smoother import (
-        BatchSmoother,
-        latency_percentiles_ms,
-        run_incremental,
-    )
+    from wmigraph.graph.smoother import BatchSmoother, latency_percentiles_ms, run_incremental
     from wmigraph.pipeline import load_models
     from wmigraph.protocol import Protocol
 
-    rec = _recording(minutes)
+    rec = pickle.loads(rec_file.read_bytes())
     proto = Protocol.from_recording(rec)
     models = load_models(REPO / "data" / "checkpoints" / "paper", {"wminet_hi"})
-    t0 = time.perf_counter()
-    sm = BatchSmoother(rec, proto, models, covariance=False)
-    sm.graph, sm.initial = sm.build()
-    build_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    res = sm.solve_built()
-    batch_s = time.perf_counter() - t0
-    inc = run_incremental(rec, proto, models, GraphConfig())
-    final = inc.final()
-    lag_s = run_incremental(rec, proto, models, GraphConfig(fixed_lag_s=LAG_S)).latency_s
-    rms = float(np.sqrt(np.mean(np.sum((final.xy_n_m - res.xy_n_m) ** 2, axis=1))))
-    return {
-        "minutes": minutes,
-        "epochs": len(proto.t_s),
-        "build_s": build_s,
-        "batch_solve_s": batch_s,
-        **latency_percentiles_ms(inc.latency_s),
-        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
-        **latency_percentiles_ms(lag_s, prefix="lag"),
-        "lm_iterations": res.stats["iterations"],
-        "isam2_final_vs_batch_rms_m": rms,
-    }
+    minutes = (proto.t_s[-1] - proto.t_s[0]) / 60.0
+    if name == "batch":
+        t0 = time.perf_counter()
+        sm = BatchSmoother(rec, proto, models, covariance=False)
+        inputs_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        res = sm.solve()
+        total_s = time.perf_counter() - t0
+        np.save(work / "batch_xy.npy", res.xy_n_m)
+        build_s = inputs_s + res.stats["build_s"]
+        return {
+            "epochs": len(proto.t_s),
+            "build_s": build_s,
+            "batch_solve_s": inputs_s + total_s - build_s,
+            "windows": res.stats.get("windows", 1),
+            "lm_iterations": res.stats["iterations"],
+            "peak_rss_mb": _peak_mb(),
+        }
+    if name == "window":
+        batch = np.load(work / "batch_xy.npy")
+        cfg = GraphConfig.for_recording(rec, batch_max_s=0.0)
+        t0 = time.perf_counter()
+        res = BatchSmoother(rec, proto, models, cfg, covariance=False).solve()
+        d = np.linalg.norm(res.xy_n_m - batch, axis=1)
+        return {
+            "windowed_s": time.perf_counter() - t0,
+            "windowed_windows": res.stats["windows"],
+            "windowed_vs_batch_max_m": float(d.max()),
+            "windowed_vs_batch_mean_m": float(d.mean()),
+            "windowed_peak_rss_mb": _peak_mb(),
+        }
+    lag = LAG_S if name == "lag" else None
+    inc = run_incremental(rec, proto, models, GraphConfig(fixed_lag_s=lag))
+    out = {**latency_percentiles_ms(inc.latency_s, prefix=name), f"{name}_peak_rss_mb": _peak_mb()}
+    if name == "isam2" and minutes <= FINAL_UP_TO_MIN + 1e-6:
+        batch = np.load(work / "batch_xy.npy")
+        final = inc.final()
+        out["isam2_final_vs_batch_rms_m"] = float(np.sqrt(np.mean(np.sum((final.xy_n_m - batch) ** 2, axis=1))))
+    return out
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--minutes", default="1,5,20")
+    ap.add_argument("--minutes", default="1,5,20,120")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--json", type=Path, default=None)
-    ap.add_argument("--one", type=float, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--window-check", type=float, default=20.0, help="minutes at which to compare windowed and batch")
+    ap.add_argument("--part", default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--rec", type=Path, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--work", type=Path, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
-    if args.one is not None:
-        print(json.dumps(one(args.one)))
+    if args.part is not None:
+        print(json.dumps(part(args.part, args.rec, args.work)))
         return
     env = dict(os.environ, OMP_NUM_THREADS=str(args.threads), MKL_NUM_THREADS=str(args.threads))
     rows = []
     print(
-        f"{'min':>4} {'epochs':>6} {'build s':>8} {'batch s':>8} {'iSAM2 p50 ms':>12} {'p99 ms':>7} "
-        f"{'peak MB':>8} | {'lag p50':>7} {'lag p99':>7} {'LM it':>5} {'final-batch m':>13}",
+        f"{'min':>4} {'epochs':>6} {'build s':>8} {'smooth s':>8} {'win':>3} {'peak MB':>8} | "
+        f"{'iSAM2 p50':>9} {'p99 ms':>7} {'MB':>6} | {'lag p50':>7} {'lag p99':>7} {'MB':>6} | {'final-batch m':>13}",
         flush=True,
     )
     for m in [float(x) for x in args.minutes.split(",")]:
-        out = subprocess.run([sys.executable, __file__, "--one", str(m)], capture_output=True, text=True, env=env)
-        if out.returncode != 0:
-            sys.exit(f"bench_graph: {m:g} min failed:\n{out.stderr[-2000:]}")
-        r = json.loads(out.stdout.strip().splitlines()[-1])
+        with tempfile.TemporaryDirectory() as tmp:
+            work = Path(tmp)
+            rec_file = work / "rec.pkl"
+            rec_file.write_bytes(pickle.dumps(_recording(m)))
+            r = {"minutes": m}
+            parts = ["batch", "isam2", "lag"] + (["window"] if abs(m - args.window_check) < 1e-9 else [])
+            for p in parts:
+                cmd = [sys.executable, __file__, "--part", p, "--rec", str(rec_file), "--work", str(work)]
+                out = subprocess.run(cmd, capture_output=True, text=True, env=env)
+                if out.returncode != 0:
+                    sys.exit(f"bench_graph: {m:g} min, {p} failed:\n{out.stderr[-2000:]}")
+                r.update(json.loads(out.stdout.strip().splitlines()[-1]))
         rows.append(r)
+        fin = r.get("isam2_final_vs_batch_rms_m", float("nan"))
         print(
-            f"{r['minutes']:>4g} {r['epochs']:>6d} {r['build_s']:>8.2f} {r['batch_solve_s']:>8.2f} "
-            f"{r['isam2_p50_ms']:>12.2f} {r['isam2_p99_ms']:>7.1f} {r['peak_rss_mb']:>8.0f} | "
-            f"{r['lag_p50_ms']:>7.2f} {r['lag_p99_ms']:>7.1f} {r['lm_iterations']:>5d} {r['isam2_final_vs_batch_rms_m']:>13.4f}",
+            f"{m:>4g} {r['epochs']:>6d} {r['build_s']:>8.2f} {r['batch_solve_s']:>8.2f} {r['windows']:>3d} "
+            f"{r['peak_rss_mb']:>8.0f} | {r['isam2_p50_ms']:>9.2f} {r['isam2_p99_ms']:>7.1f} "
+            f"{r['isam2_peak_rss_mb']:>6.0f} | {r['lag_p50_ms']:>7.2f} {r['lag_p99_ms']:>7.1f} "
+            f"{r['lag_peak_rss_mb']:>6.0f} | {fin:>13.4f}",
             flush=True,
         )
+        if "windowed_s" in r:
+            print(
+                f"     windowed ({r['windowed_windows']} window solves): {r['windowed_s']:.1f} s, "
+                f"{r['windowed_peak_rss_mb']:.0f} MB, from the whole batch: max {r['windowed_vs_batch_max_m'] * 100:.2f} cm, "
+                f"mean {r['windowed_vs_batch_mean_m'] * 100:.2f} cm",
+                flush=True,
+            )
     if args.json:
-        args.json.write_text(json.dumps([{k: r[k] for k in KEYS} for r in rows], indent=1) + "\n")
+        args.json.write_text(json.dumps(rows, indent=1) + "\n")
         print(f"wrote {args.json}")
 
 

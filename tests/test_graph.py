@@ -231,6 +231,26 @@ def test_isam2_final_equals_batch_and_running_is_causal(sample, models):
         IncrementalSmoother(sm.inputs).push(sm.inputs.epoch(3))
 
 
+def test_windowed_smoother_matches_the_whole_batch(sample, models):
+    """A recording past ``batch_max_s`` is smoothed in windows (forward on the earlier windows'
+    marginal, backward with the later windows' answer held): the same track as one batch solve
+    within 1 cm (the issue's figure), with covariances; a window as long as the recording is the
+    batch itself."""
+    rec, proto = sample
+    batch = BatchSmoother(rec, proto, models, covariance_every=10).solve()
+    span = float(proto.t_s[-1] - proto.t_s[0])
+    cfg = GraphConfig(batch_max_s=0.0, window_s=span / 3, window_overlap_s=2.0)
+    res = BatchSmoother(rec, proto, models, cfg, covariance_every=10).solve()
+    assert res.stats["windows"] >= 5  # 3+ windows forward and each but the last again backward
+    d = np.linalg.norm(res.xy_n_m - batch.xy_n_m, axis=1)
+    assert d.max() < 0.01, d.max()
+    sampled = ~np.isnan(res.cov_xy_m2[:, 0, 0])
+    assert np.array_equal(sampled, ~np.isnan(batch.cov_xy_m2[:, 0, 0]))
+    assert np.all(np.linalg.eigvalsh(res.cov_xy_m2[sampled]) > 0)
+    one = BatchSmoother(rec, proto, models, GraphConfig(batch_max_s=0.0, window_s=2 * span), covariance=False).solve()
+    assert one.stats["windows"] == 1 and np.abs(one.xy_n_m - batch.xy_n_m).max() < 1e-9
+
+
 def test_fixed_lag_runs_and_stays_close(sample, models):
     rec, proto = sample
     sm = run_incremental(rec, proto, models, GraphConfig(fixed_lag_s=3.0))

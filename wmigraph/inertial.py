@@ -70,10 +70,16 @@ def wheel_spin_angle0_rad(imu: ImuStream, f_s_rest_mps2: np.ndarray) -> float:
 
     At rest the wheel frame sees 'up' as R_w_b z_b rotated by -alpha about the axle.
     """
-    f_w = imu.mounting.R_w_s() @ f_s_rest_mps2
+    return float(wheel_spin_angles_rad(imu, np.asarray(f_s_rest_mps2, float)[None])[0])
+
+
+def wheel_spin_angles_rad(imu: ImuStream, f_s_mps2: np.ndarray) -> np.ndarray:
+    """(M,) spin angles [rad] from M sensor-frame specific forces (M, 3): gravity's direction in
+    the wheel plane, body assumed level (see :func:`wheel_spin_angle0_rad`)."""
+    f_w = f_s_mps2 @ imu.mounting.R_w_s().T
     up_w0 = imu.mounting.R_b_w().T @ np.array([0.0, 0.0, 1.0])  # up in the wheel frame at alpha = 0
     # f_w = Rz(-alpha) up_w0 * g  ->  alpha = angle(up_w0) - angle(f_w) in the wheel plane.
-    return float(np.arctan2(up_w0[1], up_w0[0]) - np.arctan2(f_w[1], f_w[0]))
+    return np.arctan2(up_w0[1], up_w0[0]) - np.arctan2(f_w[:, 1], f_w[:, 0])
 
 
 def initial_sensor_attitude(imu: ImuStream, yaw_rad: float, f_s: np.ndarray) -> np.ndarray:

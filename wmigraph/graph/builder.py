@@ -36,6 +36,7 @@ gyro, never from the estimate, so batch and incremental solve the same graph.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
+from functools import cached_property
 
 import gtsam
 import numpy as np
@@ -59,6 +60,7 @@ from wmigraph.inertial import (
     cumulative_trapezoid,
     spin_rate_radps,
     wheel_spin_angle0_rad,
+    wheel_spin_angles_rad,
 )
 from wmigraph.predictions import calibration_of, step_predictions
 from wmigraph.protocol import Protocol
@@ -80,6 +82,9 @@ SUB_KEYS = {
     "rear": (gtsam.symbol_shorthand.E, gtsam.symbol_shorthand.F),
 }
 MAX_SUBSTEPS = 16
+#: Epochs whose inputs are computed together (vectorised); only the block in use is kept, so memory
+#: does not grow with the recording's length.
+BLOCK_EPOCHS = 250
 #: The sensor-to-hub tie: stiff, but not so stiff that iSAM2's Cholesky sees a singular system.
 HUB_TIE_SIGMA_M = 1e-3
 #: Without the IMU family: the hub's height change per interval (flat ground; horizontal unaffected).
@@ -177,6 +182,13 @@ class GraphConfig:
     lm_relative_error_tol: float = 1e-3
     lm_diagonal_damping: bool = False
     fixed_lag_s: float | None = None  # iSAM2 only: marginalise states older than this
+    # Batch: a recording longer than batch_max_s is smoothed in windows of window_s sharing
+    # window_overlap_s (wmigraph.graph.windowed: memory bounded by one window, forward then
+    # backward). Measured on a simulated 20-minute run (evaluation/bench_graph.py): 10-minute
+    # windows, 30 s shared, end 1.9 mm at most from the whole batch; 1.6x its time.
+    batch_max_s: float = 1800.0
+    window_s: float = 600.0
+    window_overlap_s: float = 30.0
     # iSAM2: relinearise every 30 updates, rotations past 0.03 rad (positions, velocities: see
     # smoother._threshold_map), checking only the cliques an update touches, and back-substitute only
     # where the change exceeds 0.1 (each update needs the newest states; final() does a full one).
@@ -253,18 +265,18 @@ class Chain:
         m = imu.mounting
         self.role, self.imu, self.keys = role, imu, KEYS[role]
         self.bias_s = gyro_bias_radps(rec, imu)  # (N, 3) at the IMU's samples, from the rests
-        self._bias_memo: dict[float, np.ndarray] = {}
+        # Contiguous per axis: np.interp copies a strided column on every call (O(samples) each).
+        self._bias_axes = [np.ascontiguousarray(self.bias_s[:, i]) for i in range(3)]
         self.acc_rest = rest_specific_force_mps2(rec, imu, t0_s)
         self.hub_s = -m.radial_offset_m * m.radial_direction_s()
         self.lever = np.asarray(m.lever_arm_m, float)
         self.left_s = m.side * np.asarray(m.spin_axis_sensor, float)  # body-left axis seen by the sensor
+        self.left_unit = gtsam.Unit3(self.left_s)
         self.pre = Preintegrator(imu, imu_params(cfg.gyro_noise_inflate, cfg.acc_noise_inflate), cfg.upsample)
 
-    def bias_at(self, t: float) -> np.ndarray:
-        # Asked for the same epoch times by every sub-interval and factor: interpolated once each.
-        if t not in self._bias_memo:
-            self._bias_memo[t] = np.array([np.interp(t, self.imu.t_s, self.bias_s[:, i]) for i in range(3)])
-        return self._bias_memo[t].copy()
+    def bias_at(self, t) -> np.ndarray:
+        """Gyro bias [rad/s, sensor frame] at ``t``: (3,) for a time, (M, 3) for M times."""
+        return np.stack([np.interp(t, self.imu.t_s, b) for b in self._bias_axes], axis=-1)
 
     def bias_guess(self, t: float):
         return gtsam.imuBias.ConstantBias(np.zeros(3), self.bias_at(t))
@@ -273,12 +285,13 @@ class Chain:
         m = self.imu.mounting
         return rot_z(yaw) @ m.R_b_w() @ rot_z(alpha) @ m.R_w_s()
 
-    def alpha_at(self, t: float, spin: float) -> float:
-        """Spin angle from the accelerometer: gravity's direction in the wheel plane, after removing
-        the hub offset's centripetal term (drift-free; off by forward acceleration / g)."""
-        f = self.pre.acc_at(t)
-        f = f + spin**2 * self.imu.mounting.radial_offset_m * self.imu.mounting.radial_direction_s()
-        return wheel_spin_angle0_rad(self.imu, f)
+    def alpha_at(self, t: np.ndarray, spin: np.ndarray) -> np.ndarray:
+        """(M,) spin angles from the accelerometer at M times, spinning at ``spin`` [rad/s]: gravity's
+        direction in the wheel plane, after removing the hub offset's centripetal term (drift-free;
+        off by forward acceleration / g)."""
+        m = self.imu.mounting
+        f = self.pre.acc_at(t) + (np.asarray(spin) ** 2)[:, None] * (m.radial_offset_m * m.radial_direction_s())
+        return wheel_spin_angles_rad(self.imu, f)
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -297,6 +310,7 @@ class GraphInputs:
     _fixes: dict = {}
     _last_fix: int | None = None
     _antennas: dict = {}
+    _block: tuple[int, list] | None = None
 
     def __init__(self, rec: Recording, proto: Protocol, models: dict, cfg: GraphConfig | None = None):
         self.rec, self.proto, self.cfg = rec, proto, cfg or GraphConfig.for_recording(rec)
@@ -333,6 +347,7 @@ class GraphInputs:
         #: (K,) yaw corrections [rad] the factors' directions use (a batch's previous pass), else None.
         self.dpsi_ref: np.ndarray | None = None
         self._epochs: dict[int, EpochInputs] = {}
+        self._block: tuple[int, list] | None = None
         self._fixes = {}
         if cfg.gnss:
             if rec.gnss is None or not len(rec.gnss):
@@ -341,6 +356,10 @@ class GraphInputs:
             self._antenna_w = antenna_weights(
                 self.chains[0].lever, self.chains[1].lever, rec.gnss.lever_arm_b_m, self.geometry.wheelbase_m
             )
+
+    @cached_property
+    def _noise(self) -> dict:
+        return _constant_noises(self.cfg)
 
     @property
     def vehicle_dim(self) -> int:
@@ -454,40 +473,73 @@ class GraphInputs:
         return self._epoch(k)
 
     def _epoch(self, k: int) -> EpochInputs:
-        t = self.t[k]
-        n = self.n_sub
-        edges = np.linspace(self.t[k - 1], t, n + 1) if k > 0 else np.array([t])
-        chains = []
+        b = k // BLOCK_EPOCHS
+        if self._block is None or self._block[0] != b:
+            self._block = (b, self._block_inputs(b * BLOCK_EPOCHS, min(self.K, (b + 1) * BLOCK_EPOCHS)))
+        return self._block[1][k - b * BLOCK_EPOCHS]
+
+    def _block_inputs(self, k0: int, k1: int) -> list[EpochInputs]:
+        """Epochs k0 .. k1 - 1's inputs, computed together: the splines, biases and spin angles of
+        the block in one vectorised call each, the preintegration of its intervals in one batch."""
+        cfg, n = self.cfg, self.n_sub
+        ks = np.arange(k0, k1)
+        t = self.t[ks]
+        tp = self.t[np.maximum(ks - 1, 0)]  # interval k - 1 -> k (empty at k = 0)
+        edges = tp[:, None] + np.arange(n + 1)[None] * ((t - tp) / n)[:, None]
+        edges[:, -1] = t
+        sub_t = edges[:, 1:-1]
+        sub_yaw = np.interp(sub_t, self.t, self.yaw)
+        per_chain = []
         for i, ch in enumerate(self.chains):
-            gap = bool(k > 0 and not covered(ch.imu, self.t[k - 1], t))
-            pims = (
-                [ch.pre.between(a, b, ch.bias_guess(self.t[k - 1])) for a, b in zip(edges[:-1], edges[1:])]
-                if (k > 0 and self.cfg.imu and not gap)
-                else []
-            )
-            alpha = wheel_spin_angle0_rad(ch.imu, ch.acc_rest) if k == 0 else ch.alpha_at(t, self.spin[i][k])
-            sub_alpha = [
-                ch.alpha_at(ts, abs(ch.pre.gyr_at(ts) @ ch.imu.mounting.spin_axis_sensor)) for ts in edges[1:-1]
-            ]
+            gap = (ks > 0) & ~covered(ch.imu, tp, t)
+            alpha = ch.alpha_at(t, self.spin[i][ks])
+            if k0 == 0:
+                alpha[0] = wheel_spin_angle0_rad(ch.imu, ch.acc_rest)
             gyr = ch.pre.gyr_at(t) - ch.bias_at(t)
-            chains.append(ChainEpoch(pims, alpha, gyr, self._nn[i].get(k, []), sub_alpha, gap))
-        dist = self.dist[k] - self.dist[k - 1] if k > 0 else 0.0
-        slip = self.slip_dist[k] - self.slip_dist[k - 1] if k > 0 else 0.0
-        sub_t = [float(x) for x in edges[1:-1]]
-        return EpochInputs(
-            k,
-            float(t),
-            float(self.yaw[k]),
-            float(self.yaw_rate[k]),
-            float(self.speed[k]),
-            float(dist),
-            float(slip),
-            chains,
-            sub_t,
-            [float(np.interp(x, self.t, self.yaw)) for x in sub_t],
-            bool(self.at_rest[k]),
-            bool(self.same_rest[k]),
-        )
+            st = sub_t.ravel()
+            spin_sub = np.abs(ch.pre.gyr_at(st) @ ch.imu.mounting.spin_axis_sensor) if len(st) else st
+            sub_alpha = ch.alpha_at(st, spin_sub).reshape(sub_t.shape) if len(st) else sub_t
+            pims: dict[int, list] = {}
+            todo = np.flatnonzero((ks > 0) & ~gap) if cfg.imu else np.zeros(0, int)
+            if len(todo):
+                bias_prev = ch.bias_at(tp[todo])
+                sub_edges = np.stack([edges[todo, :-1], edges[todo, 1:]], axis=-1).reshape(-1, 2)
+                zero = np.zeros(3)
+                biases = [gtsam.imuBias.ConstantBias(zero, bias_prev[m]) for m in range(len(todo)) for _ in range(n)]
+                flat = ch.pre.intervals(sub_edges, biases)
+                pims = {int(j): flat[m * n : (m + 1) * n] for m, j in enumerate(todo)}
+            per_chain.append((gap, alpha, gyr, sub_alpha, pims))
+        out = []
+        for j, k in enumerate(ks):
+            k = int(k)
+            chains = [
+                ChainEpoch(
+                    pims.get(j, []),
+                    float(alpha[j]),
+                    gyr[j],
+                    self._nn[i].get(k, []),
+                    [float(a) for a in sub_alpha[j]] if k > 0 else [],
+                    bool(gap[j]),
+                )
+                for i, (gap, alpha, gyr, sub_alpha, pims) in enumerate(per_chain)
+            ]
+            out.append(
+                EpochInputs(
+                    k,
+                    float(t[j]),
+                    float(self.yaw[k]),
+                    float(self.yaw_rate[k]),
+                    float(self.speed[k]),
+                    float(self.dist[k] - self.dist[k - 1]) if k > 0 else 0.0,
+                    float(self.slip_dist[k] - self.slip_dist[k - 1]) if k > 0 else 0.0,
+                    chains,
+                    [float(x) for x in sub_t[j]] if k > 0 else [],
+                    [float(x) for x in sub_yaw[j]] if k > 0 else [],
+                    bool(self.at_rest[k]),
+                    bool(self.same_rest[k]),
+                )
+            )
+        return out
 
     def hub0(self, ch: Chain) -> np.ndarray:
         xy = point_to_reference(self.proto.xy0_n_m[None], np.array([self.proto.yaw0_rad]), -ch.lever)[0]
@@ -532,7 +584,7 @@ class GraphInputs:
                 vals.insert(kv(k), v_roll + lever_v)
                 vals.insert(kb(k), ch.bias_guess(inp.t_s))
                 vals.insert(kh(k), ch.hub_s)
-                tight = gtsam.noiseModel.Isotropic.Sigma(3, HUB_TIE_SIGMA_M)
+                tight = self._noise["tie"]
                 g.add(gtsam.PriorFactorPoint3(kh(k), ch.hub_s, tight))
                 g.add(gtsam.ReferenceFrameFactorPoint3Pose3(kh(k), kx(k), kp(k), tight))
             if k == 0:
@@ -567,23 +619,16 @@ class GraphInputs:
                         g, ch, inp, F, lever_v, abs(ce.gyr_s_radps @ ch.imu.mounting.spin_axis_sensor), ref
                     )
                     if inp.at_rest:
-                        g.add(
-                            gtsam.PriorFactorVector(
-                                kv(k), np.zeros(3), gtsam.noiseModel.Isotropic.Sigma(3, cfg.zupt_sigma_mps)
-                            )
-                        )
+                        g.add(gtsam.PriorFactorVector(kv(k), np.zeros(3), self._noise["zupt"]))
                     if inp.rest_since_prev:
-                        still = gtsam.noiseModel.Diagonal.Sigmas(
-                            np.array([cfg.zaru_sigma_rad] * 3 + [cfg.zaru_sigma_m] * 3)
-                        )
-                        g.add(gtsam.BetweenFactorPose3(kx(k - 1), kx(k), gtsam.Pose3(), still))
+                        g.add(gtsam.BetweenFactorPose3(kx(k - 1), kx(k), gtsam.Pose3(), self._noise["still"]))
             if cfg.nn:
                 for step in ce.nn:
                     cov = np.zeros((3, 3))
                     cov[:2, :2] = step.cov_n_m2
                     cov[2, 2] = 1.0  # vertical: not measured
                     noise = gtsam.noiseModel.Robust.Create(
-                        gtsam.noiseModel.mEstimator.Huber.Create(cfg.huber_k), gtsam.noiseModel.Gaussian.Covariance(cov)
+                        self._noise["huber"], gtsam.noiseModel.Gaussian.Covariance(cov)
                     )
                     g.add(
                         gtsam.BetweenFactorPoint3(
@@ -597,7 +642,7 @@ class GraphInputs:
                     f.keys[3](k),
                     r.keys[3](k),
                     self.geometry.wheelbase_m,
-                    gtsam.noiseModel.Isotropic.Sigma(1, cfg.wheelbase_sigma_m),
+                    self._noise["wheelbase"],
                 )
             )
         if cfg.gnss:
@@ -760,15 +805,8 @@ class GraphInputs:
             g.add(gtsam.PriorFactorPoint3(kp(0), hub, gtsam.noiseModel.Isotropic.Sigma(3, sig)))
 
     def _heading_factor(self, g, ch: Chain, k: int, yaw: float):
-        left_n = rot_z(yaw)[:, 1]
-        g.add(
-            gtsam.AttitudeFactorPose3(
-                ch.keys[0](k),
-                gtsam.Unit3(left_n),
-                gtsam.noiseModel.Isotropic.Sigma(2, self.cfg.heading_sigma_rad),
-                gtsam.Unit3(ch.left_s),
-            )
-        )
+        left_n = np.array([-np.sin(yaw), np.cos(yaw), 0.0])
+        g.add(gtsam.AttitudeFactorPose3(ch.keys[0](k), gtsam.Unit3(left_n), self._noise["heading"], ch.left_unit))
 
     def _rolling_displacement(self, g, ch: Chain, inp: EpochInputs, yaw_prev: float, yaw: float, ref: float = 0.0):
         """hub_k - hub_{k-1} = fwd_mid (rho D - slip E) + (R(yaw_k) - R(yaw_{k-1})) lever   (x, y);
@@ -786,12 +824,12 @@ class GraphInputs:
             A_w = np.column_stack([A_w, col, np.zeros((2, 2))])
             b = rigid + col * ref
         kp = ch.keys[3]
-        _add_linear(
-            g, [(kp(k), E2), (kp(k - 1), -E2), (VEHICLE(k), A_w)], b, Fm @ np.diag([sig_along**2, sig_cross**2]) @ Fm.T
-        )
+        # cov = Fm diag(sig^2) Fm^T with Fm orthonormal: diag(1 / sig) Fm^T whitens it.
+        W = Fm.T / np.array([[sig_along], [sig_cross]])
+        _add_linear(g, [(kp(k), E2), (kp(k - 1), -E2), (VEHICLE(k), A_w)], b, sqrt_info=W)
         if not cfg.imu:  # hub points only: nothing else holds their height (iSAM2 would call it indeterminate)
             Ez = np.eye(3)[2:]
-            _add_linear(g, [(kp(k), Ez), (kp(k - 1), -Ez)], np.zeros(1), np.eye(1) * HUB_HEIGHT_STEP_SIGMA_M**2)
+            _add_linear(g, [(kp(k), Ez), (kp(k - 1), -Ez)], np.zeros(1), sqrt_info=np.eye(1) / HUB_HEIGHT_STEP_SIGMA_M)
 
     def _rolling_velocity(self, g, ch: Chain, inp: EpochInputs, F, lever_v, spin_radps: float, ref: float = 0.0):
         """The wheel IMU's velocity: rolling forward, nothing along the axle, vertical from rolling
@@ -814,7 +852,7 @@ class GraphInputs:
                 cfg.velocity_sigma_mps + lever_sig,
             ]
         )
-        _add_linear(g, [(ch.keys[1](inp.k), F.T), (VEHICLE(inp.k), A_w)], b, np.diag(sig**2))
+        _add_linear(g, [(ch.keys[1](inp.k), F.T), (VEHICLE(inp.k), A_w)], b, sqrt_info=np.diag(1.0 / sig))
 
 
 def _rolling_chord(lever_b_m: np.ndarray, yaw0_rad: float, yaw1_rad: float):
@@ -826,10 +864,12 @@ def _rolling_chord(lever_b_m: np.ndarray, yaw0_rad: float, yaw1_rad: float):
     return fwd, rigid, np.column_stack([fwd, [-fwd[1], fwd[0]]])
 
 
-def _add_linear(g, terms, b, cov):
+def _add_linear(g, terms, b, cov=None, sqrt_info=None):
     """Add sum_i A_i x_i = b with covariance ``cov`` as an exact linear factor on vector keys
-    (pre-whitened: Python's JacobianFactor takes a diagonal noise model only)."""
-    L = np.linalg.cholesky(np.linalg.inv(cov)).T  # L^T L = cov^-1
+    (pre-whitened: Python's JacobianFactor takes a diagonal noise model only). ``sqrt_info``: a
+    whitening L with L^T L = cov^-1 where the caller has one (a diagonal, a rotated diagonal) in
+    place of ``cov``."""
+    L = np.linalg.cholesky(np.linalg.inv(cov)).T if sqrt_info is None else sqrt_info  # L^T L = cov^-1
     args = []
     for key, A in terms:
         args += [key, L @ A]
@@ -838,6 +878,19 @@ def _add_linear(g, terms, b, cov):
     for key, A in terms:
         lin.insert(key, np.zeros(A.shape[1]))
     g.add(gtsam.LinearContainerFactor(jf, lin))
+
+
+def _constant_noises(cfg: GraphConfig) -> dict:
+    """The noise models every epoch shares, made once (a GTSAM noise model costs microseconds to
+    build, and the graph adds several per epoch)."""
+    return {
+        "tie": gtsam.noiseModel.Isotropic.Sigma(3, HUB_TIE_SIGMA_M),
+        "zupt": gtsam.noiseModel.Isotropic.Sigma(3, cfg.zupt_sigma_mps),
+        "still": gtsam.noiseModel.Diagonal.Sigmas(np.array([cfg.zaru_sigma_rad] * 3 + [cfg.zaru_sigma_m] * 3)),
+        "huber": gtsam.noiseModel.mEstimator.Huber.Create(cfg.huber_k),
+        "wheelbase": gtsam.noiseModel.Isotropic.Sigma(1, cfg.wheelbase_sigma_m),
+        "heading": gtsam.noiseModel.Isotropic.Sigma(2, cfg.heading_sigma_rad),
+    }
 
 
 def wheel_pair(rec: Recording, wanted: tuple[str, str]) -> tuple[str, str]:

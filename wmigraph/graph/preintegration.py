@@ -42,7 +42,8 @@ def imu_params(
 
 
 class Preintegrator:
-    """Cubic interpolation of one IMU stream; ``between(t0, t1, bias)`` preintegrates that interval."""
+    """Cubic interpolation of one IMU stream; ``between(t0, t1, bias)`` preintegrates that interval,
+    ``intervals(edges, biases)`` many at once."""
 
     def __init__(self, imu: ImuStream, params=None, upsample: int = UPSAMPLE):
         self.imu = imu
@@ -52,20 +53,50 @@ class Preintegrator:
         self._gyr = CubicSpline(imu.t_s, imu.gyr_radps, axis=0)
 
     def between(self, t0: float, t1: float, bias: gtsam.imuBias.ConstantBias | None = None):
-        pim = gtsam.PreintegratedImuMeasurements(self.params, bias or gtsam.imuBias.ConstantBias())
-        n = max(1, int(round((t1 - t0) / self.substep_s)))
-        edges = np.linspace(t0, t1, n + 1)
-        mids = 0.5 * (edges[1:] + edges[:-1])
-        acc, gyr = self._acc(mids), self._gyr(mids)
-        dt = (t1 - t0) / n
-        for a, w in zip(acc, gyr):
-            pim.integrateMeasurement(gtsam.Rot3.Expmap(0.5 * dt * w).rotate(a), w, dt)
-        return pim
+        return self.intervals(np.array([[t0, t1]], float), None if bias is None else [bias])[0]
 
-    def acc_at(self, t: float) -> np.ndarray:
-        """Interpolated specific force at ``t`` [m/s^2, sensor frame]."""
+    def intervals(self, edges_s: np.ndarray, biases: list | None = None) -> list:
+        """Preintegrated measurements of the M intervals ``edges_s`` (M, 2) [s], each on its bias
+        estimate (``biases``, M ``ConstantBias``; None: zero). The sub-steps' inputs of all intervals
+        come from one spline evaluation and one vectorised half-step rotation; only GTSAM's
+        per-sample ``integrateMeasurement`` stays a loop (its batch form is not wrapped)."""
+        edges_s = np.asarray(edges_s, float).reshape(-1, 2)
+        t0, t1 = edges_s[:, 0], edges_s[:, 1]
+        n = np.maximum(1, np.round((t1 - t0) / self.substep_s).astype(np.int64))
+        dt = (t1 - t0) / n
+        start = np.concatenate([[0], np.cumsum(n)])
+        owner = np.repeat(np.arange(len(n)), n)
+        j = np.arange(start[-1]) - start[owner]
+        mids = t0[owner] + (j + 0.5) * dt[owner]
+        acc, gyr = self._acc(mids), self._gyr(mids)
+        acc = rotate_by_rotation_vector(0.5 * dt[owner, None] * gyr, acc)
+        zero = gtsam.imuBias.ConstantBias()
+        out = []
+        for m in range(len(n)):
+            pim = gtsam.PreintegratedImuMeasurements(self.params, zero if biases is None else biases[m])
+            step = float(dt[m])
+            for a, w in zip(acc[start[m] : start[m + 1]], gyr[start[m] : start[m + 1]]):
+                pim.integrateMeasurement(a, w, step)
+            out.append(pim)
+        return out
+
+    def acc_at(self, t) -> np.ndarray:
+        """Interpolated specific force at ``t`` (a time or an array of them) [m/s^2, sensor frame]."""
         return self._acc(t)
 
-    def gyr_at(self, t: float) -> np.ndarray:
-        """Interpolated rate at ``t`` [rad/s, sensor frame]."""
+    def gyr_at(self, t) -> np.ndarray:
+        """Interpolated rate at ``t`` (a time or an array of them) [rad/s, sensor frame]."""
         return self._gyr(t)
+
+
+def rotate_by_rotation_vector(phi: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``Rot3.Expmap(phi_i).rotate(v_i)`` for every row (Rodrigues' formula, the series where the
+    angle is tiny)."""
+    th2 = np.einsum("ij,ij->i", phi, phi)
+    th = np.sqrt(th2)
+    small = th2 < 1e-12
+    safe = np.where(small, 1.0, th)
+    s = np.where(small, 1.0 - th2 / 6.0, np.sin(safe) / safe)
+    c = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(safe)) / (safe * safe))
+    pxv = np.cross(phi, v)
+    return v + s[:, None] * pxv + c[:, None] * np.cross(phi, pxv)

@@ -1,5 +1,6 @@
-"""Solvers for the two-chain graph of :mod:`wmigraph.graph.builder`: batch Levenberg-Marquardt and
-iSAM2 with one update per epoch (optionally fixed-lag).
+"""Solvers for the two-chain graph of :mod:`wmigraph.graph.builder`: batch Levenberg-Marquardt (in
+windows past ``GraphConfig.batch_max_s``: :mod:`wmigraph.graph.windowed`) and iSAM2 with one update
+per epoch (optionally fixed-lag).
 
 Both return a :class:`SmootherResult`: the hub tracks of both wheels, the reference point derived
 from them and the known lever arms, and per-epoch marginal covariances. A solve that fails or leaves
@@ -162,6 +163,13 @@ class BatchSmoother:
         return graph, values
 
     def solve(self) -> SmootherResult:
+        inp = self.inputs
+        if not inp.heading_state and inp.K > 1 and inp.t[-1] - inp.t[0] > self.cfg.batch_max_s:
+            from wmigraph.graph.windowed import WindowedSmoother  # it builds on this module
+
+            return WindowedSmoother(
+                inp, self.cfg.window_s, self.cfg.window_overlap_s, self.covariance, self.covariance_every
+            ).solve()
         t0 = time.perf_counter()
         self.graph, self.initial = self.build()
         self._build_s = time.perf_counter() - t0
@@ -222,26 +230,32 @@ class BatchSmoother:
         hub_cov = {role: np.full((K, 2, 2), np.nan) for role in KEYS}
         if self.covariance:
             t0 = time.perf_counter()
-            every = self.covariance_every
-            epochs = sorted(set(range(0, K, every)) | {K - 1})
-            try:
-                joints = _hub_joints_cholesky(self.graph, est, epochs)
-            except RuntimeError as exc:
-                try:  # QR elimination: what Cholesky calls indeterminate here may be well posed
-                    joints = _hub_joints_qr(self.graph, est, epochs)
-                except (RuntimeError, np.linalg.LinAlgError):
-                    if every == 1:
-                        raise _explain(exc, f"{name}: graph_batch marginals") from None
-                    joints = []  # a sample for the consistency check: left NaN
-                    stats["covariance_error"] = str(_explain(exc, f"{name}: graph_batch marginals"))
-            for k, J in zip(epochs, joints):
-                hub_cov["front"][k], hub_cov["rear"][k] = J[:2, :2], J[3:5, 3:5]
-                # Reference = mean of the two hubs (minus rotated lever arms; heading error ignored).
-                cov_xy[k] = 0.25 * (J[:2, :2] + J[3:5, 3:5] + J[:2, 3:5] + J[3:5, :2])
+            epochs = sorted(set(range(0, K, self.covariance_every)) | {K - 1})
+            fill_hub_covariances(self.graph, est, epochs, self.covariance_every == 1, name, stats, cov_xy, hub_cov)
             stats["covariance_s"] = time.perf_counter() - t0
         series = np.array([est.atVector(VEHICLE(k)) for k in range(K)]) if est.exists(VEHICLE(K - 1)) else None
         vehicle = None if series is None else series[-1]
         return SmootherResult(inp.t, hubs, xy, yaw, cov_xy, hub_cov, vehicle, stats, series)
+
+
+def fill_hub_covariances(graph, est, epochs, required: bool, name: str, stats: dict, cov_xy, hub_cov) -> None:
+    """The two hubs' joint covariance at ``epochs`` into ``hub_cov`` {role: (K, 2, 2)} and the
+    reference point's into ``cov_xy`` (K, 2, 2). Cholesky, else QR; where neither works, an error
+    when ``required``, else left NaN with the reason in ``stats`` (a sample for the consistency check)."""
+    try:
+        joints = _hub_joints_cholesky(graph, est, epochs)
+    except RuntimeError as exc:
+        try:  # QR elimination: what Cholesky calls indeterminate here may be well posed
+            joints = _hub_joints_qr(graph, est, epochs)
+        except (RuntimeError, np.linalg.LinAlgError):
+            if required:
+                raise _explain(exc, f"{name}: graph_batch marginals") from None
+            joints = []
+            stats["covariance_error"] = str(_explain(exc, f"{name}: graph_batch marginals"))
+    for k, J in zip(epochs, joints):
+        hub_cov["front"][k], hub_cov["rear"][k] = J[:2, :2], J[3:5, 3:5]
+        # Reference = mean of the two hubs (minus rotated lever arms; heading error ignored).
+        cov_xy[k] = 0.25 * (J[:2, :2] + J[3:5, 3:5] + J[:2, 3:5] + J[3:5, :2])
 
 
 def _hub_pair(k):

@@ -1,0 +1,186 @@
+"""Levenberg-Marquardt in windows: the two-chain graph of a recording too long for one batch solve
+in memory, with the batch's answer.
+
+Forward, window i spans epochs [s_i, s_i + W); what came before it enters as one Gaussian prior on
+the separator, the variables of earlier epochs that the window's factors still touch (the last
+states of both chains, the vehicle vector, hubs that late network steps reach back to): the earlier
+factors marginalised onto it (GTSAM partial elimination, COLAMD order), linear about the previous
+window's estimate, so nothing is counted twice. The next window starts O (the overlap) before this
+one ends, so each seam is linearised where the estimate already had data on both sides. The last
+window then has all the data its epochs depend on. Backward, each earlier window is solved again
+on [s_i, s_{i+1}) with the marginal of everything after it as well (the graph is a chain: later
+epochs reach it only through the separator), from its forward estimate: the whole batch's estimate
+and covariances, up to the linearisation of the two marginals. Memory: one window's graph, and
+per window its marginals and estimate.
+"""
+
+from __future__ import annotations
+
+import time
+
+import gtsam
+import numpy as np
+
+from wmigraph.errors import WmigraphError
+from wmigraph.graph.builder import KEYS, VEHICLE, GraphInputs
+from wmigraph.graph.smoother import (
+    SmootherResult,
+    _check_constrained,
+    _check_finite,
+    _explain,
+    _reference,
+    fill_hub_covariances,
+    lm_params,
+)
+
+
+class WindowedSmoother:
+    """``solve()``: the whole recording, window by window (``window_s`` long, ``overlap_s`` shared),
+    forward with the marginal of what came before, then backward with that of what comes after."""
+
+    def __init__(
+        self,
+        inputs: GraphInputs,
+        window_s: float,
+        overlap_s: float,
+        covariance: bool = True,
+        covariance_every: int = 1,
+    ):
+        if inputs.heading_state:
+            # The GNSS graph's heading passes rebuild every factor about the previous pass's yaw
+            # correction: not done per window yet.
+            raise WmigraphError(f"{inputs.rec.name}: the windowed smoother does not take GNSS's heading state")
+        dt = float(np.median(np.diff(inputs.t))) if inputs.K > 1 else 0.2
+        self.W = max(2, int(round(window_s / dt)))
+        self.O = min(self.W - 1, max(1, int(round(overlap_s / dt))))
+        self.inputs, self.cfg = inputs, inputs.cfg
+        self.covariance, self.covariance_every = covariance, int(covariance_every)
+        self._params = lm_params(
+            self.cfg.lm_max_iterations, self.cfg.lm_relative_error_tol, self.cfg.lm_diagonal_damping
+        )
+
+    def solve(self) -> SmootherResult:
+        inp, K = self.inputs, self.inputs.K
+        self._stats = {"windows": 0, "iterations": 0, "build_s": 0.0, "solve_s": 0.0, "marginalise_s": 0.0}
+        self._hubs = {role: np.full((K, 3), np.nan) for role in KEYS}
+        self._cov_xy = np.full((K, 2, 2), np.nan)
+        self._hub_cov = {role: np.full((K, 2, 2), np.nan) for role in KEYS}
+        self._series = None
+        # Forward: each window on the marginal of everything before it; what the backward pass
+        # needs of each is kept (its span, prior, first guesses, estimate), not its factors.
+        windows, prior, prev, s = [], (gtsam.NonlinearFactorGraph(), gtsam.Values()), None, 0
+        while True:
+            e = min(K, s + self.W)
+            keep = e if e == K else e - self.O
+            graph, values, epoch_graphs, guesses = self._window(s, e, prior, prev)
+            est = self._optimise(graph, values, f"window {s}-{e - 1}")
+            if e == K:
+                break
+            old = set(prior[0].keyVector())
+            for g in epoch_graphs[: keep - s]:
+                old.update(g.keyVector())
+            later = set()
+            for g in epoch_graphs[keep - s :]:
+                later.update(g.keyVector())
+            windows.append((s, keep, prior, prev, est.extract(sorted(old))))
+            nxt = self._onto([prior[0]] + epoch_graphs[: keep - s], sorted(old & later), est, f"window {s}-{e - 1}")
+            # The next window's guesses continue from this one's estimate at its last kept epoch.
+            last = guesses[keep - s - 1]
+            prev = {role: (np.asarray(est.atPoint3(KEYS[role][3](keep - 1))), last[role][1]) for role in KEYS}
+            if "vehicle" in last:
+                prev["vehicle"] = np.asarray(est.atVector(VEHICLE(keep - 1)))
+            del graph, values, epoch_graphs, est
+            prior, s = nxt, keep
+        # The last window has every datum its epochs depend on: final. Backward, each earlier
+        # window gets the marginal of everything after it (a chain: later windows reach it only
+        # through the variables they share with it) and is re-solved from its forward estimate
+        # with both marginals: the whole batch's answer and covariance, linear about the seams.
+        self._record(graph, est, s, K)
+        future = self._onto(epoch_graphs, sorted(prior[1].keys()), est, f"window {s}-{K - 1}") if windows else None
+        del graph, values, epoch_graphs, est
+        for i in range(len(windows) - 1, -1, -1):
+            s, keep, prior_i, prev_i, est_i = windows[i]
+            graph, _, epoch_graphs, _ = self._window(s, keep, prior_i, prev_i)
+            graph.push_back(future[0])
+            est = self._optimise(graph, gtsam.Values(est_i), f"window {s}-{keep - 1} (backward)")
+            self._record(graph, est, s, keep)
+            if i:
+                where = f"window {s}-{keep - 1}"
+                future = self._onto(epoch_graphs + [future[0]], sorted(prior_i[1].keys()), est, where)
+            del graph, epoch_graphs, est
+            windows[i] = None  # its estimate is no longer needed
+        for arr in self._hubs.values():
+            _check_finite(arr, f"{inp.rec.name}: graph_batch")
+        xy, yaw = _reference(inp, self._hubs["front"], self._hubs["rear"])
+        series = self._series
+        vehicle = None if series is None else series[-1]
+        return SmootherResult(inp.t, self._hubs, xy, yaw, self._cov_xy, self._hub_cov, vehicle, self._stats, series)
+
+    def _window(self, s: int, e: int, prior, prev):
+        """Epochs s .. e - 1's factors after ``prior``: (graph, initial values, each epoch's graph,
+        each epoch's guesses)."""
+        inp = self.inputs
+        t0 = time.perf_counter()
+        graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values(prior[1])  # guessed at its linearisation point
+        graph.push_back(prior[0])
+        epoch_graphs, guesses, p = [], [], prev
+        for k in range(s, e):
+            g, v, p = inp.factors(inp.epoch(k), p)
+            graph.push_back(g)
+            values.insert(v)
+            epoch_graphs.append(g)
+            guesses.append(p)
+        self._stats["build_s"] += time.perf_counter() - t0
+        return graph, values, epoch_graphs, guesses
+
+    def _optimise(self, graph, values, what: str):
+        where = f"{self.inputs.rec.name}: graph_batch {what}"
+        t0 = time.perf_counter()
+        _check_constrained(graph, values, where)
+        try:
+            opt = gtsam.LevenbergMarquardtOptimizer(graph, values, self._params)
+            est = opt.optimize()
+        except RuntimeError as exc:
+            raise _explain(exc, where) from None
+        self._stats["solve_s"] += time.perf_counter() - t0
+        self._stats["iterations"] += opt.iterations()
+        self._stats["windows"] += 1
+        return est
+
+    def _record(self, graph, est, s: int, keep: int) -> None:
+        """Epochs s .. keep - 1 of ``est`` (and their covariance from ``graph``) into the result."""
+        K = self.inputs.K
+        for role in KEYS:
+            key = KEYS[role][3]
+            self._hubs[role][s:keep] = [est.atPoint3(key(k)) for k in range(s, keep)]
+        if est.exists(VEHICLE(s)):
+            if self._series is None:
+                self._series = np.full((K, len(est.atVector(VEHICLE(s)))), np.nan)
+            self._series[s:keep] = [est.atVector(VEHICLE(k)) for k in range(s, keep)]
+        if self.covariance:
+            every = self.covariance_every
+            epochs = [k for k in range(s, keep) if k % every == 0 or k == K - 1]
+            fill_hub_covariances(
+                graph, est, epochs, every == 1, self.inputs.rec.name, self._stats, self._cov_xy, self._hub_cov
+            )
+
+    def _onto(self, graphs: list, keep: list, est, where: str):
+        """``graphs``' factors marginalised onto the variables ``keep`` (GTSAM partial elimination,
+        COLAMD order), linear about ``est``: (a graph of ``LinearContainerFactor``s, that point)."""
+        t0 = time.perf_counter()
+        g = gtsam.NonlinearFactorGraph()
+        for x in graphs:
+            g.push_back(x)
+        lin = g.linearize(est)
+        try:
+            _, remaining = lin.eliminatePartialMultifrontal(sorted(set(g.keyVector()) - set(keep)))
+        except RuntimeError as exc:
+            raise _explain(exc, f"{self.inputs.rec.name}: graph_batch {where} marginal") from None
+        lin_point = est.extract(sorted(keep))
+        out = gtsam.NonlinearFactorGraph()
+        for i in range(remaining.size()):
+            f = remaining.at(i)
+            if f is not None:
+                out.add(gtsam.LinearContainerFactor(f, lin_point))
+        self._stats["marginalise_s"] += time.perf_counter() - t0
+        return out, lin_point
