@@ -247,6 +247,9 @@ def test_windowed_smoother_matches_the_whole_batch(sample, models):
     sampled = ~np.isnan(res.cov_xy_m2[:, 0, 0])
     assert np.array_equal(sampled, ~np.isnan(batch.cov_xy_m2[:, 0, 0]))
     assert np.all(np.linalg.eigvalsh(res.cov_xy_m2[sampled]) > 0)
+    for i in (0, 1):  # the batch's covariance: the past's marginal and, backward, the future's
+        ratio = np.sqrt(res.cov_xy_m2[sampled, i, i] / batch.cov_xy_m2[sampled, i, i])
+        assert np.abs(ratio - 1).max() < 0.01, ratio
     one = BatchSmoother(rec, proto, models, GraphConfig(batch_max_s=0.0, window_s=2 * span), covariance=False).solve()
     assert one.stats["windows"] == 1 and np.abs(one.xy_n_m - batch.xy_n_m).max() < 1e-9
 

@@ -54,7 +54,7 @@ from wmigraph.graph.gnss_factors import (
     fix_noise,
     fix_slots,
 )
-from wmigraph.graph.preintegration import Preintegrator, imu_params
+from wmigraph.graph.preintegration import INTERVALS_PER_CALL, Preintegrator, imu_params
 from wmigraph.heading import chassis_imu, chassis_yaw_at
 from wmigraph.inertial import (
     cumulative_trapezoid,
@@ -84,7 +84,7 @@ SUB_KEYS = {
 MAX_SUBSTEPS = 16
 #: Epochs whose inputs are computed together (vectorised); only the block in use is kept, so memory
 #: does not grow with the recording's length.
-BLOCK_EPOCHS = 250
+BLOCK_EPOCHS = INTERVALS_PER_CALL
 #: The sensor-to-hub tie: stiff, but not so stiff that iSAM2's Cholesky sees a singular system.
 HUB_TIE_SIGMA_M = 1e-3
 #: Without the IMU family: the hub's height change per interval (flat ground; horizontal unaffected).

@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 from wmigraph.errors import WmigraphError
-from wmigraph.graph.preintegration import Preintegrator, imu_params
+from wmigraph.graph.preintegration import INTERVALS_PER_CALL, Preintegrator, imu_params
 from wmigraph.graph.smoother import (
     Estimate,
     GraphSolveError,
@@ -338,8 +338,11 @@ class ChassisSmoother:
         zero_bias = gtsam.imuBias.ConstantBias()
         t, still = self.t_knot_s, self.standstill()
         for i in range(len(self.knots) - 1):
+            if i % INTERVALS_PER_CALL == 0:  # the next intervals' preintegration in one batch
+                j = min(len(t) - 1, i + INTERVALS_PER_CALL)
+                block = pre.intervals(np.column_stack([t[i:j], t[i + 1 : j + 1]]))
             g = gtsam.NonlinearFactorGraph()
-            pim = pre.between(t[i], t[i + 1])
+            pim = block[i % INTERVALS_PER_CALL]
             g.add(gtsam.ImuFactor(X(i), V(i), X(i + 1), V(i + 1), B(i), pim))
             g.add(
                 gtsam.BetweenFactorConstantBias(

@@ -19,6 +19,8 @@ from wmigraph.frames import G_MPS2
 from wmigraph.recording import ImuStream
 
 UPSAMPLE = 4
+#: Intervals a caller preintegrates per ``intervals`` call: few enough to keep memory flat.
+INTERVALS_PER_CALL = 250
 #: Xsens DOT white-noise densities (paper Table 2), continuous-time, per sqrt(Hz).
 GYRO_NOISE_RADPS_RTHZ = np.deg2rad(0.007)
 ACC_NOISE_MPS2_RTHZ = 120e-6 * G_MPS2
