@@ -185,7 +185,8 @@ class GraphConfig:
     # Batch: a recording longer than batch_max_s is smoothed in windows of window_s sharing
     # window_overlap_s (wmigraph.graph.windowed: memory bounded by one window, forward then
     # backward). Measured on a simulated 20-minute run (evaluation/bench_graph.py): 10-minute
-    # windows, 30 s shared, end 1.9 mm at most from the whole batch; 1.6x its time.
+    # windows, 30 s shared, end 1.9 mm at most from the whole batch, in 1.8x its time; 120 minutes
+    # in 1.6 GB.
     batch_max_s: float = 1800.0
     window_s: float = 600.0
     window_overlap_s: float = 30.0
