@@ -311,7 +311,7 @@ class GraphInputs:
     _fixes: dict = {}
     _last_fix: int | None = None
     _antennas: dict = {}
-    _block: tuple[int, list] | None = None
+    _block: tuple[int, list] | None = None  # (block index, its EpochInputs): the one in use
 
     def __init__(self, rec: Recording, proto: Protocol, models: dict, cfg: GraphConfig | None = None):
         self.rec, self.proto, self.cfg = rec, proto, cfg or GraphConfig.for_recording(rec)
@@ -348,7 +348,6 @@ class GraphInputs:
         #: (K,) yaw corrections [rad] the factors' directions use (a batch's previous pass), else None.
         self.dpsi_ref: np.ndarray | None = None
         self._epochs: dict[int, EpochInputs] = {}
-        self._block: tuple[int, list] | None = None
         self._fixes = {}
         if cfg.gnss:
             if rec.gnss is None or not len(rec.gnss):

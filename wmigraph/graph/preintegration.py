@@ -44,8 +44,7 @@ def imu_params(
 
 
 class Preintegrator:
-    """Cubic interpolation of one IMU stream; ``between(t0, t1, bias)`` preintegrates that interval,
-    ``intervals(edges, biases)`` many at once."""
+    """Cubic interpolation of one IMU stream; ``intervals(edges, biases)`` preintegrates intervals of it."""
 
     def __init__(self, imu: ImuStream, params=None, upsample: int = UPSAMPLE):
         self.imu = imu
@@ -53,9 +52,6 @@ class Preintegrator:
         self.substep_s = 1.0 / (imu.rate_hz * upsample)
         self._acc = CubicSpline(imu.t_s, imu.acc_mps2, axis=0)
         self._gyr = CubicSpline(imu.t_s, imu.gyr_radps, axis=0)
-
-    def between(self, t0: float, t1: float, bias: gtsam.imuBias.ConstantBias | None = None):
-        return self.intervals(np.array([[t0, t1]], float), None if bias is None else [bias])[0]
 
     def intervals(self, edges_s: np.ndarray, biases: list | None = None) -> list:
         """Preintegrated measurements of the M intervals ``edges_s`` (M, 2) [s], each on its bias

@@ -135,6 +135,19 @@ def lm_params(
     return params
 
 
+def optimise_lm(graph, initial, cfg: GraphConfig, where: str):
+    """Levenberg-Marquardt with ``cfg``'s settings on the two-chain graph, after refusing a variable
+    no factor touches: (estimate, iterations); a failed solve is a :class:`GraphSolveError` naming
+    ``where``."""
+    _check_constrained(graph, initial, where)
+    params = lm_params(cfg.lm_max_iterations, cfg.lm_relative_error_tol, cfg.lm_diagonal_damping)
+    try:
+        opt = gtsam.LevenbergMarquardtOptimizer(graph, initial, params)
+        return opt.optimize(), opt.iterations()
+    except RuntimeError as exc:
+        raise _explain(exc, where) from None
+
+
 class BatchSmoother:
     """Whole-recording graph, Levenberg-Marquardt."""
 
@@ -201,18 +214,12 @@ class BatchSmoother:
         """Levenberg-Marquardt on ``self.graph`` from ``self.initial`` (both set by :meth:`build`)."""
         name = self.inputs.rec.name
         t0 = time.perf_counter()
-        _check_constrained(self.graph, self.initial, f"{name}: graph_batch")
-        params = lm_params(self.cfg.lm_max_iterations, self.cfg.lm_relative_error_tol, self.cfg.lm_diagonal_damping)
-        try:
-            opt = gtsam.LevenbergMarquardtOptimizer(self.graph, self.initial, params)
-            est = opt.optimize()
-        except RuntimeError as exc:
-            raise _explain(exc, f"{name}: graph_batch") from None
+        est, iterations = optimise_lm(self.graph, self.initial, self.cfg, f"{name}: graph_batch")
         self.estimate = est
         stats = {
             "build_s": getattr(self, "_build_s", float("nan")),
             "solve_s": time.perf_counter() - t0,
-            "iterations": opt.iterations(),
+            "iterations": iterations,
             "error_initial": self.graph.error(self.initial),
             "error_final": self.graph.error(est),
             "factors": self.graph.size(),

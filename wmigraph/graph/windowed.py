@@ -25,12 +25,11 @@ from wmigraph.errors import WmigraphError
 from wmigraph.graph.builder import KEYS, VEHICLE, GraphInputs
 from wmigraph.graph.smoother import (
     SmootherResult,
-    _check_constrained,
     _check_finite,
     _explain,
     _reference,
     fill_hub_covariances,
-    lm_params,
+    optimise_lm,
 )
 
 
@@ -55,9 +54,6 @@ class WindowedSmoother:
         self.O = min(self.W - 1, max(1, int(round(overlap_s / dt))))
         self.inputs, self.cfg = inputs, inputs.cfg
         self.covariance, self.covariance_every = covariance, int(covariance_every)
-        self._params = lm_params(
-            self.cfg.lm_max_iterations, self.cfg.lm_relative_error_tol, self.cfg.lm_diagonal_damping
-        )
 
     def solve(self) -> SmootherResult:
         inp, K = self.inputs, self.inputs.K
@@ -134,16 +130,10 @@ class WindowedSmoother:
         return graph, values, epoch_graphs, guesses
 
     def _optimise(self, graph, values, what: str):
-        where = f"{self.inputs.rec.name}: graph_batch {what}"
         t0 = time.perf_counter()
-        _check_constrained(graph, values, where)
-        try:
-            opt = gtsam.LevenbergMarquardtOptimizer(graph, values, self._params)
-            est = opt.optimize()
-        except RuntimeError as exc:
-            raise _explain(exc, where) from None
+        est, iterations = optimise_lm(graph, values, self.cfg, f"{self.inputs.rec.name}: graph_batch {what}")
         self._stats["solve_s"] += time.perf_counter() - t0
-        self._stats["iterations"] += opt.iterations()
+        self._stats["iterations"] += iterations
         self._stats["windows"] += 1
         return est
 
