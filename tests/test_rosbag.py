@@ -2,30 +2,23 @@
 ROS 2 SQLite, ROS 2 MCAP) read back through a rig file as the same recording and the same
 graph_batch trajectory as the CSV folder; a smoothed trajectory's bag reads back as its TUM file."""
 
-import json
 import shutil
 
 import numpy as np
-import pymap3d
 import pytest
 import yaml
 from conftest import SAMPLE, run_cli
 
 from wmigraph.bags import (
-    IMU,
-    NAV_SAT_FIX,
     ODOMETRY,
     ODOMETRY_TOPIC,
     PATH_TOPIC,
-    BagWriter,
-    imu_msg,
-    navsatfix_msg,
-    odometry_msg,
     read_topics,
     stamp_s,
     yaw_of_quaternion,
 )
 from wmigraph.datasets import load_recordings
+from wmigraph.datasets.rosbag import rig_of_recording, write_recording_bag
 from wmigraph.errors import DataError
 from wmigraph.graph.methods import graph_batch
 from wmigraph.protocol import Protocol
@@ -34,40 +27,13 @@ from wmigraph.recording_io import read_recording
 ORIGIN = (47.3769, 8.5417, 408.0)  # the ENU origin of the fixes written here [deg, deg, m]
 
 
-def write_bag(rec, path, fmt, gnss_every=5):
-    """The recording's IMUs (header stamps = sample times), its ground truth as Odometry and fixes
-    at every ``gnss_every``-th ground-truth epoch as NavSatFix (ENU -> geodetic about ORIGIN)."""
-    with BagWriter(path, fmt) as w:
-        imus = {name: w.add(f"/{name}/imu", IMU) for name in rec.imus}
-        gt_conn, fix_conn = w.add("/gt/odom", ODOMETRY), w.add("/gnss/fix", NAV_SAT_FIX)
-        events = []
-        for name, s in rec.imus.items():
-            events += [(t, 0, name, k) for k, t in enumerate(s.t_s)]
-        gt = rec.ground_truth
-        events += [(t, 1, "gt", k) for k, t in enumerate(gt.t_s)]
-        for t, _, what, k in sorted(events):  # bag order: by time, as a recorder writes them
-            if what == "gt":
-                w.write(gt_conn, t, odometry_msg(w.ts, t, gt.pos_n_m[k], gt.yaw_rad[k]))
-                if k % gnss_every == 0:
-                    lat, lon, alt = pymap3d.enu2geodetic(*gt.pos_n_m[k], *ORIGIN)
-                    w.write(fix_conn, t, navsatfix_msg(w.ts, t, lat, lon, alt, 0.02, 0.04))
-            else:
-                s = rec.imus[what]
-                w.write(imus[what], t, imu_msg(w.ts, t, s.acc_mps2[k], s.gyr_radps[k], what))
+def write_bag(rec, path, fmt):
+    """The recording's IMUs, its ground truth and fixes at every fifth epoch (about ORIGIN)."""
+    write_recording_bag(rec, path, fmt, gnss_origin_llh=ORIGIN)
 
 
 def write_rig(rec, path, **extra):
-    meta = json.loads((SAMPLE / "meta.json").read_text())
-    rig = {
-        "name": rec.name,
-        "split": rec.split,
-        "geometry": meta["geometry"],
-        "imus": {name: {"topic": f"/{name}/imu", "mounting": meta["imus"][name]} for name in rec.imus},
-        "ground_truth": {"topic": "/gt/odom"},
-        "gnss": {"topic": "/gnss/fix", "lever_arm_m": [0.0, 0.0, 0.0], "origin_llh": list(ORIGIN)},
-        **extra,
-    }
-    path.write_text(yaml.safe_dump(rig))
+    path.write_text(yaml.safe_dump(rig_of_recording(rec, ORIGIN, **extra)))
     return path
 
 

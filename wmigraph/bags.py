@@ -163,28 +163,41 @@ class BagWriter:
         self._w.write(connection, int(round(t_s * 1e9)), data)
 
 
+def check_topics(reader, path: Path, pairs) -> None:
+    """Every (topic, allowed types) of ``pairs`` in the open bag ``reader`` with one of its types,
+    else a one-line :class:`DataError` naming the bag and the topic."""
+    types = {c.topic: c.msgtype for c in reader.connections}
+    for topic, allowed in pairs:
+        if topic not in types:
+            raise DataError(path, topic, f"topic not in the bag (it has {', '.join(sorted(types)) or 'no topics'})")
+        if types[topic] not in allowed:
+            raise DataError(path, topic, f"is {types[topic]}, expected {' or '.join(allowed)}")
+
+
+def open_bag(path: str | Path):
+    """An open rosbags ``AnyReader`` of the bag (close it, or use it in a ``with``); a bag that
+    cannot be opened is a one-line :class:`DataError`."""
+    from rosbags.highlevel import AnyReader
+
+    p = Path(path)
+    try:
+        reader = AnyReader([p], default_typestore=typestore(bag_format(p)))
+        reader.open()
+    except Exception as exc:  # noqa: BLE001 -- rosbags raises its own error types per format
+        raise DataError(p, None, f"cannot open the bag ({' '.join(str(exc).split())[:200]})") from None
+    return reader
+
+
 def read_topics(path: str | Path, wanted) -> dict[str, list]:
     """Each wanted topic's messages in bag order: ``{topic: [msg, ...]}``. ``wanted``: topic -> the
     message types it may have (a dict), or (topic, types) pairs when one topic serves several
     uses (each checked). A missing topic or a type not allowed is a one-line :class:`DataError`
     naming the bag and the topic."""
     pairs = list(wanted.items()) if isinstance(wanted, dict) else list(wanted)
-    from rosbags.highlevel import AnyReader
-
     p = Path(path)
-    fmt = bag_format(p)
+    reader = open_bag(p)
     try:
-        reader = AnyReader([p], default_typestore=typestore(fmt))
-        reader.open()
-    except Exception as exc:  # noqa: BLE001 -- rosbags raises its own error types per format
-        raise DataError(p, None, f"cannot open the bag ({' '.join(str(exc).split())[:200]})") from None
-    try:
-        types = {c.topic: c.msgtype for c in reader.connections}
-        for topic, allowed in pairs:
-            if topic not in types:
-                raise DataError(p, topic, f"topic not in the bag (it has {', '.join(sorted(types)) or 'no topics'})")
-            if types[topic] not in allowed:
-                raise DataError(p, topic, f"is {types[topic]}, expected {' or '.join(allowed)}")
+        check_topics(reader, p, pairs)
         out: dict[str, list] = {t: [] for t, _ in pairs}
         conns = [c for c in reader.connections if c.topic in out]
         for conn, _, raw in reader.messages(connections=conns):

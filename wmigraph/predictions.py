@@ -40,29 +40,45 @@ def calibration_of(ckpt: dict) -> VarianceCalibration | None:
     return VarianceCalibration.from_dict(raw) if raw else None
 
 
-def window_predictions(model, ckpt: dict, rec: Recording, imu_name: str, stride: int | None = None):
+def window_predictions(
+    model, ckpt: dict, rec: Recording, imu_name: str, stride: int | None = None, causal_bias: bool = False
+):
     """(windows, mean (W, steps, 2) [m], clamped raw variance (W, steps, 2) [m^2] or None, clamped
-    window count) of ``model`` on ``imu_name``'s windows (stride: the window, unless given)."""
+    window count) of ``model`` on ``imu_name``'s windows (stride: the window, unless given;
+    ``causal_bias``: see :func:`wmigraph.windows.make_windows`)."""
     if imu_name not in rec.imus:
         raise DataError(rec.name, "imus", f"{ckpt['model_type']} needs the {imu_name} IMU it was trained on")
     cfg = ckpt["train_config"]
     ws = make_windows(
-        rec, imu_name, cfg["window"], stride or cfg["window"], bias_calibration_s=cfg.get("bias_calibration_s")
+        rec,
+        imu_name,
+        cfg["window"],
+        stride or cfg["window"],
+        bias_calibration_s=cfg.get("bias_calibration_s"),
+        causal_bias=causal_bias,
     )
+    return (ws, *predict_windows(model, ws.acc_mps2, ws.gyr_radps))
+
+
+def predict_windows(model, acc_mps2: np.ndarray, gyr_radps: np.ndarray):
+    """(mean (W, steps, 2) [m], clamped raw variance (W, steps, 2) [m^2] or None, clamped window
+    count) of ``model`` on W windows of float32 inputs (:func:`wmigraph.windows.sensor_windows`)."""
     with torch.inference_mode():
-        out = model(torch.from_numpy(ws.acc_mps2), torch.from_numpy(ws.gyr_radps))
+        out = model(torch.from_numpy(acc_mps2), torch.from_numpy(gyr_radps))
     if not isinstance(out, tuple):
-        return ws, out.numpy().astype(np.float64), None, 0
+        return out.numpy().astype(np.float64), None, 0
     var, clamped = clamp_variance_m2(np.exp(out[1].numpy().astype(np.float64)))
-    return ws, out[0].numpy().astype(np.float64), var, clamped
+    return out[0].numpy().astype(np.float64), var, clamped
 
 
-def step_predictions(rec: Recording, imu_name: str, model, ckpt, n_epochs: int, with_arrival: bool = False):
+def step_predictions(
+    rec: Recording, imu_name: str, model, ckpt, n_epochs: int, with_arrival: bool = False, causal_bias: bool = False
+):
     """Per-epoch-interval predictions (n_epochs - 1, 2) from non-overlapping windows (0 elsewhere),
     and for the heading-invariant net the per-interval variances [m^2] (calibrated where the
     checkpoint has a calibration; else None). With ``with_arrival`` also the epoch at which each
     interval's window ends (-1 where none covers it)."""
-    ws, mean, v, clamped = window_predictions(model, ckpt, rec, imu_name)
+    ws, mean, v, clamped = window_predictions(model, ckpt, rec, imu_name, causal_bias=causal_bias)
     steps = mean.shape[1]
     disp = np.zeros((n_epochs - 1, 2))
     var = np.full((n_epochs - 1, 2), np.nan) if v is not None else None

@@ -306,13 +306,8 @@ def _read_gnss(path: Path, meta: dict, meta_path: Path) -> tuple[GnssFixes | Non
     return GnssFixes(d[:, 0], d[:, 1:4], d[:, 4], d[:, 5], np.array(lever)), report
 
 
-def read_recording(folder: str | Path) -> Recording:
-    """Read and validate one recording folder; raise :class:`DataError` naming file, field and problem."""
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise DataError(folder, None, "no such recording folder")
-    meta_path = folder / "meta.json"
-    meta = _parse_meta(meta_path)
+def _rig_of_meta(meta: dict, meta_path: Path) -> tuple[VehicleGeometry, dict]:
+    """The geometry and {IMU name: (mounting, rate [Hz])} of a ``meta.json``'s contents."""
     geo = _require(meta, "geometry", meta_path, "")
     if not isinstance(geo, dict):
         raise DataError(meta_path, "geometry", "must be an object")
@@ -322,9 +317,36 @@ def read_recording(folder: str | Path) -> Recording:
     imus_meta = _require(meta, "imus", meta_path, "")
     if not isinstance(imus_meta, dict) or not imus_meta:
         raise DataError(meta_path, "imus", "must be a non-empty object of IMU name -> mounting")
+    return geometry, {name: _parse_mounting(entry, meta_path, name) for name, entry in imus_meta.items()}
+
+
+def rig_recording(meta: dict, meta_path: str | Path) -> Recording:
+    """A recording without samples from a ``meta.json``'s contents (``meta_path`` names it in
+    errors): its IMUs' names, mountings and rates and its geometry, what a streaming smoother is
+    told of a rig before the first sample."""
+    meta_path = Path(meta_path)
+    geometry, mountings = _rig_of_meta(meta, meta_path)
+    empty = np.zeros((0, 3))
+    imus = {n: ImuStream(n, np.zeros(0), empty, empty, m, rate) for n, (m, rate) in mountings.items()}
+    known = {"geometry", "imus", "split", "name"}
+    return Recording(
+        name=str(meta.get("name", meta_path.stem)),
+        imus=imus,
+        geometry=geometry,
+        meta={k: v for k, v in meta.items() if k not in known},
+    )
+
+
+def read_recording(folder: str | Path) -> Recording:
+    """Read and validate one recording folder; raise :class:`DataError` naming file, field and problem."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise DataError(folder, None, "no such recording folder")
+    meta_path = folder / "meta.json"
+    meta = _parse_meta(meta_path)
+    geometry, mountings = _rig_of_meta(meta, meta_path)
     imus, defects, missing, dropped = {}, {}, [], {}
-    for name, entry in imus_meta.items():
-        mounting, rate = _parse_mounting(entry, meta_path, name)
+    for name, (mounting, rate) in mountings.items():
         path = folder / f"imu_{name}.csv"
         if not path.is_file():  # go on without it (marked): the others may be enough
             missing.append(path.name)

@@ -159,12 +159,19 @@ def _span(rec: Recording) -> tuple[float, float]:
     return max(s.t_s[0] for s in rec.imus.values()), min(s.t_s[-1] for s in rec.imus.values())
 
 
-def detect_rests(rec: Recording) -> Rests:
-    """Every rest of ``rec`` (see the module docstring)."""
-    t0, t1 = _span(rec)
+def detect_rests(rec: Recording, grid_origin_s: float | None = None, span_s: tuple | None = None) -> Rests:
+    """Every rest of ``rec`` (see the module docstring). ``grid_origin_s``: the decision grid's
+    origin (default: the streams' common start); a streaming caller that sees a recording piece by
+    piece passes the whole stream's so that every piece decides on the same grid points.
+    ``span_s``: the times to decide (default: where every stream has data); a stream that ends
+    before it has no say after its end, as over a gap."""
+    t0, t1 = _span(rec) if span_s is None else span_s
     if t1 - t0 < REST_MIN_S:
         return Rests(np.zeros((0, 2)), "none", "the IMU streams overlap for less than a second")
-    grid = np.arange(t0, t1, 1.0 / GRID_HZ)
+    origin = t0 if grid_origin_s is None else float(grid_origin_s)
+    grid = origin + np.arange(np.ceil((t0 - origin) * GRID_HZ - 1e-6), np.ceil((t1 - origin) * GRID_HZ - 1e-6)) * (
+        1.0 / GRID_HZ
+    )
     wheels = list(rec.wheel_imus.values())
     if wheels:
         # A wheel in a gap of its stream has no say there; where no wheel has data, no rest.
@@ -230,34 +237,44 @@ def rests_of(rec: Recording) -> Rests:
     return rec.derived["rests"]
 
 
-def bias_nodes(imu: ImuStream, rests: Rests) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(times [s], gyro biases [rad/s, sensor frame], their variances [(rad/s)^2]) at the centres
-    of each rest's bins: the bin's mean rate, and how far apart neighbouring bins of one rest are
-    (half their mean squared difference, pooled over the recording: an engine's vibration is not
-    white noise, so the samples' variance / n would misstate it), or the samples' variance / n
-    where no rest has two bins."""
-    times, values, variances, diffs = [], [], [], []
-    for a, b in rests.intervals_s:
-        # Not the edges: where rolling starts or ends, the detector is least sure (a few samples of
-        # slow rolling in a bin bias its mean; a strapdown's de-spin angle is that sensitive).
-        a, b = a + BIAS_EDGE_S, b - BIAS_EDGE_S
-        n = max(1, int((b - a) // BIAS_BIN_S))
-        edges = np.linspace(a, b, n + 1)
-        first = len(values)
-        for lo, hi in zip(edges[:-1], edges[1:]):
-            inside = (imu.t_s >= lo) & (imu.t_s <= hi)
-            if inside.sum() >= 3:
-                x = imu.gyr_radps[inside]
-                times.append(0.5 * (lo + hi))
-                values.append(x.mean(axis=0))
-                variances.append(np.maximum(x.var(axis=0, ddof=1), 1e-14) / len(x))
-        if len(values) - first >= 2:
-            diffs.append(np.diff(np.array(values[first:]), axis=0))
-    values, variances = np.array(values, float).reshape(-1, 3), np.array(variances, float).reshape(-1, 3)
+def rest_bins(imu: ImuStream, a_s: float, b_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One rest's bins of ``imu``'s gyro: (centre times [s], mean rates [rad/s], variances of the
+    means [(rad/s)^2]), ``BIAS_BIN_S`` long, the rest's edges left out."""
+    # Not the edges: where rolling starts or ends, the detector is least sure (a few samples of
+    # slow rolling in a bin bias its mean; a strapdown's de-spin angle is that sensitive).
+    a, b = a_s + BIAS_EDGE_S, b_s - BIAS_EDGE_S
+    n = max(1, int((b - a) // BIAS_BIN_S))
+    edges = np.linspace(a, b, n + 1)
+    times, values, variances = [], [], []
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        inside = (imu.t_s >= lo) & (imu.t_s <= hi)
+        if inside.sum() >= 3:
+            x = imu.gyr_radps[inside]
+            times.append(0.5 * (lo + hi))
+            values.append(x.mean(axis=0))
+            variances.append(np.maximum(x.var(axis=0, ddof=1), 1e-14) / len(x))
+    return np.array(times, float), np.array(values, float).reshape(-1, 3), np.array(variances, float).reshape(-1, 3)
+
+
+def nodes_of_bins(bins: list) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The bias nodes (times, biases, variances) of the rests' :func:`rest_bins`: each bin's mean
+    rate, and how far apart neighbouring bins of one rest are (half their mean squared difference,
+    pooled over the rests: an engine's vibration is not white noise, so the samples' variance / n
+    would misstate it), or the samples' variance / n where no rest has two bins."""
+    times = np.concatenate([b[0] for b in bins]) if bins else np.zeros(0)
+    values = np.concatenate([b[1] for b in bins]) if bins else np.zeros((0, 3))
+    variances = np.concatenate([b[2] for b in bins]) if bins else np.zeros((0, 3))
+    diffs = [np.diff(b[1], axis=0) for b in bins if len(b[1]) >= 2]
     if diffs:
         pooled = 0.5 * np.mean(np.concatenate(diffs) ** 2, axis=0)
         variances = np.broadcast_to(np.maximum(pooled, 1e-16), values.shape).copy()
-    return np.array(times, float), values, variances
+    return times, values, variances
+
+
+def bias_nodes(imu: ImuStream, rests: Rests) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(times [s], gyro biases [rad/s, sensor frame], their variances [(rad/s)^2]) at the centres
+    of each rest's bins (:func:`rest_bins`, :func:`nodes_of_bins`)."""
+    return nodes_of_bins([rest_bins(imu, a, b) for a, b in rests.intervals_s])
 
 
 def _rw_smoother(t: np.ndarray, z: np.ndarray, r: np.ndarray, q: float):
@@ -322,26 +339,62 @@ def smoothed_bias(t: np.ndarray, z: np.ndarray, r: np.ndarray, t0_s: float):
     return bias
 
 
-def gyro_bias_radps(rec: Recording, imu: ImuStream) -> np.ndarray:
+def bias_function(t: np.ndarray, b: np.ndarray, var: np.ndarray, t0_s: float):
+    """The gyro bias [rad/s, sensor frame] as a function of time (M times -> (M, 3)) from the
+    nodes of :func:`bias_nodes` (:func:`smoothed_bias` per axis; zero without nodes). ``t0_s``: the
+    stream's first sample (the warm-up's origin)."""
+    if not len(t):
+        return lambda tq: np.zeros((len(np.atleast_1d(tq)), 3))
+    axes = [smoothed_bias(t, b[:, i], var[:, i], t0_s) for i in range(3)]
+    return lambda tq: np.column_stack([f(tq) for f in axes])
+
+
+def causal_bias_functions(bins: list, t0_s: float) -> list:
+    """Per rest i (in time order), the :func:`bias_function` of rests 0..i's :func:`rest_bins`:
+    what is known of the bias once rest i has been seen."""
+    return [bias_function(*nodes_of_bins(bins[: i + 1]), t0_s) for i in range(len(bins))]
+
+
+def piecewise_bias_radps(functions: list, starts_s, t_s: np.ndarray) -> np.ndarray:
+    """(M, 3) bias [rad/s] at ``t_s`` where each time knows only the rests begun by then: from rest
+    i's start (``starts_s[i]``) on, ``functions[i]`` (:func:`causal_bias_functions`); zero before the
+    first rest. A time inside a rest uses that whole rest (an online run waits for its end)."""
+    t_s = np.asarray(t_s, float)
+    out = np.zeros((len(t_s), 3))
+    edges = list(starts_s) + [np.inf]
+    for i, f in enumerate(functions):
+        m = (t_s >= edges[i]) & (t_s < edges[i + 1])
+        if m.any():
+            out[m] = f(t_s[m])
+    return out
+
+
+def gyro_bias_radps(rec: Recording, imu: ImuStream, causal: bool = False) -> np.ndarray:
     """(N, 3) gyro bias [rad/s, sensor frame] at each of ``imu``'s samples, from the rests
-    (:func:`smoothed_bias` per axis)."""
-    key = ("gyro_bias", imu.name)
+    (:func:`bias_function` of all of them). ``causal``: each sample's from the rests begun by its
+    time only (:func:`piecewise_bias_radps`: what an online run can know)."""
+    key = ("gyro_bias", imu.name, causal)
     if key not in rec.derived:
-        t, b, var = bias_nodes(imu, rests_of(rec))
-        if not len(t):
-            rec.derived[key] = np.zeros((len(imu), 3))
+        rests = rests_of(rec)
+        if causal:
+            bins = [rest_bins(imu, a, b) for a, b in rests.intervals_s]
+            fns = causal_bias_functions(bins, float(imu.t_s[0]))
+            rec.derived[key] = piecewise_bias_radps(fns, rests.intervals_s[:, 0], imu.t_s)
         else:
-            rec.derived[key] = np.column_stack(
-                [smoothed_bias(t, b[:, i], var[:, i], float(imu.t_s[0]))(imu.t_s) for i in range(3)]
-            )
+            rec.derived[key] = bias_function(*bias_nodes(imu, rests), float(imu.t_s[0]))(imu.t_s)
     return rec.derived[key]
 
 
 def rest_specific_force_mps2(rec: Recording, imu: ImuStream, t_s: float) -> np.ndarray:
+    """:func:`levelling_specific_force_mps2` with ``rec``'s rests."""
+    return levelling_specific_force_mps2(rests_of(rec), imu, t_s)
+
+
+def levelling_specific_force_mps2(rests: Rests, imu: ImuStream, t_s: float) -> np.ndarray:
     """Mean sensor-frame specific force [m/s^2] for levelling at ``t_s``: over the rest that holds
     ``t_s`` (the first ``BIAS_BIN_S`` from there on), else over the 5 samples nearest it (a moving
     start: gravity plus whatever acceleration there is)."""
-    for a, b in rests_of(rec).intervals_s:
+    for a, b in rests.intervals_s:
         if a <= t_s <= b:
             inside = (imu.t_s >= t_s) & (imu.t_s <= min(b, t_s + BIAS_BIN_S))
             if inside.sum() >= 3:

@@ -87,17 +87,33 @@ def epoch_window_starts(imu, t_s: np.ndarray, window: int, steps: int, epoch_str
     return j[ok], first[j[ok]]
 
 
+def sensor_windows(imu, first: np.ndarray, window: int, gyr_bias_radps: np.ndarray | None = None):
+    """The networks' inputs: (W, window, 3) float32 specific force [m/s^2] and rate [rad/s] of the
+    windows starting at samples ``first``, sensor frame, less the gyro bias at each sample when given
+    ((N, 3), the stream's), a right wheel's turned to read as a left wheel's (:func:`as_left_wheel`)."""
+    idx = np.asarray(first)[:, None] + np.arange(window)
+    acc, gyr = imu.acc_mps2[idx], imu.gyr_radps[idx]
+    if gyr_bias_radps is not None:
+        gyr = gyr - gyr_bias_radps[idx]
+    if imu.mounting.is_wheel and imu.mounting.side < 0:
+        R = as_left_wheel(imu)
+        acc, gyr = acc @ R.T, gyr @ R.T
+    return acc.astype(np.float32), gyr.astype(np.float32)
+
+
 def make_windows(
     rec: Recording,
     imu_name: str,
     window: int = 120,
     stride: int = 24,
     bias_calibration_s: float | None = None,
+    causal_bias: bool = False,
 ) -> WindowSet:
     """Windows of one IMU, each starting at a ground-truth epoch.
 
     ``window`` and ``stride`` are in IMU samples and must be whole numbers of ground-truth intervals
-    (24 samples at 120 Hz IMU / 5 Hz ground truth).
+    (24 samples at 120 Hz IMU / 5 Hz ground truth). ``causal_bias``: calibrate with the biases an
+    online run knows (:func:`wmigraph.rest.gyro_bias_radps`).
     """
     imu = rec.imu(imu_name)
     gt = rec.ground_truth
@@ -111,19 +127,15 @@ def make_windows(
             f"window ({window}) and stride ({stride}) must be multiples of the {samples_per_epoch} IMU samples per ground-truth interval",
         )
     track = track_xy_n_m(rec, imu_name)
-    gyr = imu.gyr_radps
-    if bias_calibration_s:  # a truthy setting: calibrate (biases from the recording's detected rests)
-        gyr = gyr - gyro_bias_radps(rec, imu)
-    acc = imu.acc_mps2
-    if imu.mounting.is_wheel and imu.mounting.side < 0:
-        R = as_left_wheel(imu)
-        acc, gyr = acc @ R.T, gyr @ R.T
     steps = window // samples_per_epoch
     epoch_stride = stride // samples_per_epoch
     j, first = epoch_window_starts(imu, gt.t_s, window, steps, epoch_stride)
     if not len(j):
         raise DataError(rec.name, imu_name, "no complete window overlaps the ground truth")
-    idx = first[:, None] + np.arange(window)
+    # A truthy bias_calibration_s: calibrate (biases from the recording's detected rests).
+    acc, gyr = sensor_windows(
+        imu, first, window, gyro_bias_radps(rec, imu, causal_bias) if bias_calibration_s else None
+    )
     ep = j[:, None] + np.arange(steps + 1)
     pos = track[ep]  # (N, steps+1, 2)
     disp_n = np.diff(pos, axis=1)
@@ -132,8 +144,8 @@ def make_windows(
     disp_w = np.stack([c * disp_n[..., 0] + s * disp_n[..., 1], -s * disp_n[..., 0] + c * disp_n[..., 1]], -1)
     n = len(j)
     return WindowSet(
-        acc_mps2=acc[idx].astype(np.float32),
-        gyr_radps=gyr[idx].astype(np.float32),
+        acc_mps2=acc,
+        gyr_radps=gyr,
         disp_n_m=disp_n.astype(np.float32),
         disp_w_m=disp_w.astype(np.float32),
         start_xy_n_m=pos[:, 0].astype(np.float64),

@@ -37,7 +37,18 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from wmigraph.bags import IMU, NAV_SAT_FIX, ODOMETRY, POSE_STAMPED, bag_format, read_topics, stamp_s, yaw_of_quaternion
+from wmigraph.bags import (
+    IMU,
+    NAV_SAT_FIX,
+    ODOMETRY,
+    POSE_STAMPED,
+    bag_format,
+    check_topics,
+    open_bag,
+    read_topics,
+    stamp_s,
+    yaw_of_quaternion,
+)
 from wmigraph.errors import DataError
 from wmigraph.recording import Recording
 from wmigraph.recording_io import GNSS_COLUMNS, GNSS_LEVER_FIELD, GT_COLUMNS, IMU_COLUMNS, _write_csv, read_recording
@@ -203,3 +214,105 @@ def parse_spec(path_part: str) -> tuple[Path, Path]:
         if not rig.is_file():
             raise DataError(bag, None, "a bag needs its rig file: pass --rig RIG.yaml (or put rig.yaml beside the bag)")
     return bag, Path(rig)
+
+
+def rig_recording_of(rig_path: str | Path) -> Recording:
+    """The rig file as a recording without samples (names, mountings, rates, geometry): what a
+    :class:`~wmigraph.graph.streaming.StreamingSmoother` is told before the bag's first message."""
+    from wmigraph.recording_io import rig_recording
+
+    rig_path = Path(rig_path)
+    rig = read_rig(rig_path)
+    meta = {"name": rig.get("name") or rig_path.stem, "geometry": rig["geometry"]}
+    meta["imus"] = {name: entry["mounting"] for name, entry in rig["imus"].items()}
+    return rig_recording(meta, rig_path)
+
+
+def imu_samples(bag: str | Path, rig_path: str | Path):
+    """The bag's IMU samples one at a time, in the order the bag holds them (as a robot received
+    them): (IMU name, header stamp [s], specific force (3,) [m/s^2], rate (3,) [rad/s]). Read
+    lazily: a long bag is never held in memory."""
+    bag, rig = Path(bag), read_rig(rig_path)
+    by_topic = {entry["topic"]: name for name, entry in rig["imus"].items()}
+    reader = open_bag(bag)
+    try:
+        check_topics(reader, bag, [(t, (IMU,)) for t in by_topic])
+        conns = [c for c in reader.connections if c.topic in by_topic]
+        for conn, _, raw in reader.messages(connections=conns):
+            m = reader.deserialize(raw, conn.msgtype)
+            a, w = m.linear_acceleration, m.angular_velocity
+            yield by_topic[conn.topic], stamp_s(m.header.stamp), np.array([a.x, a.y, a.z]), np.array([w.x, w.y, w.z])
+    finally:
+        reader.close()
+
+
+def first_pose(bag: str | Path, rig_path: str | Path) -> tuple[np.ndarray, float] | None:
+    """The ground-truth topic's first pose ((x, y) [m, ENU], yaw [rad]) where the rig names one:
+    a replay's start."""
+    rig = read_rig(rig_path)
+    if "ground_truth" not in rig:
+        return None
+    bag, topic = Path(bag), rig["ground_truth"]["topic"]
+    reader = open_bag(bag)
+    try:
+        check_topics(reader, bag, [(topic, (ODOMETRY, POSE_STAMPED))])
+        conns = [c for c in reader.connections if c.topic == topic]
+        for conn, _, raw in reader.messages(connections=conns):
+            m = reader.deserialize(raw, conn.msgtype)
+            p = m.pose.pose if hasattr(m.pose, "pose") else m.pose
+            return np.array([p.position.x, p.position.y]), yaw_of_quaternion(p.orientation)
+    finally:
+        reader.close()
+    return None
+
+
+#: Topics :func:`write_recording_bag` writes (and :func:`rig_of_recording` names).
+IMU_TOPIC = "/{name}/imu"
+GT_TOPIC = "/gt/odom"
+GNSS_TOPIC = "/gnss/fix"
+
+
+def write_recording_bag(rec: Recording, path: str | Path, fmt: str, gnss_origin_llh=None, gnss_every: int = 5):
+    """A recording as a bag, in the order a recorder writes them (by stamp): each IMU's samples as
+    ``sensor_msgs/msg/Imu`` on ``/<name>/imu`` (header stamp = sample time), the ground truth as
+    ``nav_msgs/msg/Odometry`` on ``/gt/odom``, and with ``gnss_origin_llh`` [deg, deg, m] a
+    ``NavSatFix`` at every ``gnss_every``-th ground-truth epoch (ENU -> geodetic about it)."""
+    import pymap3d
+
+    from wmigraph.bags import BagWriter, imu_msg, navsatfix_msg, odometry_msg
+
+    with BagWriter(path, fmt) as w:
+        imus = {name: w.add(IMU_TOPIC.format(name=name), IMU) for name in rec.imus}
+        events = [(t, 0, name, k) for name, s in rec.imus.items() for k, t in enumerate(s.t_s)]
+        gt = rec.ground_truth
+        if gt is not None:
+            gt_conn = w.add(GT_TOPIC, ODOMETRY)
+            fix_conn = w.add(GNSS_TOPIC, NAV_SAT_FIX) if gnss_origin_llh is not None else None
+            events += [(t, 1, "gt", k) for k, t in enumerate(gt.t_s)]
+        for t, _, what, k in sorted(events):
+            if what == "gt":
+                w.write(gt_conn, t, odometry_msg(w.ts, t, gt.pos_n_m[k], gt.yaw_rad[k]))
+                if fix_conn is not None and k % gnss_every == 0:
+                    lat, lon, alt = pymap3d.enu2geodetic(*gt.pos_n_m[k], *gnss_origin_llh)
+                    w.write(fix_conn, t, navsatfix_msg(w.ts, t, lat, lon, alt, 0.02, 0.04))
+            else:
+                s = rec.imus[what]
+                w.write(imus[what], t, imu_msg(w.ts, t, s.acc_mps2[k], s.gyr_radps[k], what))
+
+
+def rig_of_recording(rec: Recording, gnss_origin_llh=None, **extra) -> dict:
+    """The rig file (a dict) of a bag :func:`write_recording_bag` wrote from ``rec``."""
+    rig = {
+        "name": rec.name,
+        "split": rec.split,
+        "geometry": rec.geometry.to_dict(),
+        "imus": {
+            name: {"topic": IMU_TOPIC.format(name=name), "mounting": {**s.mounting.to_dict(), "rate_hz": s.rate_hz}}
+            for name, s in rec.imus.items()
+        },
+    }
+    if rec.ground_truth is not None:
+        rig["ground_truth"] = {"topic": GT_TOPIC}
+    if gnss_origin_llh is not None:
+        rig["gnss"] = {"topic": GNSS_TOPIC, "lever_arm_m": [0.0, 0.0, 0.0], "origin_llh": list(gnss_origin_llh)}
+    return {**rig, **extra}

@@ -3,6 +3,7 @@ physical wheel constraints, IMU preintegration. Navigation frame ENU z-up (``Mak
 
 from wmigraph.graph.builder import EpochInputs, GraphConfig, GraphInputs
 from wmigraph.graph.smoother import BatchSmoother, GraphSolveError, IncrementalSmoother, SmootherResult, run_incremental
+from wmigraph.graph.streaming import StreamingSmoother
 
 __all__ = [
     "BatchSmoother",
@@ -12,5 +13,6 @@ __all__ = [
     "GraphSolveError",
     "IncrementalSmoother",
     "SmootherResult",
+    "StreamingSmoother",
     "run_incremental",
 ]

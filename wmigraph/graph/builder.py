@@ -182,6 +182,10 @@ class GraphConfig:
     lm_relative_error_tol: float = 1e-3
     lm_diagonal_damping: bool = False
     fixed_lag_s: float | None = None  # iSAM2 only: marginalise states older than this
+    # Each time's gyro biases from the rests begun by then only (rest.piecewise_bias_radps): what an
+    # online run can know, and what the streaming smoother uses; False: from every rest of the
+    # recording (a smoother's view; it also knows, between two rests, the second one's bias).
+    causal_biases: bool = False
     # Batch: a recording longer than batch_max_s is smoothed in windows of window_s sharing
     # window_overlap_s (wmigraph.graph.windowed: memory bounded by one window, forward then
     # backward). Measured on a simulated 20-minute run (evaluation/bench_graph.py): 10-minute
@@ -260,20 +264,25 @@ class EpochInputs:
 
 
 class Chain:
-    """Per-wheel constants of one chain."""
+    """One chain's wheel IMU: its mounting's constants, its gyro bias from the rests, its
+    interpolated stream (``pre``)."""
 
     def __init__(self, role: str, rec: Recording, imu, cfg: GraphConfig, t0_s: float):
-        m = imu.mounting
-        self.role, self.imu, self.keys = role, imu, KEYS[role]
-        self.bias_s = gyro_bias_radps(rec, imu)  # (N, 3) at the IMU's samples, from the rests
+        self._mount(role, imu)
+        self.bias_s = gyro_bias_radps(rec, imu, cfg.causal_biases)  # (N, 3) at the IMU's samples, from the rests
         # Contiguous per axis: np.interp copies a strided column on every call (O(samples) each).
         self._bias_axes = [np.ascontiguousarray(self.bias_s[:, i]) for i in range(3)]
         self.acc_rest = rest_specific_force_mps2(rec, imu, t0_s)
+        self.pre = Preintegrator(imu, imu_params(cfg.gyro_noise_inflate, cfg.acc_noise_inflate), cfg.upsample)
+
+    def _mount(self, role: str, imu) -> None:
+        """The constants of the mounting (a streaming chain sets only these, its signals arrive later)."""
+        m = imu.mounting
+        self.role, self.imu, self.keys = role, imu, KEYS[role]
         self.hub_s = -m.radial_offset_m * m.radial_direction_s()
         self.lever = np.asarray(m.lever_arm_m, float)
         self.left_s = m.side * np.asarray(m.spin_axis_sensor, float)  # body-left axis seen by the sensor
         self.left_unit = gtsam.Unit3(self.left_s)
-        self.pre = Preintegrator(imu, imu_params(cfg.gyro_noise_inflate, cfg.acc_noise_inflate), cfg.upsample)
 
     def bias_at(self, t) -> np.ndarray:
         """Gyro bias [rad/s, sensor frame] at ``t``: (3,) for a time, (M, 3) for M times."""
@@ -333,7 +342,7 @@ class GraphInputs:
                 )
         # Heading and yaw rate come from the chassis gyro (a clear error when there is none).
         self.chassis = chassis_imu(rec)
-        self.yaw = chassis_yaw_at(rec, self.t, proto.yaw0_rad)
+        self.yaw = chassis_yaw_at(rec, self.t, proto.yaw0_rad, cfg.causal_biases)
         self.yaw_rate = np.gradient(self.yaw, self.t)
         self.geometry = rec.geometry
         rests = rests_of(rec)
@@ -377,7 +386,9 @@ class GraphInputs:
         yaw_rate_imu = np.interp(t_imu, self.t, self.yaw_rate)
         speeds, has = [], []
         for imu in self.rec.wheel_imus.values():
-            rate = np.interp(t_imu, imu.t_s, spin_rate_radps(imu, gyro_bias_radps(self.rec, imu)))
+            rate = np.interp(
+                t_imu, imu.t_s, spin_rate_radps(imu, gyro_bias_radps(self.rec, imu, self.cfg.causal_biases))
+            )
             speeds.append(rate * r + yaw_rate_imu * imu.mounting.lever_arm_m[1])
             has.append(covered(imu, t_imu, t_imu))
         # The wheels with data at each instant (a wheel in a gap is left out); none: bridged by all.
@@ -399,33 +410,41 @@ class GraphInputs:
         step_inflate, graph_inflate = self._nn_inflation(ckpt)
         out = []
         for ch in self.chains:
-            disp, var, arrival = step_predictions(self.rec, ch.imu.name, model, ckpt, self.K, with_arrival=True)
+            disp, var, arrival = step_predictions(
+                self.rec, ch.imu.name, model, ckpt, self.K, with_arrival=True, causal_bias=self.cfg.causal_biases
+            )
             by_epoch: dict[int, list] = {}
             gated = total = 0
             # A step whose predicted mean is not finite never becomes a factor.
             for j in np.flatnonzero((arrival >= 0) & np.isfinite(disp).all(axis=1)):
-                if var is not None:
-                    Rz = rot_z(self.yaw[j])[:2, :2]
-                    mean = Rz @ disp[j]
-                    step_cov = Rz @ np.diag(var[j] * step_inflate) @ Rz.T
-                    cov = (
-                        Rz
-                        @ np.diag(np.maximum(var[j] * step_inflate * graph_inflate, self.cfg.nn_sigma_floor_m**2))
-                        @ Rz.T
-                    )
-                else:
-                    mean = disp[j]
-                    step_cov = cov = np.eye(2) * max(self.cfg.nn_sigma_m, self.cfg.nn_sigma_floor_m) ** 2
                 total += 1
-                # The gate tests one step: its own (calibrated) variance, not the graph's inflation
-                # for the correlation between steps.
-                if self.cfg.nn_gate_chi2 and self._gate_d2(ch, int(j), mean, step_cov) > self.cfg.nn_gate_chi2:
+                step = self._nn_step(ch, int(j), disp[j], None if var is None else var[j], step_inflate, graph_inflate)
+                if step is None:
                     gated += 1
-                    continue
-                by_epoch.setdefault(int(arrival[j]), []).append(NNStep(int(j), mean, cov))
+                else:
+                    by_epoch.setdefault(int(arrival[j]), []).append(step)
             self.rec.derived.setdefault("gated_steps", {})[(ch.imu.name, kind)] = (gated, total)
             out.append(by_epoch)
         return out
+
+    def _nn_step(self, ch: Chain, j: int, disp_m, var_m2, step_inflate: float, graph_inflate: float) -> NNStep | None:
+        """Network step j of ``ch``'s hub as a factor's measurement: the heading-invariant net's
+        wheel-frame displacement (variance ``var_m2``) turned into the nav frame by the chassis heading
+        at the step's start; the nav-frame net's (``var_m2`` None) as it is. None: the gate drops it."""
+        cfg = self.cfg
+        if var_m2 is not None:
+            Rz = rot_z(self.yaw[j])[:2, :2]
+            mean = Rz @ disp_m
+            step_cov = Rz @ np.diag(var_m2 * step_inflate) @ Rz.T
+            cov = Rz @ np.diag(np.maximum(var_m2 * step_inflate * graph_inflate, cfg.nn_sigma_floor_m**2)) @ Rz.T
+        else:
+            mean = np.asarray(disp_m)
+            step_cov = cov = np.eye(2) * max(cfg.nn_sigma_m, cfg.nn_sigma_floor_m) ** 2
+        # The gate tests one step: its own (calibrated) variance, not the graph's inflation for the
+        # correlation between steps.
+        if cfg.nn_gate_chi2 and self._gate_d2(ch, j, mean, step_cov) > cfg.nn_gate_chi2:
+            return None
+        return NNStep(j, mean, cov)
 
     def _nn_inflation(self, ckpt) -> tuple[float, float]:
         """(per-step factor, graph factor) on the variances step_predictions gives: calibrated ones
@@ -454,14 +473,9 @@ class GraphInputs:
     # ------------------------------------------------------------ per epoch
 
     def _substeps(self) -> int:
-        """IMU sub-intervals per epoch interval: GTSAM's tangent-space preintegration degrades as one
-        interval's rotation grows (the notes: 0.02 deg at 2 rad, 0.9 deg at 5.6 rad), so a fast wheel
-        gets intermediate pose/velocity states, each spanning at most ``max_rotation_per_state_rad``."""
-        if not self.cfg.imu:
-            return 1
+        """IMU sub-intervals per epoch interval (:func:`substeps_for`) at the recording's fastest spin."""
         dt = float(np.max(np.diff(self.t))) if self.K > 1 else 0.2
-        spin = max(float(np.max(np.abs(s))) for s in self.spin)
-        return int(min(MAX_SUBSTEPS, max(1, np.ceil(spin * dt / self.cfg.max_rotation_per_state_rad))))
+        return substeps_for(self.cfg, max(float(np.max(np.abs(s))) for s in self.spin), dt)
 
     def epoch(self, k: int) -> EpochInputs:
         """Epoch k's inputs; kept with the heading state (a batch rebuilds its factors each pass and
@@ -540,6 +554,12 @@ class GraphInputs:
                 )
             )
         return out
+
+    def has_rest(self) -> bool:
+        """Whether the first biases come from a detected rest (else they are uncalibrated): any of the
+        recording's, or with causal biases one begun by the first epoch."""
+        starts = rests_of(self.rec).intervals_s[:, 0]
+        return bool((starts <= self.t[0]).any() if self.cfg.causal_biases else len(starts))
 
     def hub0(self, ch: Chain) -> np.ndarray:
         xy = point_to_reference(self.proto.xy0_n_m[None], np.array([self.proto.yaw0_rad]), -ch.lever)[0]
@@ -785,7 +805,7 @@ class GraphInputs:
                 g.add(gtsam.PriorFactorVector(kv(0), vals.atVector(kv(0)), gtsam.noiseModel.Isotropic.Sigma(3, 0.01)))
                 # Gyro bias: known to the rests' noise where the recording has a rest, else only to
                 # the turn-on spread (the guess is zero then).
-                gyr_sig = 0.005 if len(rests_of(self.rec).intervals_s) else self.cfg.gyro_bias_uncalibrated_sigma_radps
+                gyr_sig = 0.005 if self.has_rest() else self.cfg.gyro_bias_uncalibrated_sigma_radps
                 g.add(
                     gtsam.PriorFactorConstantBias(
                         kb(0),
@@ -853,6 +873,16 @@ class GraphInputs:
             ]
         )
         _add_linear(g, [(ch.keys[1](inp.k), F.T), (VEHICLE(inp.k), A_w)], b, sqrt_info=np.diag(1.0 / sig))
+
+
+def substeps_for(cfg: GraphConfig, spin_radps: float, dt_s: float) -> int:
+    """IMU sub-intervals per epoch interval of ``dt_s`` for a wheel spinning at up to ``spin_radps``:
+    GTSAM's tangent-space preintegration degrades as one interval's rotation grows (the notes: 0.02
+    deg at 2 rad, 0.9 deg at 5.6 rad), so a fast wheel gets intermediate pose/velocity states, each
+    spanning at most ``max_rotation_per_state_rad``."""
+    if not cfg.imu:
+        return 1
+    return int(min(MAX_SUBSTEPS, max(1, np.ceil(spin_radps * dt_s / cfg.max_rotation_per_state_rad))))
 
 
 def _rolling_chord(lever_b_m: np.ndarray, yaw0_rad: float, yaw1_rad: float):
