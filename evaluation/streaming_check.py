@@ -66,17 +66,20 @@ def stream(rec, proto, models, cfg, every_s: float | None = None):
     st = StreamingSmoother(
         rec, models, proto.xy0_n_m, proto.yaw0_rad, cfg, epoch_times_s=proto.t_s, max_spin_radps=spin
     )
-    emitted, lat, marks = [], [], []
+    emitted, marks = [], []
+    # Preallocated: a Python list of 700,000 latencies would itself grow the RSS being measured.
+    lat = np.empty(sum(len(s) for s in rec.imus.values()))
     next_mark = proto.t_s[0] if every_s else np.inf
-    for name, t, acc, gyr in samples_in_time_order(rec):
+    for i, (name, t, acc, gyr) in enumerate(samples_in_time_order(rec)):
         t0 = time.perf_counter()
         emitted += st.add(name, t, acc, gyr)
-        lat.append(time.perf_counter() - t0)
+        lat[i] = time.perf_counter() - t0
         if t >= next_mark:
-            marks.append((round((t - proto.t_s[0]) / 60.0, 1), round(_rss_mb(), 1), st.buffered_samples()))
+            states = st.smoother.isam.calculateEstimate().size() if st.smoother.k >= 0 else 0
+            marks.append((round((t - proto.t_s[0]) / 60.0, 1), round(_rss_mb(), 1), st.buffered_samples(), states))
             next_mark += every_s
     emitted += st.finish()
-    return st, emitted, np.array(lat), marks
+    return st, emitted, lat, marks
 
 
 def compare(rec, models, lag) -> dict:
@@ -110,15 +113,16 @@ def main() -> None:
     ap.add_argument("--replay-minutes", type=float, default=20.0, help="0: no memory replay")
     ap.add_argument("--replay", type=Path, help="a recording folder to replay instead of simulating one")
     ap.add_argument("--json", type=Path, help="write the rows here")
+    ap.add_argument("--replay-only", action="store_true", help="skip the comparison with IncrementalSmoother")
     args = ap.parse_args()
     models = load_models(MODELS, {"wminet_hi"})
     out = {"equality": [], "replay": None}
     with tempfile.TemporaryDirectory(prefix="wmigraph-stream-") as tmp:
-        data = args.data or _paper_test_runs(Path(tmp))
+        data = args.data or (None if args.replay_only else _paper_test_runs(Path(tmp)))
         print(
             "recording        lag   epochs  running diff  final diff  add p50/p99 [us]  epoch p50/p99 [ms]  PRMSE causal/whole [m]"
         )
-        for folder in list_recordings(data):
+        for folder in [] if args.replay_only else list_recordings(data):
             rec = read_recording(folder)
             for lag in (None, args.lag):
                 r = compare(rec, models, lag)
@@ -140,9 +144,9 @@ def main() -> None:
         st, emitted, lat, marks = stream(rec, proto, models, cfg, every_s=60.0)
         wall = time.perf_counter() - t0
         print(f"\nreplay of {args.replay_minutes:g} min ({len(emitted)} epochs, lag {args.lag:g} s) in {wall:.0f} s")
-        print("minute  RSS [MB]  buffered samples")
-        for m, rss, n in marks:
-            print(f"{m:>6} {rss:>9} {n:>17}")
+        print("minute  RSS [MB]  buffered samples  smoother variables")
+        for m, rss, n, states in marks:
+            print(f"{m:>6} {rss:>9} {n:>17} {states:>19}")
         out["replay"] = {
             "minutes": args.replay_minutes,
             "lag_s": args.lag,

@@ -7,7 +7,9 @@ import shutil
 import numpy as np
 import pandas as pd
 import pytest
+import yaml
 
+from wmigraph.datasets.rosbag import first_pose, imu_samples, rig_of_recording, rig_recording_of, write_recording_bag
 from wmigraph.errors import WmigraphError
 from wmigraph.graph.builder import GraphConfig, GraphInputs
 from wmigraph.graph.smoother import run_incremental
@@ -23,11 +25,12 @@ def models(tiny_models):
     return load_models(tiny_models, {"wminet_hi"})
 
 
-def _streamed(rec, proto, models, cfg, feed=None):
-    """The recording replayed sample by sample (``feed``: a changed sample sequence)."""
+def _streamed(rec, proto, models, cfg, feed=None, rig=None):
+    """The recording replayed sample by sample (``feed``: a changed sample sequence; ``rig``: what
+    the smoother is told of the IMUs, default the recording)."""
     spin = max(float(np.max(np.abs(s))) for s in GraphInputs(rec, proto, models, cfg).spin)
     st = StreamingSmoother(
-        rec, models, proto.xy0_n_m, proto.yaw0_rad, cfg, epoch_times_s=proto.t_s, max_spin_radps=spin
+        rig or rec, models, proto.xy0_n_m, proto.yaw0_rad, cfg, epoch_times_s=proto.t_s, max_spin_radps=spin
     )
     emitted, most = [], 0
     for j, (name, t, acc, gyr) in enumerate(feed if feed is not None else samples_in_time_order(rec)):
@@ -38,15 +41,21 @@ def _streamed(rec, proto, models, cfg, feed=None):
     return st, emitted, most
 
 
-def test_streaming_gives_the_incremental_smoothers_estimates(sample, models):
-    """The sample recording (a rest at each end: the second one's bias is causal only from its
-    start), fixed lag (bounded memory): every running estimate and the final trajectory equal
-    IncrementalSmoother's on the recording with causal biases, to 1 mm (measured: 2e-7 m; without a
-    lag alike, evaluation/streaming_check.py), each epoch emitted once and in order."""
+def test_a_bag_streamed_gives_the_incremental_smoothers_estimates(sample, models, tmp_path):
+    """The sample recording written as a ROS 2 bag and replayed message by message as a robot
+    reads it (the rig file's IMUs; a rest at each end, the second one's bias causal only from its
+    start; fixed lag: bounded memory): every running estimate and the final trajectory equal
+    IncrementalSmoother's on the CSV recording with causal biases, to 1 mm (measured: 2e-7 m;
+    without a lag alike, evaluation/streaming_check.py), each epoch emitted once and in order."""
     rec, proto = sample
+    bag, rig_file = tmp_path / "bag", tmp_path / "rig.yaml"
+    write_recording_bag(rec, bag, "ros2")
+    rig_file.write_text(yaml.safe_dump(rig_of_recording(rec)))
+    xy0, yaw0 = first_pose(bag, rig_file)  # a replay's start: the ground-truth topic's first pose
+    assert np.allclose(xy0, rec.ground_truth.pos_n_m[0, :2]) and yaw0 == pytest.approx(rec.ground_truth.yaw_rad[0])
     cfg = GraphConfig.for_recording(rec, causal_biases=True, fixed_lag_s=3.0)
     ref = run_incremental(rec, proto, models, cfg)
-    st, emitted, most = _streamed(rec, proto, models, cfg)
+    st, emitted, most = _streamed(rec, proto, models, cfg, imu_samples(bag, rig_file), rig_recording_of(rig_file))
     assert [e.k for e in emitted] == list(range(len(proto.t_s)))
     run = np.array([e.xy_n_m for e in emitted])
     assert np.abs(run - ref.running_result().xy_n_m).max() < 1e-3
@@ -117,4 +126,8 @@ def test_streaming_refuses_what_it_cannot_do(sample, models):
     st = StreamingSmoother(rig, models, proto.xy0_n_m, proto.yaw0_rad)
     with pytest.raises(WmigraphError, match="unknown IMU 'nope'"):
         st.add("nope", 0.0, np.zeros(3), np.zeros(3))
-    assert st.finish() == []  # nothing arrived: nothing to emit
+    up = np.array([0.0, 0.0, 9.81])
+    for j in range(5 * 120 + 1):  # the chassis alone for 5 s: waited for the wheels
+        assert st.add("chassis", j / 120.0, up, np.zeros(3)) == []
+    with pytest.raises(WmigraphError, match="no sample of front_left, front_right, rear_left, rear_right"):
+        st.add("chassis", 5.1, up, np.zeros(3))

@@ -69,6 +69,8 @@ REST_CONTEXT_S = 2.0
 SPLINE_MARGIN_SAMPLES = 24
 #: A stream without a sample for this long while another has newer ones is taken to be in a gap.
 STALL_S = 0.5
+#: An IMU of the rig that has sent nothing while the others have sent this much is an error.
+NO_START_S = 5.0
 #: With a rest in progress, the rests are looked at again every this much new data.
 RECHECK_S = 0.2
 
@@ -315,6 +317,14 @@ class StreamingSmoother:
         others go on is in a gap); None until every stream has started."""
         lasts = [b.last_t for b in self.buffers.values()]
         if not np.isfinite(lasts).all():
+            started = [t for t in lasts if np.isfinite(t)]
+            first = min((b.first_t for b in self.buffers.values() if b.first_t is not None), default=None)
+            if started and (end or max(started) - first > NO_START_S):
+                silent = sorted(n for n, b in self.buffers.items() if b.first_t is None)
+                raise WmigraphError(
+                    f"streaming smoother: no sample of {', '.join(silent)} after {max(started) - first:.1f} s of "
+                    "the others' data: leave it out of the rig"
+                )
             return None
         if self._t0 is None and self._schedule is None:
             self._t0 = max(b.first_t for b in self.buffers.values())
