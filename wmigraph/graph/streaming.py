@@ -45,7 +45,7 @@ from wmigraph.graph.builder import Chain, GraphConfig, GraphInputs, substeps_for
 from wmigraph.graph.preintegration import Preintegrator, imu_params
 from wmigraph.graph.smoother import Estimate, IncrementalSmoother, SmootherResult
 from wmigraph.heading import chassis_imu
-from wmigraph.inertial import R_b_s, spin_rate_radps
+from wmigraph.inertial import R_b_s, cumulative_trapezoid, spin_rate_radps
 from wmigraph.predictions import calibration_of, predict_windows
 from wmigraph.recording import ImuStream, Recording
 from wmigraph.rest import (
@@ -120,6 +120,15 @@ class _Buffer:
         i0 = max(int(np.searchsorted(self.t, t0_s)) - margin, 0)
         i1 = int(np.searchsorted(self.t, t1_s, side="right")) + margin
         return self.stream(i0, i1)
+
+
+def _running_integral(t_s: np.ndarray, rates: np.ndarray, last) -> np.ndarray:
+    """(M, c) trapezoid integral of ``rates`` (M, c) at ``t_s``, continuing from ``last`` = (time,
+    rates (c,), integral (c,)) of the sample before, or from 0 at the first sample (None)."""
+    if last is None:
+        return cumulative_trapezoid(t_s, rates)
+    t0, r0, v0 = last
+    return v0 + cumulative_trapezoid(np.concatenate([[t0], t_s]), np.vstack([r0, rates]))[1:]
 
 
 def _held_to(s: ImuStream, t_s: float) -> ImuStream:
@@ -242,9 +251,9 @@ class StreamingSmoother:
         self._next_check = -np.inf
         # The chassis heading's running integral and the rolled distance, at chassis samples.
         self._yc = _Grow(2)  # (t, integral of the body z rate)
-        self._yc_last = None  # (t, rate) of the last integrated sample
+        self._yc_last = None  # (t, rate (1,)) of the last integrated sample
         self._dc = _Grow(4)  # (t, speed, distance, slip distance)
-        self._dc_last = None
+        self._dc_last = None  # (t, [speed, slip rate]) of the last sample in _dc
         self._y_start = None
         self.k = 0  # next epoch to emit
         self.epoch_latency_s: list[float] = []
@@ -490,18 +499,10 @@ class StreamingSmoother:
             return
         t = buf.t[i0:i1]
         bias = self._bias_samples(self._chassis)[i0:i1]
-        rate = ((buf.gyr[i0:i1] - bias) @ R_b_s(buf.rig).T)[:, 2]
-        if self._yc_last is None:
-            tt, rr, y0 = t, rate, 0.0
-            inc = 0.5 * (rr[1:] + rr[:-1]) * np.diff(tt)
-            y = np.concatenate([[y0], y0 + np.cumsum(inc)])
-        else:
-            tt = np.concatenate([[self._yc_last[0]], t])
-            rr = np.concatenate([[self._yc_last[1]], rate])
-            inc = 0.5 * (rr[1:] + rr[:-1]) * np.diff(tt)
-            y = self._yc.view[-1, 1] + np.cumsum(inc)
-        self._yc.extend(np.column_stack([t, y]))
-        self._yc_last = (float(t[-1]), float(rate[-1]))
+        rate = ((buf.gyr[i0:i1] - bias) @ R_b_s(buf.rig).T)[:, 2:]
+        last = None if self._yc_last is None else (self._yc_last[0], self._yc_last[1], self._yc.view[-1, 1:])
+        self._yc.extend(np.column_stack([t, _running_integral(t, rate, last)]))
+        self._yc_last = (float(t[-1]), rate[-1])
 
     def _fill_yaw(self, top: int) -> int:
         """Epoch headings up to epoch ``top`` where the integral reaches (past the data's end: held,
@@ -565,20 +566,10 @@ class StreamingSmoother:
                 speeds.append(spin * r + yaw_rate * s.mounting.lever_arm_m[1])
                 has.append(covered(s, tc, tc))
             speed = mean_where_covered(np.array(speeds), np.array(has))
-            slip_rate = speed * np.abs(yaw_rate)
-            if self._dc_last is None:
-                tt, ss, sl, d0, s0 = tc, speed, slip_rate, 0.0, 0.0
-                dist = np.concatenate([[d0], d0 + np.cumsum(0.5 * (ss[1:] + ss[:-1]) * np.diff(tt))])
-                slip = np.concatenate([[s0], s0 + np.cumsum(0.5 * (sl[1:] + sl[:-1]) * np.diff(tt))])
-            else:
-                lt, ls, lsl = self._dc_last
-                tt = np.concatenate([[lt], tc])
-                ss, sl = np.concatenate([[ls], speed]), np.concatenate([[lsl], slip_rate])
-                d0, s0 = self._dc.view[-1, 2], self._dc.view[-1, 3]
-                dist = d0 + np.cumsum(0.5 * (ss[1:] + ss[:-1]) * np.diff(tt))
-                slip = s0 + np.cumsum(0.5 * (sl[1:] + sl[:-1]) * np.diff(tt))
-            self._dc.extend(np.column_stack([tc, speed, dist, slip]))
-            self._dc_last = (float(tc[-1]), float(speed[-1]), float(slip_rate[-1]))
+            rates = np.column_stack([speed, speed * np.abs(yaw_rate)])  # rolled and slip distance rates
+            last = None if self._dc_last is None else (self._dc_last[0], self._dc_last[1], self._dc.view[-1, 2:])
+            self._dc.extend(np.column_stack([tc, speed, _running_integral(tc, rates, last)]))
+            self._dc_last = (float(tc[-1]), rates[-1])
         dc = self._dc.view
         tk = float(inp.t_g.view[k])
         inp.speed_g.extend([np.interp(tk, dc[:, 0], dc[:, 1])])
