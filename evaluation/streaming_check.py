@@ -5,8 +5,8 @@ and its memory over a long replay.
    simulated into a temporary folder) is replayed sample by sample, merged over its IMUs in time
    order, through ``StreamingSmoother``, and run through ``IncrementalSmoother`` with causal biases
    (``GraphConfig.causal_biases``), without a lag and with ``--lag``: the largest difference of the
-   running estimates (what the robot saw) and of the final trajectories, the per-sample
-   (``add``) and per-epoch latency. Beside it, the running estimate's PRMSE with causal and with
+   running estimates (what the robot saw) and of the final trajectories, the per-sample latency
+   (``add`` calls that completed no epoch) and the per-epoch one (its inputs and iSAM2 update). Beside it, the running estimate's PRMSE with causal and with
    whole-recording biases (the latter is what ``graph_isam2`` reports).
 2. **Memory.** A simulated ``--replay-minutes`` recording (varied preset, as
    ``bench_graph.py``) replayed with the fixed lag: every simulated minute the process's RSS and the
@@ -68,18 +68,22 @@ def stream(rec, proto, models, cfg, every_s: float | None = None):
     )
     emitted, marks = [], []
     # Preallocated: a Python list of 700,000 latencies would itself grow the RSS being measured.
-    lat = np.empty(sum(len(s) for s in rec.imus.values()))
+    n = sum(len(s) for s in rec.imus.values())
+    lat, quiet = np.empty(n), np.zeros(n, bool)
     next_mark = proto.t_s[0] if every_s else np.inf
     for i, (name, t, acc, gyr) in enumerate(samples_in_time_order(rec)):
         t0 = time.perf_counter()
-        emitted += st.add(name, t, acc, gyr)
+        new = st.add(name, t, acc, gyr)
         lat[i] = time.perf_counter() - t0
+        quiet[i] = not new
+        emitted += new
         if t >= next_mark:
             states = st.smoother.isam.calculateEstimate().size() if st.smoother.k >= 0 else 0
             marks.append((round((t - proto.t_s[0]) / 60.0, 1), round(_rss_mb(), 1), st.buffered_samples(), states))
             next_mark += every_s
     emitted += st.finish()
-    return st, emitted, lat, marks
+    # Per sample: the calls that completed no epoch (the others are the epochs' cost, timed apart).
+    return st, emitted, lat[quiet], marks
 
 
 def compare(rec, models, lag) -> dict:

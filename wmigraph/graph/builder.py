@@ -203,7 +203,12 @@ class GraphConfig:
     # estimate 12 cm from batch.
     isam2_relinearize_threshold: float = 0.03
     isam2_relinearize_skip: int = 30
-    isam2_qr: bool = False  # QR instead of Cholesky: more robust, slower (p50 4.5 vs 3.2 ms at 5 minutes)
+    # QR instead of Cholesky: more robust, slower (p50 4.5 vs 3.2 ms at 5 minutes). None: QR with a
+    # fixed lag, Cholesky without: on a simulated 120-minute run the 4 s fixed lag with Cholesky
+    # called the system indeterminate at epoch 25,020 (83 minutes in; with a full relinearisation
+    # check too), with QR it ran to the end (evaluation/README.md, "Scale"); a robot's loop runs
+    # for hours.
+    isam2_qr: bool | None = None
     isam2_partial_relinearization_check: bool = True
     isam2_wildfire_threshold: float = 0.1
 

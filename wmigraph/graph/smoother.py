@@ -393,7 +393,7 @@ class IncrementalSmoother:
             self.cfg.isam2_relinearize_skip,
             self.cfg.isam2_partial_relinearization_check,
             self.cfg.isam2_wildfire_threshold,
-            self.cfg.isam2_qr,
+            self.cfg.isam2_qr if self.cfg.isam2_qr is not None else self.cfg.fixed_lag_s is not None,
             inputs.vehicle_dim,
         )
         self.lag = self.cfg.fixed_lag_s
