@@ -306,6 +306,10 @@ def _read_gnss(path: Path, meta: dict, meta_path: Path) -> tuple[GnssFixes | Non
     return GnssFixes(d[:, 0], d[:, 1:4], d[:, 4], d[:, 5], np.array(lever)), report
 
 
+#: meta.json fields a Recording holds as attributes; the others go to ``Recording.meta``.
+_META_FIELDS_READ = {"geometry", "imus", "split", "name"}
+
+
 def _rig_of_meta(meta: dict, meta_path: Path) -> tuple[VehicleGeometry, dict]:
     """The geometry and {IMU name: (mounting, rate [Hz])} of a ``meta.json``'s contents."""
     geo = _require(meta, "geometry", meta_path, "")
@@ -328,12 +332,11 @@ def rig_recording(meta: dict, meta_path: str | Path) -> Recording:
     geometry, mountings = _rig_of_meta(meta, meta_path)
     empty = np.zeros((0, 3))
     imus = {n: ImuStream(n, np.zeros(0), empty, empty, m, rate) for n, (m, rate) in mountings.items()}
-    known = {"geometry", "imus", "split", "name"}
     return Recording(
         name=str(meta.get("name", meta_path.stem)),
         imus=imus,
         geometry=geometry,
-        meta={k: v for k, v in meta.items() if k not in known},
+        meta={k: v for k, v in meta.items() if k not in _META_FIELDS_READ},
     )
 
 
@@ -379,7 +382,6 @@ def read_recording(folder: str | Path) -> Recording:
         gnss, report = _read_gnss(gnss_path, meta, meta_path)
         if report:
             defects["gnss"] = report
-    known = {"geometry", "imus", "split", "name"}
     return Recording(
         name=str(meta.get("name", folder.name)),
         imus=imus,
@@ -387,7 +389,7 @@ def read_recording(folder: str | Path) -> Recording:
         ground_truth=gt,
         split=split,
         meta={
-            **{k: v for k, v in meta.items() if k not in known},
+            **{k: v for k, v in meta.items() if k not in _META_FIELDS_READ},
             "defects": defects,
             "missing_files": missing,
             "dropped_imus": dropped,

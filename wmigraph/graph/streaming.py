@@ -233,6 +233,9 @@ class StreamingSmoother:
         self.buffers = {name: _Buffer(s) for name, s in rig.imus.items()}
         self._schedule = None if epoch_times_s is None else np.asarray(epoch_times_s, float)
         self._t0, self._dt = t0_s, float(epoch_dt_s)
+        # The epochs' spacing (a schedule's median): once, not per epoch (a schedule has hours of epochs).
+        sched = self._schedule
+        self._epoch_dt_s = float(np.median(np.diff(sched))) if sched is not None and len(sched) > 1 else self._dt
         self._chassis = chassis_imu(rig).name
         self._wheels = list(rig.wheel_imus)
         self._end_k: int | None = None
@@ -517,7 +520,7 @@ class StreamingSmoother:
             if self._y_start is None:
                 self._y_start = float(np.interp(tm, yc[:, 0], yc[:, 1]))
             inp.t_g.extend([tm])
-            inp.yaw_g.extend([inp.start.yaw0_rad + float(np.interp(tm, yc[:, 0], yc[:, 1])) - self._y_start])
+            inp.yaw_g.extend([inp.proto.yaw0_rad + float(np.interp(tm, yc[:, 0], yc[:, 1])) - self._y_start])
         return inp.yaw_g.n
 
     def _fill_yaw_rate(self, n_yaw: int) -> None:
@@ -585,7 +588,7 @@ class StreamingSmoother:
         window = int(tcfg["window"])
         for i, ch in enumerate(inp.chains):
             buf = self.buffers[ch.name]
-            spe = int(round(buf.rig.rate_hz * self._dt_epochs()))
+            spe = int(round(buf.rig.rate_hz * self._epoch_dt_s))
             steps = window // spe
             j = k - steps
             if j < 0 or j % (window // spe):
@@ -612,11 +615,6 @@ class StreamingSmoother:
                     inp.nn_gated[i] += 1
                 else:
                     inp._nn[i].setdefault(k, []).append(step)
-
-    def _dt_epochs(self) -> float:
-        if self._schedule is not None and len(self._schedule) > 1:
-            return float(np.median(np.diff(self._schedule)))
-        return self._dt
 
     def _trim(self) -> None:
         """Drop the samples no later computation needs."""
@@ -647,7 +645,7 @@ class _StreamInputs(GraphInputs):
 
     def __init__(self, front: StreamingSmoother, rig: Recording, cfg: GraphConfig, start: _Start, models, max_spin):
         # Not GraphInputs.__init__: that one computes every signal of a whole recording.
-        self.rec, self.cfg, self.start, self.proto = rig, cfg, start, start
+        self.rec, self.cfg, self.proto = rig, cfg, start
         self.front = front
         self.wheels = wheel_pair(rig, cfg.wheels)
         self.chains = [
@@ -661,7 +659,7 @@ class _StreamInputs(GraphInputs):
         self.speed_g, self.dist_g, self.slip_g = _Grow(), _Grow(), _Grow()
         self.at_rest_g, self.same_rest_g = _Grow(), _Grow()
         self.spin_g = [_Grow() for _ in self.chains]
-        self.n_sub = substeps_for(cfg, float(max_spin), front._dt_epochs())
+        self.n_sub = substeps_for(cfg, float(max_spin), front._epoch_dt_s)
         self._nn = [dict() for _ in self.chains]
         self.nn_total, self.nn_gated = [0, 0], [0, 0]
         self.clamped_windows = 0
@@ -676,7 +674,8 @@ class _StreamInputs(GraphInputs):
         """The grown series as the arrays GraphInputs' code indexes (views, no copies)."""
         self.t, self.yaw, self.yaw_rate = self.t_g.view, self.yaw_g.view, self.yaw_rate_g.view
         self.speed, self.dist, self.slip_dist = self.speed_g.view, self.dist_g.view, self.slip_g.view
-        self.at_rest, self.same_rest = self.at_rest_g.view.astype(bool), self.same_rest_g.view.astype(bool)
+        # 0/1 floats: GraphInputs reads bool(at_rest[k]) (a bool copy here would copy every epoch's, every epoch).
+        self.at_rest, self.same_rest = self.at_rest_g.view, self.same_rest_g.view
         self.spin = [g.view for g in self.spin_g]
         self.K = self.t_g.n
 
