@@ -10,30 +10,6 @@ import numpy as np
 G = np.array([0.0, 0.0, -9.80665])
 
 
-def quat_mult(a, b):
-    w1, x1, y1, z1 = a
-    w2, x2, y2, z2 = b
-    return np.array(
-        [
-            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-        ]
-    )
-
-
-def quat_to_matrix(q):
-    w, x, y, z = q / np.linalg.norm(q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
 def matrix_to_quat(R):
     # Shepperd's method, robust for any rotation.
     tr = np.trace(R)
@@ -64,13 +40,37 @@ def _midpoints(x):
 
 def integrate(t, acc, gyr, R0, v0, p0):
     """Positions (N, 3) from specific force / angular rate samples and the initial state."""
-    acc_mid, gyr_mid = _midpoints(acc), _midpoints(gyr)
+    # The loop runs on plain floats: numpy's per-call overhead on 3- and 4-vectors made this
+    # reference most of the physics tests' time.
+    acc_mid, gyr_mid = _midpoints(acc).tolist(), _midpoints(gyr).tolist()
+    acc, gyr, t = np.asarray(acc).tolist(), np.asarray(gyr).tolist(), np.asarray(t).tolist()
+    gz = float(G[2])
 
     def deriv(q, v, f, w):
-        dq = 0.5 * quat_mult(q, np.concatenate([[0.0], w]))
-        return dq, quat_to_matrix(q) @ f + G, v
+        qw, qx, qy, qz = q
+        wx, wy, wz = w
+        # dq = 0.5 * q (x) (0, w)
+        dq = (
+            0.5 * (-qx * wx - qy * wy - qz * wz),
+            0.5 * (qw * wx + qy * wz - qz * wy),
+            0.5 * (qw * wy - qx * wz + qz * wx),
+            0.5 * (qw * wz + qx * wy - qy * wx),
+        )
+        n = (qw * qw + qx * qx + qy * qy + qz * qz) ** 0.5
+        qw, qx, qy, qz = qw / n, qx / n, qy / n, qz / n
+        fx, fy, fz = f
+        a = (
+            (1 - 2 * (qy * qy + qz * qz)) * fx + 2 * (qx * qy - qw * qz) * fy + 2 * (qx * qz + qw * qy) * fz,
+            2 * (qx * qy + qw * qz) * fx + (1 - 2 * (qx * qx + qz * qz)) * fy + 2 * (qy * qz - qw * qx) * fz,
+            2 * (qx * qz - qw * qy) * fx + 2 * (qy * qz + qw * qx) * fy + (1 - 2 * (qx * qx + qy * qy)) * fz + gz,
+        )
+        return dq, a, v
 
-    q, v, p = matrix_to_quat(R0), np.array(v0, float), np.array(p0, float)
+    def step(x, dx, s):
+        return tuple(xi + s * di for xi, di in zip(x, dx, strict=True))
+
+    q = tuple(matrix_to_quat(R0).tolist())
+    v, p = tuple(np.asarray(v0, float).tolist()), tuple(np.asarray(p0, float).tolist())
     out = np.empty((len(t), 3))
     out[0] = p
     for k in range(len(t) - 1):
@@ -78,12 +78,14 @@ def integrate(t, acc, gyr, R0, v0, p0):
         f0, fm, f1 = acc[k], acc_mid[k], acc[k + 1]
         w0, wm, w1 = gyr[k], gyr_mid[k], gyr[k + 1]
         k1 = deriv(q, v, f0, w0)
-        k2 = deriv(q + 0.5 * h * k1[0], v + 0.5 * h * k1[1], fm, wm)
-        k3 = deriv(q + 0.5 * h * k2[0], v + 0.5 * h * k2[1], fm, wm)
-        k4 = deriv(q + h * k3[0], v + h * k3[1], f1, w1)
-        q = q + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
-        q /= np.linalg.norm(q)
-        v = v + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
-        p = p + h / 6 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
+        k2 = deriv(step(q, k1[0], 0.5 * h), step(v, k1[1], 0.5 * h), fm, wm)
+        k3 = deriv(step(q, k2[0], 0.5 * h), step(v, k2[1], 0.5 * h), fm, wm)
+        k4 = deriv(step(q, k3[0], h), step(v, k3[1], h), f1, w1)
+        q = tuple(q[i] + h / 6 * (k1[0][i] + 2 * k2[0][i] + 2 * k3[0][i] + k4[0][i]) for i in range(4))
+        n = sum(c * c for c in q) ** 0.5
+        q = tuple(c / n for c in q)
+        v_next = tuple(v[i] + h / 6 * (k1[1][i] + 2 * k2[1][i] + 2 * k3[1][i] + k4[1][i]) for i in range(3))
+        p = tuple(p[i] + h / 6 * (k1[2][i] + 2 * k2[2][i] + 2 * k3[2][i] + k4[2][i]) for i in range(3))
+        v = v_next
         out[k + 1] = p
     return out

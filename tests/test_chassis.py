@@ -118,7 +118,9 @@ def test_distance_segments_and_slices(sample):
 
 def test_evaluate_by_segments_scores_each_piece_from_its_own_start(tmp_path):
     out = tmp_path / "res"
-    table = EvaluationPipeline(str(SAMPLE), out, None, ["wheel_odometry"], progress=False, segment_m=1.0).run()
+    table = EvaluationPipeline(
+        str(SAMPLE), out, None, ["wheel_odometry"], progress=False, segment_m=1.0, figures=False
+    ).run()
     names = list(table.recording)
     assert len(names) >= 2 and all(n.startswith("sample_test_00_s") for n in names)
     assert (table.distance_m >= 0.75).all()

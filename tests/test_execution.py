@@ -85,7 +85,8 @@ def small_preset(tmp_path_factory):
 
 
 def _backends(include_ray):
-    backends = [("in-process", InProcess()), ("local x1", LocalProcesses(1)), ("local x2", LocalProcesses(2))]
+    # In-process is the one-worker case; two local workers the several-worker one.
+    backends = [("in-process", InProcess()), ("local x2", LocalProcesses(2))]
     if include_ray:
         from wmigraph.execution import RayCluster
 
@@ -119,7 +120,7 @@ def test_same_results_on_every_backend(request, small_preset, tiny_models, tmp_p
         assert tables[name + " tum"] == tables[first + " tum"], f"{name}: trajectories differ"
     assert (tables[first].status == "ok").all()
     assert len(tables[first]) == 2 * len(METHODS)
-    assert len(sims) == (4 if include_ray else 3)
+    assert len(sims) == (3 if include_ray else 2)
 
 
 def test_run_units_keeps_order_and_reports_a_raising_unit():
@@ -208,9 +209,9 @@ def test_ray_delivers_every_result_when_a_node_is_removed_mid_run():
 
 def test_interrupted_evaluate_resumes_from_its_finished_units(small_preset, tiny_models, tmp_path, monkeypatch):
     data = tmp_path / "sim"
-    simulate_preset(small_preset, data, progress=False)
+    simulate_preset(small_preset, data, progress=False, figures=False)
     fresh = tmp_path / "fresh"
-    EvaluationPipeline(str(data), fresh, tiny_models, METHODS, progress=False).run()
+    EvaluationPipeline(str(data), fresh, tiny_models, METHODS, progress=False, figures=False).run()
 
     calls = []
     real = dict(pipeline_mod.METHODS)
@@ -230,14 +231,18 @@ def test_interrupted_evaluate_resumes_from_its_finished_units(small_preset, tiny
     monkeypatch.setattr(pipeline_mod, "METHODS", {m: counting(m, victim) for m in real})
     out = tmp_path / "res"
     with pytest.raises(KeyboardInterrupt):
-        EvaluationPipeline(str(data), out, tiny_models, METHODS, progress=False, executor=InProcess()).run()
+        EvaluationPipeline(
+            str(data), out, tiny_models, METHODS, progress=False, figures=False, executor=InProcess()
+        ).run()
     assert not out.exists()  # nothing half-written
     done_before = set(calls[:-1])
     assert done_before and victim not in done_before
 
     calls.clear()
     monkeypatch.setattr(pipeline_mod, "METHODS", {m: counting(m) for m in real})
-    EvaluationPipeline(str(data), out, tiny_models, METHODS, progress=False, executor=InProcess(), resume=True).run()
+    EvaluationPipeline(
+        str(data), out, tiny_models, METHODS, progress=False, figures=False, executor=InProcess(), resume=True
+    ).run()
     recomputed = set(calls)
     everything = {(f"small_test_{i:02d}", m) for i in range(2) for m in METHODS}
     assert recomputed == everything - done_before  # nothing finished was computed again
@@ -251,7 +256,9 @@ def test_interrupted_evaluate_resumes_from_its_finished_units(small_preset, tiny
     calls.clear()
     with pytest.raises(KeyboardInterrupt):
         monkeypatch.setattr(pipeline_mod, "METHODS", {m: counting(m, victim) for m in real})
-        EvaluationPipeline(str(data), out, tiny_models, METHODS, True, progress=False, executor=InProcess()).run()
+        EvaluationPipeline(
+            str(data), out, tiny_models, METHODS, True, progress=False, figures=False, executor=InProcess()
+        ).run()
     imu = data / "small_test_00" / "imu_chassis.csv"
     t = pd.read_csv(imu)
     t.loc[100, "gyr_z_radps"] += 1e-3
@@ -259,7 +266,7 @@ def test_interrupted_evaluate_resumes_from_its_finished_units(small_preset, tiny
     calls.clear()
     monkeypatch.setattr(pipeline_mod, "METHODS", {m: counting(m) for m in real})
     EvaluationPipeline(
-        str(data), out, tiny_models, METHODS, True, progress=False, executor=InProcess(), resume=True
+        str(data), out, tiny_models, METHODS, True, progress=False, figures=False, executor=InProcess(), resume=True
     ).run()
     assert {m for r, m in calls if r == "small_test_00"} == set(METHODS)
     assert not np.isnan(pd.read_csv(out / "metrics.csv").prmse_m).any()

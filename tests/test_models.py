@@ -175,7 +175,7 @@ def test_ensemble_is_the_members_average_with_their_spread_as_variance(tiny_data
     models.mkdir()
     (tmp_path / "e.pt").rename(models / "wminet_hi.pt")
     table = EvaluationPipeline(
-        str(SAMPLE), tmp_path / "results", models, ["wminet_hi", "graph_batch"], progress=False
+        str(SAMPLE), tmp_path / "results", models, ["wminet_hi", "graph_batch"], progress=False, figures=False
     ).run()
     assert np.isfinite(table.prmse_m).all() and (tmp_path / "results" / "config.yaml").is_file()
 

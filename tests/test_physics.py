@@ -118,7 +118,7 @@ def test_strapdown_of_noise_free_hub_imu_reproduces_truth(radial_m):
 
 def test_noise_densities_match_configuration():
     cfg = sim_config()
-    run = _static_run(cfg, 400.0)
+    run = _static_run(cfg, 100.0)  # 12,000 samples: the densities to about 2 % (the tolerance is 10 %)
     fs = cfg.imu_rate_hz
     for name, imu in run.recording.imus.items():
         # First differences remove bias and scale errors; white noise of density N has per-sample std N*sqrt(fs).

@@ -2,14 +2,12 @@
 in one clear line or a method marked failed, never a traceback or a half-written results folder."""
 
 import shutil
-import subprocess
-import sys
 
 import numpy as np
 import pandas as pd
 import pytest
 import torch
-from conftest import SAMPLE, sim_config
+from conftest import SAMPLE, run_cli, sim_config
 
 from wmigraph.baselines.odometry import chassis_yaw_at, wheel_odometry
 from wmigraph.errors import WmigraphError
@@ -206,28 +204,23 @@ def test_folder_with_a_refused_recording_evaluates_the_others(tmp_path, tiny_mod
     shutil.copytree(SAMPLE, root / "bad")
     (root / "bad" / "meta.json").write_text("{not json")
     out = tmp_path / "res"
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "wmigraph.cli",
-            "evaluate",
-            "--data",
-            str(root),
-            "--models",
-            str(tiny_models),
-            "--out",
-            str(out),
-            "--methods",
-            "wheel_odometry,wminet_hi",
-        ],
-        capture_output=True,
-        text=True,
+    proc = run_cli(
+        "evaluate",
+        "--data",
+        root,
+        "--models",
+        tiny_models,
+        "--out",
+        out,
+        "--methods",
+        "wheel_odometry,wminet_hi",
+        "--no-figures",
     )
     assert proc.returncode == 3, proc.stderr
     assert "Traceback" not in proc.stderr and "refused bad" in proc.stderr
     assert set(pd.read_csv(out / "metrics.csv").recording) == {"sample_test_00"}
     assert "not valid JSON" in (out / "report.md").read_text()
+    assert not (out / "figures").exists()  # --no-figures
 
 
 @pytest.mark.parametrize("calibrated", [True, False], ids=["calibrated", "uncalibrated x300"])

@@ -185,7 +185,7 @@ def test_an_incomplete_trial_loads_without_its_missing_wheel_dots(tmp_path):
 
     from wmigraph.pipeline import EvaluationPipeline
 
-    EvaluationPipeline(f"wid:{trial}", tmp_path / "res", None, ["wheel_odometry"], progress=False).run()
+    EvaluationPipeline(f"wid:{trial}", tmp_path / "res", None, ["wheel_odometry"], progress=False, figures=False).run()
     quality = yaml.safe_load((tmp_path / "res" / "config.yaml").read_text())["data_quality"]["wid_trial08"]
     assert quality["missing_files"] == ["IMU2.csv.gz"] and quality["sync"]["clock_b_correlation"] > 0.99
     for stem in ("IMU1", "IMU1_radial", "IMU2_radial"):  # no clock-A DOT left: nothing to synchronise

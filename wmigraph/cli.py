@@ -269,6 +269,7 @@ def evaluate(
         "--resume",
         help="Reuse the (recording, method) results an interrupted run of this command left beside OUT (same data, checkpoints and code).",
     ),
+    figures: bool = typer.Option(True, "--figures/--no-figures", help="Draw the figures (figures/)."),
     rig: Optional[Path] = RIG,
     workers: Optional[int] = WORKERS,
     ray: Optional[str] = RAY,
@@ -290,6 +291,7 @@ def evaluate(
             gnss_outages=gnss_outages,
             executor=executor,
             resume=resume,
+            figures=figures,
         )
         table = pipeline.run()
     summary = table.groupby("method", sort=False)[["prmse_m", "tde_pct", "final_err_pct"]].mean()

@@ -190,6 +190,8 @@ class EvaluationPipeline:
     #: Reuse the (recording, method) results an interrupted run of the same command left beside
     #: ``out`` (same recording data, checkpoints and code; :mod:`wmigraph.resume`).
     resume: bool = False
+    #: Draw the figures (``figures/``: a fifth to a third of the run on a short recording).
+    figures: bool = True
 
     def __post_init__(self):
         self.refused: list[tuple[str, str]] = []  # (recording, reason): not evaluated
@@ -315,9 +317,17 @@ class EvaluationPipeline:
                 for method in self.methods:
                     if (rec.name, method) in trajectories:
                         write_tum(folder / f"{method}.tum", trajectories[(rec.name, method)])
-            figures, problems = write_figures(
-                tmp / "figures", recs, trajectories, table, self.methods, outage_s if self.schedule else None, executor
-            )
+            figures, problems = [], []
+            if self.figures:
+                figures, problems = write_figures(
+                    tmp / "figures",
+                    recs,
+                    trajectories,
+                    table,
+                    self.methods,
+                    outage_s if self.schedule else None,
+                    executor,
+                )
             for problem in problems:
                 tqdm.write(problem, file=sys.stderr)
             write_report(tmp / "report.md", table, self.methods, self.refused, outages, figures)
@@ -328,7 +338,8 @@ class EvaluationPipeline:
                         "command": f"wmigraph evaluate --data {self.data} --models {self.models_dir} --out {self.out} "
                         f"--methods {','.join(self.methods)}"
                         + (f" --segment-m {self.segment_m}" if self.segment_m else "")
-                        + (f" --gnss-outages {self.schedule}" if self.schedule else ""),
+                        + (f" --gnss-outages {self.schedule}" if self.schedule else "")
+                        + ("" if self.figures else " --no-figures"),
                         "data": str(self.data),
                         "models": None if self.models_dir is None else str(self.models_dir),
                         "checkpoints": {

@@ -173,9 +173,10 @@ def _oscillation(components, t, m, dm, ddm):
     x, dx, ddx = np.zeros_like(t), np.zeros_like(t), np.zeros_like(t)
     for amp, freq, phase in components:
         w = 2.0 * np.pi * freq
-        x += amp * np.sin(w * t + phase)
-        dx += amp * w * np.cos(w * t + phase)
-        ddx += -amp * w * w * np.sin(w * t + phase)
+        sin, cos = np.sin(w * t + phase), np.cos(w * t + phase)  # once each: most of a run's simulation time
+        x += amp * sin
+        dx += amp * w * cos
+        ddx += -amp * w * w * sin
     return x * m, dx * m + x * dm, ddx * m + 2.0 * dx * dm + x * ddm
 
 
