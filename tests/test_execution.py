@@ -209,7 +209,7 @@ def test_ray_delivers_every_result_when_a_node_is_removed_mid_run():
 
 def test_interrupted_evaluate_resumes_from_its_finished_units(small_preset, tiny_models, tmp_path, monkeypatch):
     data = tmp_path / "sim"
-    simulate_preset(small_preset, data, progress=False, figures=False)
+    simulate_preset(small_preset, data, progress=False)
     fresh = tmp_path / "fresh"
     EvaluationPipeline(str(data), fresh, tiny_models, METHODS, progress=False, figures=False).run()
 
