@@ -233,15 +233,15 @@ def test_isam2_final_equals_batch_and_running_is_causal(sample, models):
 
 def test_windowed_smoother_matches_the_whole_batch(sample, models):
     """A recording past ``batch_max_s`` is smoothed in windows (forward on the earlier windows'
-    marginal, backward with the later windows' answer held): the same track as one batch solve
-    within 1 cm (the issue's figure), with covariances; a window as long as the recording is the
-    batch itself."""
+    marginal, backward by back-substitution given the later windows' answer): the same track as one
+    batch solve within 1 cm (the issue's figure), with covariances, and the same track without
+    them; a window as long as the recording is the batch itself."""
     rec, proto = sample
     batch = BatchSmoother(rec, proto, models, covariance_every=10).solve()
     span = float(proto.t_s[-1] - proto.t_s[0])
     cfg = GraphConfig(batch_max_s=0.0, window_s=span / 3, window_overlap_s=2.0)
     res = BatchSmoother(rec, proto, models, cfg, covariance_every=10).solve()
-    assert res.stats["windows"] >= 5  # 3+ windows forward and each but the last again backward
+    assert res.stats["windows"] >= 3 and res.stats["back_substitute_s"] > 0  # 3+ windows, then backward
     d = np.linalg.norm(res.xy_n_m - batch.xy_n_m, axis=1)
     assert d.max() < 0.01, d.max()
     sampled = ~np.isnan(res.cov_xy_m2[:, 0, 0])
@@ -250,6 +250,8 @@ def test_windowed_smoother_matches_the_whole_batch(sample, models):
     for i in (0, 1):  # the batch's covariance: the past's marginal and, backward, the future's
         ratio = np.sqrt(res.cov_xy_m2[sampled, i, i] / batch.cov_xy_m2[sampled, i, i])
         assert np.abs(ratio - 1).max() < 0.01, ratio
+    bare = BatchSmoother(rec, proto, models, cfg, covariance=False).solve()
+    assert np.array_equal(bare.xy_n_m, res.xy_n_m)
     one = BatchSmoother(rec, proto, models, GraphConfig(batch_max_s=0.0, window_s=2 * span), covariance=False).solve()
     assert one.stats["windows"] == 1 and np.abs(one.xy_n_m - batch.xy_n_m).max() < 1e-9
 

@@ -188,13 +188,12 @@ class GraphConfig:
     causal_biases: bool = False
     # Batch: a recording longer than batch_max_s is smoothed in windows of window_s sharing
     # window_overlap_s (wmigraph.graph.windowed: memory bounded by one window, forward then
-    # backward). Measured on a simulated 20-minute run (evaluation/bench_graph.py): 10-minute
-    # windows, 30 s shared, end 1.9 mm at most from the whole batch, in 1.8x its time; 120 minutes
-    # in 1.6 GB.
+    # backward by back-substitution). Measured on a simulated 20-minute run (evaluation/bench_graph.py):
+    # 10-minute windows, 30 s shared, end 1.9 mm at most from the whole batch; 120 minutes in 1.7 GB.
     batch_max_s: float = 1800.0
     window_s: float = 600.0
     window_overlap_s: float = 30.0
-    # iSAM2: relinearise every 30 updates, rotations past 0.03 rad (positions, velocities: see
+    # iSAM2: relinearise every 150 updates (30 s of epochs), rotations past 0.03 rad (positions, velocities: see
     # smoother._threshold_map), checking only the cliques an update touches, and back-substitute only
     # where the change exceeds 0.1 (each update needs the newest states; final() does a full one).
     # Measured at 20 minutes (6001 epochs, 2 cores), p50 / p99: 6.1 / 189 ms with skip 10 and a full
@@ -202,7 +201,10 @@ class GraphConfig:
     # The partial check alone was slower (15.6 / 331 ms), a 0.1 rotation threshold left the final
     # estimate 12 cm from batch.
     isam2_relinearize_threshold: float = 0.03
-    isam2_relinearize_skip: int = 30
+    # 150, not 30: chosen on the paper preset's training runs (evaluation/isam2_relinearize.py:
+    # running PRMSE the same to 0.1 % for 30, 60, 100, 150); a relinearising update costs ~5x an
+    # ordinary one at 20 minutes, and with one every 30 updates they were the latency's p99.
+    isam2_relinearize_skip: int = 150
     # QR instead of Cholesky: more robust, slower (p50 4.5 vs 3.2 ms at 5 minutes). None: QR with a
     # fixed lag, Cholesky without: on a simulated 120-minute run the 4 s fixed lag with Cholesky
     # called the system indeterminate at epoch 25,020 (83 minutes in; with a full relinearisation

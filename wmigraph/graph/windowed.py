@@ -7,19 +7,28 @@ states of both chains, the vehicle vector, hubs that late network steps reach ba
 factors marginalised onto it (GTSAM partial elimination, COLAMD order), linear about the previous
 window's estimate, so nothing is counted twice. The next window starts O (the overlap) before this
 one ends, so each seam is linearised where the estimate already had data on both sides. The last
-window then has all the data its epochs depend on. Backward, each earlier window is solved again
-on [s_i, s_{i+1}) with the marginal of everything after it as well (the graph is a chain: later
-epochs reach it only through the separator), from its forward estimate: the whole batch's estimate
-and covariances, up to the linearisation of the two marginals. Memory: one window's graph, and
-per window its marginals and estimate.
+window then has all the data its epochs depend on.
+
+Backward, each earlier window's estimate is corrected by what came after it. The elimination that
+made the next window's prior also made p(window | separator), a Gaussian Bayes net linear about
+the window's forward estimate; the graph is a chain (later epochs reach the window only through its
+separator), so given the separator's final value, back-substitution in that Bayes net is the
+window's Gauss-Newton step to the whole batch's answer, without building or solving the window
+again. With covariances the window's factors are built once more (no solve) for its marginals,
+with the marginal of everything after it. Memory: one window's graph, and per window its Bayes net
+and estimate.
 """
 
 from __future__ import annotations
 
+import pickle
+import tempfile
 import time
+from pathlib import Path
 
 import gtsam
 import numpy as np
+from scipy.linalg import solve_triangular
 
 from wmigraph.errors import WmigraphError
 from wmigraph.graph.builder import KEYS, VEHICLE, GraphInputs
@@ -56,14 +65,31 @@ class WindowedSmoother:
         self.covariance, self.covariance_every = covariance, int(covariance_every)
 
     def solve(self) -> SmootherResult:
+        self._spill = tempfile.TemporaryDirectory(prefix="wmigraph-windows-")
+        try:
+            return self._solve()
+        finally:
+            self._spill.cleanup()
+
+    def _solve(self) -> SmootherResult:
         inp, K = self.inputs, self.inputs.K
-        self._stats = {"windows": 0, "iterations": 0, "build_s": 0.0, "solve_s": 0.0, "marginalise_s": 0.0}
+        self._stats = {
+            "windows": 0,
+            "iterations": 0,
+            "build_s": 0.0,
+            "solve_s": 0.0,
+            "marginalise_s": 0.0,
+            "back_substitute_s": 0.0,
+            "spill_s": 0.0,
+            "spill_mb": 0.0,
+        }
         self._hubs = {role: np.full((K, 3), np.nan) for role in KEYS}
         self._cov_xy = np.full((K, 2, 2), np.nan)
         self._hub_cov = {role: np.full((K, 2, 2), np.nan) for role in KEYS}
         self._series = None
         # Forward: each window on the marginal of everything before it; what the backward pass
-        # needs of each is kept (its span, prior, first guesses, estimate), not its factors.
+        # needs of each is kept (its estimate, separator and Bayes net; its span, prior and first
+        # guesses to build its factors again for covariances), not its factors.
         windows, prior, prev, s = [], (gtsam.NonlinearFactorGraph(), gtsam.Values()), None, 0
         while True:
             e = min(K, s + self.W)
@@ -78,8 +104,17 @@ class WindowedSmoother:
             later = set()
             for g in epoch_graphs[keep - s :]:
                 later.update(g.keyVector())
-            windows.append((s, keep, prior, prev, est.extract(sorted(old))))
-            nxt = self._onto([prior[0]] + epoch_graphs[: keep - s], sorted(old & later), est, f"window {s}-{e - 1}")
+            where, separator = f"window {s}-{e - 1}", sorted(old & later)
+            nxt, bayes_net = self._onto([prior[0]] + epoch_graphs[: keep - s], separator, est, where, True)
+            # On disk until the backward pass: a 10-minute window's Bayes net is about 85 MB, and twelve
+            # of them in memory took the 120-minute run from 1.6 to 2.6 GB.
+            t0 = time.perf_counter()
+            conditionals = Path(self._spill.name) / f"window_{len(windows)}.pkl"
+            _store_conditionals(bayes_net, conditionals)
+            del bayes_net
+            self._stats["spill_s"] += time.perf_counter() - t0
+            self._stats["spill_mb"] += conditionals.stat().st_size / 1e6
+            windows.append((s, keep, prior, prev, est.extract(sorted(old)), separator, conditionals))
             # The next window's guesses continue from this one's estimate at its last kept epoch.
             last = guesses[keep - s - 1]
             prev = {role: (np.asarray(est.atPoint3(KEYS[role][3](keep - 1))), last[role][1]) for role in KEYS}
@@ -88,23 +123,39 @@ class WindowedSmoother:
             del graph, values, epoch_graphs, est
             prior, s = nxt, keep
         # The last window has every datum its epochs depend on: final. Backward, each earlier
-        # window gets the marginal of everything after it (a chain: later windows reach it only
-        # through the variables they share with it) and is re-solved from its forward estimate
-        # with both marginals: the whole batch's answer and covariance, linear about the seams.
+        # window's Bayes net given its separator's final value (a chain: later windows reach it
+        # only through the variables they share with it); with covariances, its factors once more
+        # with the marginal of everything after it.
         self._record(graph, est, s, K)
-        future = self._onto(epoch_graphs, sorted(prior[1].keys()), est, f"window {s}-{K - 1}") if windows else None
-        del graph, values, epoch_graphs, est
+        future = None
+        if windows and self.covariance:
+            future = self._onto(epoch_graphs, sorted(prior[1].keys()), est, f"window {s}-{K - 1}")
+        del graph, values, epoch_graphs
+        later = est
         for i in range(len(windows) - 1, -1, -1):
-            s, keep, prior_i, prev_i, est_i = windows[i]
-            graph, _, epoch_graphs, _ = self._window(s, keep, prior_i, prev_i)
-            graph.push_back(future[0])
-            est = self._optimise(graph, gtsam.Values(est_i), f"window {s}-{keep - 1} (backward)")
+            s, keep, prior_i, prev_i, est_i, separator, conditionals = windows[i]
+            windows[i] = None  # its Bayes net and estimate are no longer needed
+            t0 = time.perf_counter()
+            # The separator's correction from the window after, the rest of the window's by
+            # back-substitution (both about the window's forward estimate).
+            keys = gtsam.KeyVector(separator)
+            given = est_i.extract(keys).localCoordinates(later.extract(keys))
+            delta = gtsam.VectorValues()
+            for key, value in _back_substitute(conditionals, {k: given.at(k) for k in separator}).items():
+                delta.insert(key, value)
+            est = est_i.retract(delta)
+            self._stats["back_substitute_s"] += time.perf_counter() - t0
+            graph = None
+            if self.covariance:
+                graph, _, epoch_graphs, _ = self._window(s, keep, prior_i, prev_i)
+                graph.push_back(future[0])
+                if i:
+                    where = f"window {s}-{keep - 1}"
+                    future = self._onto(epoch_graphs + [future[0]], sorted(prior_i[1].keys()), est, where)
+                del epoch_graphs
             self._record(graph, est, s, keep)
-            if i:
-                where = f"window {s}-{keep - 1}"
-                future = self._onto(epoch_graphs + [future[0]], sorted(prior_i[1].keys()), est, where)
-            del graph, epoch_graphs, est
-            windows[i] = None  # its estimate is no longer needed
+            del graph
+            later = est
         for arr in self._hubs.values():
             _check_finite(arr, f"{inp.rec.name}: graph_batch")
         xy, yaw = _reference(inp, self._hubs["front"], self._hubs["rear"])
@@ -154,16 +205,19 @@ class WindowedSmoother:
                 graph, est, epochs, every == 1, self.inputs.rec.name, self._stats, self._cov_xy, self._hub_cov
             )
 
-    def _onto(self, graphs: list, keep: list, est, where: str):
+    def _onto(self, graphs: list, keep: list, est, where: str, bayes_net: bool = False):
         """``graphs``' factors marginalised onto the variables ``keep`` (GTSAM partial elimination,
-        COLAMD order), linear about ``est``: (a graph of ``LinearContainerFactor``s, that point)."""
+        COLAMD order), linear about ``est``: (a graph of ``LinearContainerFactor``s, that point);
+        with ``bayes_net``, also the eliminated variables' Bayes net given ``keep`` (sequential
+        elimination: a ``GaussianBayesNet`` back-substitutes given the variables it lacks)."""
         t0 = time.perf_counter()
         g = gtsam.NonlinearFactorGraph()
         for x in graphs:
             g.push_back(x)
         lin = g.linearize(est)
+        eliminate = lin.eliminatePartialSequential if bayes_net else lin.eliminatePartialMultifrontal
         try:
-            _, remaining = lin.eliminatePartialMultifrontal(sorted(set(g.keyVector()) - set(keep)))
+            conditionals, remaining = eliminate(sorted(set(g.keyVector()) - set(keep)))
         except RuntimeError as exc:
             raise _explain(exc, f"{self.inputs.rec.name}: graph_batch {where} marginal") from None
         lin_point = est.extract(sorted(keep))
@@ -173,4 +227,28 @@ class WindowedSmoother:
             if f is not None:
                 out.add(gtsam.LinearContainerFactor(f, lin_point))
         self._stats["marginalise_s"] += time.perf_counter() - t0
-        return out, lin_point
+        return ((out, lin_point), conditionals) if bayes_net else (out, lin_point)
+
+
+def _store_conditionals(bayes_net, path: Path) -> None:
+    """A sequentially eliminated Bayes net (one frontal variable per conditional, R x + S y = d)
+    as arrays in ``path``: (key, parent keys, R, S, d) per conditional, in elimination order."""
+    out = []
+    for i in range(bayes_net.size()):
+        c = bayes_net.at(i)
+        keys = list(c.keys())
+        out.append((keys[0], keys[1:], np.asarray(c.R()), np.asarray(c.S()), np.asarray(c.d())))
+    with open(path, "wb") as f:
+        pickle.dump(out, f, protocol=pickle.HIGHEST_PROTOCOL)
+
+
+def _back_substitute(path: Path, given: dict) -> dict:
+    """The stored Bayes net solved given its missing variables ``given`` {key: vector}: each
+    variable from its conditional, parents first (the reverse of elimination order)."""
+    with open(path, "rb") as f:
+        conditionals = pickle.load(f)
+    x = dict(given)
+    for key, parents, R, S, d in reversed(conditionals):
+        rhs = d - S @ np.concatenate([x[p] for p in parents]) if parents else d
+        x[key] = solve_triangular(R, rhs)
+    return x
