@@ -99,6 +99,8 @@ def part(name: str, rec_file: Path, work: Path) -> dict:
             "windows": res.stats.get("windows", 1),
             "lm_iterations": res.stats["iterations"],
             "peak_rss_mb": _peak_mb(),
+            # Where a windowed solve's time went (LM, marginals, back-substitution, spilled nets).
+            "solver_stats": {k: v for k, v in res.stats.items() if isinstance(v, (int, float))},
         }
     if name == "window":
         batch = np.load(work / "batch_xy.npy")
