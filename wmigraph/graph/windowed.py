@@ -21,14 +21,12 @@ and estimate.
 
 from __future__ import annotations
 
-import pickle
 import tempfile
 import time
 from pathlib import Path
 
 import gtsam
 import numpy as np
-from scipy.linalg import solve_triangular
 
 from wmigraph.errors import WmigraphError
 from wmigraph.graph.builder import KEYS, VEHICLE, GraphInputs
@@ -106,10 +104,10 @@ class WindowedSmoother:
                 later.update(g.keyVector())
             where, separator = f"window {s}-{e - 1}", sorted(old & later)
             nxt, bayes_net = self._onto([prior[0]] + epoch_graphs[: keep - s], separator, est, where, True)
-            # On disk until the backward pass: a 10-minute window's Bayes net is about 85 MB, and twelve
+            # On disk until the backward pass: a 10-minute window's Bayes net is about 75 MB, and twelve
             # of them in memory took the 120-minute run from 1.6 to 2.6 GB.
             t0 = time.perf_counter()
-            conditionals = Path(self._spill.name) / f"window_{len(windows)}.pkl"
+            conditionals = Path(self._spill.name) / f"window_{len(windows)}.npz"
             _store_conditionals(bayes_net, conditionals)
             del bayes_net
             self._stats["spill_s"] += time.perf_counter() - t0
@@ -232,23 +230,58 @@ class WindowedSmoother:
 
 def _store_conditionals(bayes_net, path: Path) -> None:
     """A sequentially eliminated Bayes net (one frontal variable per conditional, R x + S y = d)
-    as arrays in ``path``: (key, parent keys, R, S, d) per conditional, in elimination order."""
-    out = []
+    in ``path`` as a few flat arrays, solved for x ahead: x = u - W y with u = R^-1 d, W = R^-1 S
+    (R inverted in batches by size: per-call overhead, not arithmetic, is what a million small
+    conditionals cost)."""
+    keys, parents, R, S, d = [], [], [], [], []
     for i in range(bayes_net.size()):
         c = bayes_net.at(i)
-        keys = list(c.keys())
-        out.append((keys[0], keys[1:], np.asarray(c.R()), np.asarray(c.S()), np.asarray(c.d())))
-    with open(path, "wb") as f:
-        pickle.dump(out, f, protocol=pickle.HIGHEST_PROTOCOL)
+        ks = list(c.keys())
+        keys.append(ks[0])
+        parents.append(ks[1:])
+        R.append(np.asarray(c.R()))
+        S.append(np.asarray(c.S()) if len(ks) > 1 else None)
+        d.append(np.asarray(c.d()))
+    inverse = [None] * len(R)
+    for n in {r.shape[0] for r in R}:
+        idx = [i for i, r in enumerate(R) if r.shape[0] == n]
+        for i, inv in zip(idx, np.linalg.inv(np.stack([R[i] for i in idx])), strict=True):
+            inverse[i] = inv
+    blocks, offsets, dims, parent_keys, parent_offsets = [], [0], [], [], [0]
+    for inv, s_, d_, ps in zip(inverse, S, d, parents, strict=True):
+        blocks.append(inv @ d_)
+        if s_ is not None:
+            blocks.append((inv @ s_).ravel())
+        offsets.append(offsets[-1] + sum(b.size for b in blocks[-(2 if s_ is not None else 1) :]))
+        dims.append((len(d_), 0 if s_ is None else s_.shape[1]))
+        parent_keys.extend(ps)
+        parent_offsets.append(len(parent_keys))
+    np.savez(
+        path,
+        keys=np.array(keys, dtype=np.uint64),
+        values=np.concatenate(blocks) if blocks else np.zeros(0),
+        offsets=np.array(offsets, dtype=np.int64),
+        dims=np.array(dims, dtype=np.int64).reshape(-1, 2),
+        parent_keys=np.array(parent_keys, dtype=np.uint64),
+        parent_offsets=np.array(parent_offsets, dtype=np.int64),
+    )
 
 
 def _back_substitute(path: Path, given: dict) -> dict:
     """The stored Bayes net solved given its missing variables ``given`` {key: vector}: each
     variable from its conditional, parents first (the reverse of elimination order)."""
-    with open(path, "rb") as f:
-        conditionals = pickle.load(f)
+    with np.load(path) as z:
+        keys, values, offsets, dims = z["keys"].tolist(), z["values"], z["offsets"], z["dims"].tolist()
+        parent_keys, parent_offsets = z["parent_keys"].tolist(), z["parent_offsets"].tolist()
     x = dict(given)
-    for key, parents, R, S, d in reversed(conditionals):
-        rhs = d - S @ np.concatenate([x[p] for p in parents]) if parents else d
-        x[key] = solve_triangular(R, rhs)
+    for i in range(len(keys) - 1, -1, -1):
+        n, m = dims[i]
+        o = offsets[i]
+        u = values[o : o + n]
+        if m:
+            W = values[o + n : o + n + n * m].reshape(n, m)
+            y = np.concatenate([x[p] for p in parent_keys[parent_offsets[i] : parent_offsets[i + 1]]])
+            x[keys[i]] = u - W @ y
+        else:
+            x[keys[i]] = u.copy()
     return x
