@@ -13,7 +13,10 @@ linearisation points. This script measures both sides for each candidate skip:
 - with ``--long REC``: the update latency (p50, p99, p99.9, max, mean) on a long recording, split
   into relinearising and other updates.
 
-    python evaluation/isam2_relinearize.py --long /tmp/long20      # about 15 minutes on 2 cores
+    python evaluation/isam2_relinearize.py --long /tmp/long20      # about 20 minutes on 2 cores
+
+The runs are the paper preset as the demo simulates it (`wmigraph.cache.cached_simulation`: a
+first run simulates it, about 4 minutes).
 """
 
 from __future__ import annotations
@@ -21,7 +24,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -30,24 +32,14 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from wmigraph.cache import cached_simulation  # noqa: E402
+from wmigraph.datasets import load_recordings  # noqa: E402
 from wmigraph.graph.builder import GraphConfig, GraphInputs  # noqa: E402
 from wmigraph.graph.smoother import IncrementalSmoother  # noqa: E402
 from wmigraph.metrics import prmse_m  # noqa: E402
 from wmigraph.pipeline import load_models  # noqa: E402
 from wmigraph.protocol import Protocol  # noqa: E402
-from wmigraph.recording_io import read_recording, write_recording  # noqa: E402
-
-
-def _paper_runs(split: str, folder: Path, limit: int) -> list[Path]:
-    """The paper preset's runs of ``split`` (the demo's seeds), the first ``limit`` of them."""
-    from wmigraph.sim.simulator import SimConfig, simulate_run
-
-    cfg, out = SimConfig.load("paper"), []
-    for spec, ss in cfg.runs():  # seeds follow the run's index: every run is drawn in order
-        if spec.split == split and len(out) < limit:
-            write_recording(simulate_run(cfg, spec, ss).recording, folder / spec.name)
-            out.append(folder / spec.name)
-    return out
+from wmigraph.recording_io import read_recording  # noqa: E402
 
 
 class _Counting:
@@ -79,11 +71,10 @@ def run(rec, inputs, skip: int):
     return running, final, np.array(sm.latency_s) * 1e3, np.array(counting.relinearized[: inputs.K])
 
 
-def accuracy(folders, models, skips):
+def accuracy(recs, models, skips):
     """{skip: [(running, final) per recording]}."""
     out = {s: [] for s in skips}
-    for folder in folders:
-        rec = read_recording(folder)
+    for rec in recs:
         inputs = GraphInputs(rec, Protocol.from_recording(rec), models, GraphConfig.for_recording(rec))
         for s in skips:
             r, f, _, _ = run(rec, inputs, s)
@@ -103,23 +94,24 @@ def main() -> None:
     skips = [int(s) for s in args.skips.split(",")]
     current = args.baseline
     models = load_models(REPO / "data" / "checkpoints" / "paper", {"wminet_hi"})
-    with tempfile.TemporaryDirectory() as tmp:
-        print(f"training runs (the first {args.train} of the paper preset's):")
-        train = accuracy(_paper_runs("train", Path(tmp) / "train", args.train), models, skips)
-        mean = {s: np.mean([r for r, _ in v]) for s, v in train.items()}
-        best = min(mean.values())
-        chosen = max(s for s in skips if mean[s] <= (1 + args.tolerance) * best)
-        print("| skip | mean running PRMSE, training [m] | mean final PRMSE, training [m] |")
-        print("|---|---|---|")
-        for s in skips:
-            print(f"| {s} | {mean[s]:.4f} | {np.mean([f for _, f in train[s]]):.4f} |")
-        print(f"chosen on the training runs: skip {chosen} (baseline {current})")
-        print("test runs (the paper preset's):")
-        test = accuracy(_paper_runs("test", Path(tmp) / "test", 99), models, sorted({current, chosen}))
-        print("| skip | running PRMSE per test run [m] | final PRMSE per test run [m] |")
-        print("|---|---|---|")
-        for s, v in test.items():
-            print(f"| {s} | {' / '.join(f'{r:.4f}' for r, _ in v)} | {' / '.join(f'{f:.4f}' for _, f in v)} |")
+    # The paper preset as the demo simulates it (cached; the shipped checkpoints' own split).
+    recs = load_recordings(cached_simulation("paper"))
+    print(f"training runs (the first {args.train} of the paper preset's):")
+    train = accuracy([r for r in recs if r.split == "train"][: args.train], models, skips)
+    mean = {s: np.mean([r for r, _ in v]) for s, v in train.items()}
+    best = min(mean.values())
+    chosen = max(s for s in skips if mean[s] <= (1 + args.tolerance) * best)
+    print("| skip | mean running PRMSE, training [m] | mean final PRMSE, training [m] |")
+    print("|---|---|---|")
+    for s in skips:
+        print(f"| {s} | {mean[s]:.4f} | {np.mean([f for _, f in train[s]]):.4f} |")
+    print(f"chosen on the training runs: skip {chosen} (baseline {current})")
+    print("test runs (the paper preset's):")
+    test = accuracy([r for r in recs if r.split == "test"], models, sorted({current, chosen}))
+    print("| skip | running PRMSE per test run [m] | final PRMSE per test run [m] |")
+    print("|---|---|---|")
+    for s, v in test.items():
+        print(f"| {s} | {' / '.join(f'{r:.4f}' for r, _ in v)} | {' / '.join(f'{f:.4f}' for _, f in v)} |")
     if args.long is not None:
         rec = read_recording(args.long)
         inputs = GraphInputs(rec, Protocol.from_recording(rec), models, GraphConfig.for_recording(rec))

@@ -252,8 +252,9 @@ def _store_conditionals(bayes_net, path: Path) -> None:
         blocks.append(inv @ d_)
         if s_ is not None:
             blocks.append((inv @ s_).ravel())
-        offsets.append(offsets[-1] + sum(b.size for b in blocks[-(2 if s_ is not None else 1) :]))
-        dims.append((len(d_), 0 if s_ is None else s_.shape[1]))
+        n, m = len(d_), 0 if s_ is None else s_.shape[1]
+        offsets.append(offsets[-1] + n * (1 + m))  # u (n), then W (n x m)
+        dims.append((n, m))
         parent_keys.extend(ps)
         parent_offsets.append(len(parent_keys))
     np.savez(
