@@ -30,7 +30,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "evaluation"))
 
-from wmigraph.graph.builder import GraphConfig, GraphInputs  # noqa: E402
+from wmigraph.graph.builder import GraphConfig  # noqa: E402
 from wmigraph.graph.smoother import run_incremental  # noqa: E402
 from wmigraph.graph.streaming import StreamingSmoother, samples_in_time_order  # noqa: E402
 from wmigraph.metrics import prmse_m  # noqa: E402
@@ -62,10 +62,7 @@ def _paper_test_runs(folder: Path) -> Path:
 def stream(rec, proto, models, cfg, every_s: float | None = None):
     """Replay ``rec`` through a StreamingSmoother: (smoother, emitted estimates, add() latencies [s],
     [(data minute, RSS MB, buffered samples)] every ``every_s`` of data)."""
-    spin = max(float(np.max(np.abs(s))) for s in GraphInputs(rec, proto, models, cfg).spin)
-    st = StreamingSmoother(
-        rec, models, proto.xy0_n_m, proto.yaw0_rad, cfg, epoch_times_s=proto.t_s, max_spin_radps=spin
-    )
+    st = StreamingSmoother(rec, models, proto.xy0_n_m, proto.yaw0_rad, cfg, epoch_times_s=proto.t_s)
     emitted, marks = [], []
     # Preallocated: a Python list of 700,000 latencies would itself grow the RSS being measured.
     n = sum(len(s) for s in rec.imus.values())

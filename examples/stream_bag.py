@@ -44,7 +44,6 @@ def main() -> None:
     ap.add_argument("--sample", action="store_true", help="replay the sample recording written as a bag")
     ap.add_argument("--models", type=Path, default=REPO / "data" / "checkpoints" / "paper")
     ap.add_argument("--lag", type=float, default=4.0, help="fixed lag [s]: bounded memory")
-    ap.add_argument("--max-spin-radps", type=float, default=10.0, help="fastest wheel spin to expect")
     ap.add_argument("--x0", type=float, default=0.0)
     ap.add_argument("--y0", type=float, default=0.0)
     ap.add_argument("--yaw0", type=float, default=0.0)
@@ -62,7 +61,6 @@ def main() -> None:
             start[0],
             start[1],
             GraphConfig.for_recording(rig, fixed_lag_s=args.lag),
-            max_spin_radps=args.max_spin_radps,
         )
         per_sample, estimates = [], []
         for name, t, acc, gyr in imu_samples(bag, rig_path):

@@ -161,7 +161,7 @@ def _factor_census(rec, proto, models, cfg):
     graph, values = sm.build()
     kinds = collections.Counter(type(graph.at(i)).__name__ for i in range(graph.size()))
     chars = collections.Counter(chr(gtsam.Symbol(k).chr()) for k in values.keys())
-    kinds["substeps"] = sm.inputs.n_sub
+    kinds["substeps"] = int(sm.inputs.substeps(np.arange(1, sm.inputs.K)).sum())  # ImuFactors per chain
     return kinds, chars
 
 
@@ -170,9 +170,7 @@ def test_ablation_flags_remove_their_factors(sample, models):
     full, full_keys = _factor_census(rec, proto, models, GraphConfig())
     K = len(proto.t_s)
     assert (
-        full["ImuFactor"] == 2 * (K - 1) * full["substeps"]
-        and full["RangeFactor3"] == K
-        and full["AttitudeFactorPose3"] == 2 * K
+        full["ImuFactor"] == 2 * full["substeps"] and full["RangeFactor3"] == K and full["AttitudeFactorPose3"] == 2 * K
     )
     assert full["BetweenFactorPoint3"] > K and full["LinearContainerFactor"] == 2 * (K - 1) + 2 * K
     gone = {
@@ -217,6 +215,27 @@ def test_ablation_flags_remove_their_factors(sample, models):
             assert set(keys) == {"p", "q", "w"}  # hubs and the vehicle scale/slip only
         if family == "physics":
             assert "w" not in keys
+
+
+def test_substeps_follow_each_intervals_spin(sample, models):
+    """An interval gets the IMU sub-states its own wheel spin needs, not the recording's fastest:
+    with the rotation bound set below the sample's fastest interval, the fast intervals get two or
+    more ImuFactors per chain and the slow ones one, and the graph holds exactly those."""
+    rec, proto = sample
+    inputs = GraphInputs(rec, proto, models)
+    ks = np.arange(1, inputs.K)
+    rot = np.max([np.maximum(np.abs(s[ks]), np.abs(s[ks - 1])) for s in inputs.spin], axis=0) * np.diff(inputs.t)
+    bound = 0.5 * float(rot.max())
+    cfg = GraphConfig(max_rotation_per_state_rad=bound)
+    kinds, _ = _factor_census(rec, proto, models, cfg)
+    n = GraphInputs(rec, proto, models, cfg).substeps(ks)
+    assert np.array_equal(n, np.ceil(rot / bound).astype(int))
+    assert n.min() == 1 and n.max() == 2 and kinds["ImuFactor"] == 2 * int(n.sum()) == 2 * kinds["substeps"]
+    epoch = GraphInputs(rec, proto, models, cfg).epoch
+    for k in (int(ks[np.argmax(n)]), int(ks[np.argmin(n)])):
+        inp = epoch(k)
+        assert len(inp.sub_t_s) == n[k - 1] - 1 and all(len(c.pims) == n[k - 1] for c in inp.chains)
+        assert all(inputs.t[k - 1] < t < inputs.t[k] for t in inp.sub_t_s)
 
 
 def test_isam2_final_equals_batch_and_running_is_causal(sample, models):

@@ -28,10 +28,7 @@ def models(tiny_models):
 def _streamed(rec, proto, models, cfg, feed=None, rig=None):
     """The recording replayed sample by sample (``feed``: a changed sample sequence; ``rig``: what
     the smoother is told of the IMUs, default the recording)."""
-    spin = max(float(np.max(np.abs(s))) for s in GraphInputs(rec, proto, models, cfg).spin)
-    st = StreamingSmoother(
-        rig or rec, models, proto.xy0_n_m, proto.yaw0_rad, cfg, epoch_times_s=proto.t_s, max_spin_radps=spin
-    )
+    st = StreamingSmoother(rig or rec, models, proto.xy0_n_m, proto.yaw0_rad, cfg, epoch_times_s=proto.t_s)
     emitted, most = [], 0
     for j, (name, t, acc, gyr) in enumerate(feed if feed is not None else samples_in_time_order(rec)):
         emitted += st.add(name, t, acc, gyr)

@@ -357,7 +357,6 @@ class GraphInputs:
         # Epoch k and k - 1 in the same rest (not a stop, a move and another stop between).
         self.same_rest = np.concatenate([[False], rests.interval_mask(self.t)])
         self._centre_rolling()
-        self.n_sub = self._substeps()
         self._nn = self._network_steps(models) if cfg.nn else [dict() for _ in self.chains]
         # GNSS: the fixes by the epoch that completes them; with them the heading state.
         self.heading_state = bool(cfg.gnss and cfg.physics and cfg.gnss_heading_state)
@@ -479,10 +478,15 @@ class GraphInputs:
 
     # ------------------------------------------------------------ per epoch
 
-    def _substeps(self) -> int:
-        """IMU sub-intervals per epoch interval (:func:`substeps_for`) at the recording's fastest spin."""
-        dt = float(np.max(np.diff(self.t))) if self.K > 1 else 0.2
-        return substeps_for(self.cfg, max(float(np.max(np.abs(s))) for s in self.spin), dt)
+    def substeps(self, ks: np.ndarray) -> np.ndarray:
+        """IMU sub-intervals of the epoch intervals k - 1 -> k (:func:`substeps_for`; 1 at k = 0) at
+        the faster wheel's spin at either end: a fast stretch adds states where it is, not to the
+        whole recording (``bench_graph.py``'s two-hour recording had 3 on every interval because 75
+        of its 36,000 needed them; 1.15 on average now)."""
+        ks = np.asarray(ks, int)
+        prev = np.maximum(ks - 1, 0)
+        spin = np.max([np.maximum(np.abs(s[ks]), np.abs(s[prev])) for s in self.spin], axis=0)
+        return substeps_for(self.cfg, spin, self.t[ks] - self.t[prev])
 
     def epoch(self, k: int) -> EpochInputs:
         """Epoch k's inputs; kept with the heading state (a batch rebuilds its factors each pass and
@@ -502,13 +506,20 @@ class GraphInputs:
     def _block_inputs(self, k0: int, k1: int) -> list[EpochInputs]:
         """Epochs k0 .. k1 - 1's inputs, computed together: the splines, biases and spin angles of
         the block in one vectorised call each, the preintegration of its intervals in one batch."""
-        cfg, n = self.cfg, self.n_sub
+        cfg = self.cfg
         ks = np.arange(k0, k1)
         t = self.t[ks]
         tp = self.t[np.maximum(ks - 1, 0)]  # interval k - 1 -> k (empty at k = 0)
-        edges = tp[:, None] + np.arange(n + 1)[None] * ((t - tp) / n)[:, None]
-        edges[:, -1] = t
-        sub_t = edges[:, 1:-1]
+        # Epoch j's n_j sub-intervals are flat rows first[j] .. first[j + 1] - 1: (start, end) [s].
+        n = self.substeps(ks)
+        first = np.concatenate([[0], np.cumsum(n)])
+        owner = np.repeat(np.arange(len(ks)), n)
+        sub = np.arange(first[-1]) - first[owner]
+        step = ((t - tp) / n)[owner]
+        edges = np.stack([tp[owner] + sub * step, tp[owner] + (sub + 1) * step], 1)
+        edges[first[1:] - 1, 1] = t
+        sub_t = edges[sub > 0, 0]  # the starts inside the interval: the intermediate states' times
+        sub_first = first - np.arange(len(ks) + 1)  # epoch j's intermediate states: sub_first[j] ..
         sub_yaw = np.interp(sub_t, self.t, self.yaw)
         per_chain = []
         for i, ch in enumerate(self.chains):
@@ -517,18 +528,20 @@ class GraphInputs:
             if k0 == 0:
                 alpha[0] = wheel_spin_angle0_rad(ch.imu, ch.acc_rest)
             gyr = ch.pre.gyr_at(t) - ch.bias_at(t)
-            st = sub_t.ravel()
-            spin_sub = np.abs(ch.pre.gyr_at(st) @ ch.imu.mounting.spin_axis_sensor) if len(st) else st
-            sub_alpha = ch.alpha_at(st, spin_sub).reshape(sub_t.shape) if len(st) else sub_t
+            spin_sub = np.abs(ch.pre.gyr_at(sub_t) @ ch.imu.mounting.spin_axis_sensor) if len(sub_t) else sub_t
+            sub_alpha = ch.alpha_at(sub_t, spin_sub) if len(sub_t) else sub_t
             pims: dict[int, list] = {}
             todo = np.flatnonzero((ks > 0) & ~gap) if cfg.imu else np.zeros(0, int)
             if len(todo):
+                rows = np.concatenate([np.arange(first[j], first[j + 1]) for j in todo])
                 bias_prev = ch.bias_at(tp[todo])
-                sub_edges = np.stack([edges[todo, :-1], edges[todo, 1:]], axis=-1).reshape(-1, 2)
                 zero = np.zeros(3)
-                biases = [gtsam.imuBias.ConstantBias(zero, bias_prev[m]) for m in range(len(todo)) for _ in range(n)]
-                flat = ch.pre.intervals(sub_edges, biases)
-                pims = {int(j): flat[m * n : (m + 1) * n] for m, j in enumerate(todo)}
+                biases = [
+                    gtsam.imuBias.ConstantBias(zero, bias_prev[m]) for m, j in enumerate(todo) for _ in range(n[j])
+                ]
+                flat = ch.pre.intervals(edges[rows], biases)
+                at = np.concatenate([[0], np.cumsum(n[todo])])
+                pims = {int(j): flat[at[m] : at[m + 1]] for m, j in enumerate(todo)}
             per_chain.append((gap, alpha, gyr, sub_alpha, pims))
         out = []
         for j, k in enumerate(ks):
@@ -539,7 +552,7 @@ class GraphInputs:
                     float(alpha[j]),
                     gyr[j],
                     self._nn[i].get(k, []),
-                    [float(a) for a in sub_alpha[j]] if k > 0 else [],
+                    [float(a) for a in sub_alpha[sub_first[j] : sub_first[j + 1]]],
                     bool(gap[j]),
                 )
                 for i, (gap, alpha, gyr, sub_alpha, pims) in enumerate(per_chain)
@@ -554,8 +567,8 @@ class GraphInputs:
                     float(self.dist[k] - self.dist[k - 1]) if k > 0 else 0.0,
                     float(self.slip_dist[k] - self.slip_dist[k - 1]) if k > 0 else 0.0,
                     chains,
-                    [float(x) for x in sub_t[j]] if k > 0 else [],
-                    [float(x) for x in sub_yaw[j]] if k > 0 else [],
+                    [float(x) for x in sub_t[sub_first[j] : sub_first[j + 1]]],
+                    [float(x) for x in sub_yaw[sub_first[j] : sub_first[j + 1]]],
                     bool(self.at_rest[k]),
                     bool(self.same_rest[k]),
                 )
@@ -882,14 +895,16 @@ class GraphInputs:
         _add_linear(g, [(ch.keys[1](inp.k), F.T), (VEHICLE(inp.k), A_w)], b, sqrt_info=np.diag(1.0 / sig))
 
 
-def substeps_for(cfg: GraphConfig, spin_radps: float, dt_s: float) -> int:
-    """IMU sub-intervals per epoch interval of ``dt_s`` for a wheel spinning at up to ``spin_radps``:
+def substeps_for(cfg: GraphConfig, spin_radps, dt_s):
+    """IMU sub-intervals per epoch interval of ``dt_s`` for a wheel spinning at up to ``spin_radps``
+    (scalars, or arrays of intervals):
     GTSAM's tangent-space preintegration degrades as one interval's rotation grows (the notes: 0.02
     deg at 2 rad, 0.9 deg at 5.6 rad), so a fast wheel gets intermediate pose/velocity states, each
     spanning at most ``max_rotation_per_state_rad``."""
+    n = np.clip(np.ceil(np.asarray(spin_radps) * dt_s / cfg.max_rotation_per_state_rad), 1, MAX_SUBSTEPS).astype(int)
     if not cfg.imu:
-        return 1
-    return int(min(MAX_SUBSTEPS, max(1, np.ceil(spin_radps * dt_s / cfg.max_rotation_per_state_rad))))
+        n = np.ones_like(n)
+    return int(n) if n.ndim == 0 else n
 
 
 def _rolling_chord(lever_b_m: np.ndarray, yaw0_rad: float, yaw1_rad: float):

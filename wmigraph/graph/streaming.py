@@ -41,7 +41,7 @@ import numpy as np
 
 from wmigraph.errors import WmigraphError
 from wmigraph.gaps import covered, mean_where_covered
-from wmigraph.graph.builder import Chain, GraphConfig, GraphInputs, substeps_for, wheel_pair
+from wmigraph.graph.builder import Chain, GraphConfig, GraphInputs, wheel_pair
 from wmigraph.graph.preintegration import Preintegrator, imu_params
 from wmigraph.graph.smoother import Estimate, IncrementalSmoother, SmootherResult
 from wmigraph.heading import chassis_imu
@@ -206,8 +206,7 @@ class StreamingSmoother:
     and vehicle preset (``meta``); its samples, if any, are not read. ``xy0_n_m`` / ``yaw0_rad``:
     the start (the evaluation protocol's). Epochs: ``epoch_times_s`` when the schedule is known
     (a recorded run's), else every ``epoch_dt_s`` from ``t0_s`` (default: when every stream has
-    started). ``max_spin_radps``: the fastest wheel spin to expect (sets the IMU sub-states per
-    interval, :func:`substeps_for`; a recording's own is what :class:`GraphInputs` uses).
+    started). Each interval's IMU sub-states follow its own wheel spin (:meth:`GraphInputs.substeps`).
     """
 
     def __init__(
@@ -220,7 +219,6 @@ class StreamingSmoother:
         epoch_times_s: np.ndarray | None = None,
         t0_s: float | None = None,
         epoch_dt_s: float = 0.2,
-        max_spin_radps: float = 10.0,
         covariance: bool = False,
     ):
         # Causal by construction: each time's biases from the rests begun by then (GraphConfig.causal_biases).
@@ -239,9 +237,7 @@ class StreamingSmoother:
         self._chassis = chassis_imu(rig).name
         self._wheels = list(rig.wheel_imus)
         self._end_k: int | None = None
-        inputs = _StreamInputs(
-            self, rig, cfg, _Start(np.asarray(xy0_n_m, float), float(yaw0_rad)), models, max_spin_radps
-        )
+        inputs = _StreamInputs(self, rig, cfg, _Start(np.asarray(xy0_n_m, float), float(yaw0_rad)), models)
         self.inputs = inputs
         self.smoother = IncrementalSmoother(inputs, covariance=covariance)
         # Rests and biases so far.
@@ -643,7 +639,7 @@ class _StreamInputs(GraphInputs):
     """GraphInputs whose per-epoch signals grow as the stream's epochs are emitted (the factors and
     the per-epoch inputs are GraphInputs' own code)."""
 
-    def __init__(self, front: StreamingSmoother, rig: Recording, cfg: GraphConfig, start: _Start, models, max_spin):
+    def __init__(self, front: StreamingSmoother, rig: Recording, cfg: GraphConfig, start: _Start, models):
         # Not GraphInputs.__init__: that one computes every signal of a whole recording.
         self.rec, self.cfg, self.proto = rig, cfg, start
         self.front = front
@@ -659,7 +655,6 @@ class _StreamInputs(GraphInputs):
         self.speed_g, self.dist_g, self.slip_g = _Grow(), _Grow(), _Grow()
         self.at_rest_g, self.same_rest_g = _Grow(), _Grow()
         self.spin_g = [_Grow() for _ in self.chains]
-        self.n_sub = substeps_for(cfg, float(max_spin), front._epoch_dt_s)
         self._nn = [dict() for _ in self.chains]
         self.nn_total, self.nn_gated = [0, 0], [0, 0]
         self.clamped_windows = 0
