@@ -120,6 +120,8 @@ def test_streaming_refuses_what_it_cannot_do(sample, models):
     assert all(len(s) == 0 for s in rig.imus.values())
     with pytest.raises(WmigraphError, match="GNSS"):
         StreamingSmoother(rig, models, proto.xy0_n_m, proto.yaw0_rad, GraphConfig(gnss=True))
+    with pytest.warns(DeprecationWarning, match="max_spin_radps=.... is ignored"):
+        StreamingSmoother(rig, models, proto.xy0_n_m, proto.yaw0_rad, max_spin_radps=10.0)
     st = StreamingSmoother(rig, models, proto.xy0_n_m, proto.yaw0_rad)
     with pytest.raises(WmigraphError, match="unknown IMU 'nope'"):
         st.add("nope", 0.0, np.zeros(3), np.zeros(3))

@@ -35,6 +35,7 @@ Not supported: the GNSS-aided graph (its heading state is re-solved in passes).
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -220,7 +221,15 @@ class StreamingSmoother:
         t0_s: float | None = None,
         epoch_dt_s: float = 0.2,
         covariance: bool = False,
+        max_spin_radps: float | None = None,
     ):
+        if max_spin_radps is not None:
+            warnings.warn(
+                "StreamingSmoother(max_spin_radps=...) is ignored: each interval gets the IMU sub-states "
+                "its own wheel spin needs (GraphInputs.substeps); the argument will be removed",
+                DeprecationWarning,
+                stacklevel=2,
+            )
         # Causal by construction: each time's biases from the rests begun by then (GraphConfig.causal_biases).
         cfg = replace(cfg or GraphConfig.for_recording(rig), causal_biases=True)
         if cfg.gnss:
