@@ -9,7 +9,16 @@ import pytest
 from conftest import SAMPLE
 from gtsam.symbol_shorthand import P, Q, V
 
-from wmigraph.graph.builder import FAMILIES, VEHICLE, EpochInputs, GraphConfig, GraphInputs, _add_linear
+from wmigraph.graph.builder import (
+    FAMILIES,
+    MAX_SUBSTEPS,
+    VEHICLE,
+    EpochInputs,
+    GraphConfig,
+    GraphInputs,
+    _add_linear,
+    substeps_for,
+)
 from wmigraph.graph.smoother import BatchSmoother, IncrementalSmoother, run_incremental
 from wmigraph.metrics import path_length_m
 from wmigraph.pipeline import load_models
@@ -230,6 +239,8 @@ def test_substeps_follow_each_intervals_spin(sample, models):
     kinds, _ = _factor_census(rec, proto, models, cfg)
     n = GraphInputs(rec, proto, models, cfg).substeps(ks)
     assert np.array_equal(n, np.ceil(rot / bound).astype(int))
+    spins = np.array([np.nan, 0.0, 20.0, 1e9, np.inf])  # unknown, still, 4 rad, faster than any bound
+    assert substeps_for(GraphConfig(), spins, 0.2).tolist() == [1, 1, 2, MAX_SUBSTEPS, MAX_SUBSTEPS]
     assert n.min() == 1 and n.max() == 2 and kinds["ImuFactor"] == 2 * int(n.sum()) == 2 * kinds["substeps"]
     epoch = GraphInputs(rec, proto, models, cfg).epoch
     for k in (int(ks[np.argmax(n)]), int(ks[np.argmin(n)])):

@@ -485,7 +485,8 @@ class GraphInputs:
         of its 36,000 needed them; 1.15 on average now)."""
         ks = np.asarray(ks, int)
         prev = np.maximum(ks - 1, 0)
-        spin = np.max([np.maximum(np.abs(s[ks]), np.abs(s[prev])) for s in self.spin], axis=0)
+        # fmax: a NaN spin (no data at that end) leaves the other end's; none at all gives 1.
+        spin = np.fmax.reduce([np.fmax(np.abs(s[ks]), np.abs(s[prev])) for s in self.spin], axis=0)
         return substeps_for(self.cfg, spin, self.t[ks] - self.t[prev])
 
     def epoch(self, k: int) -> EpochInputs:
@@ -901,7 +902,8 @@ def substeps_for(cfg: GraphConfig, spin_radps, dt_s):
     GTSAM's tangent-space preintegration degrades as one interval's rotation grows (the notes: 0.02
     deg at 2 rad, 0.9 deg at 5.6 rad), so a fast wheel gets intermediate pose/velocity states, each
     spanning at most ``max_rotation_per_state_rad``."""
-    n = np.clip(np.ceil(np.asarray(spin_radps) * dt_s / cfg.max_rotation_per_state_rad), 1, MAX_SUBSTEPS).astype(int)
+    rot = np.nan_to_num(np.asarray(spin_radps, float) * dt_s, nan=0.0, posinf=np.inf)  # NaN: unknown, 1
+    n = np.clip(np.ceil(rot / cfg.max_rotation_per_state_rad), 1, MAX_SUBSTEPS).astype(int)
     if not cfg.imu:
         n = np.ones_like(n)
     return int(n) if n.ndim == 0 else n
