@@ -189,7 +189,8 @@ class GraphConfig:
     # Batch: a recording longer than batch_max_s is smoothed in windows of window_s sharing
     # window_overlap_s (wmigraph.graph.windowed: memory bounded by one window, forward then
     # backward by back-substitution). Measured on a simulated 20-minute run (evaluation/bench_graph.py):
-    # 10-minute windows, 30 s shared, end 1.9 mm at most from the whole batch; 120 minutes in 1.7 GB.
+    # 10-minute windows, 30 s shared, end 2.1 mm at most from the whole batch; 120 minutes in 1.6 GB,
+    # but up to 14 cm from that recording's whole batch (evaluation/README.md: not yet understood).
     batch_max_s: float = 1800.0
     window_s: float = 600.0
     window_overlap_s: float = 30.0
