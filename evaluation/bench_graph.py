@@ -15,7 +15,9 @@ recording (simulated once, handed over in a temporary file):
 
 ``--window-check M``: at M minutes also the windowed smoother (10-minute windows, as a longer
 recording gets them) against the whole batch: the largest and mean distance of the reference
-point, and its time. Targets (issue #16, 2 cores): see evaluation/README.md.
+point, and its time. ``--whole-check M``: at M minutes also the whole recording in one batch
+solve, however much memory that takes (past ``batch_max_s`` the batch part is windowed): the
+windowed track's largest and mean distance from it, its time and peak memory. Targets (issue #16, 2 cores): see evaluation/README.md.
 """
 
 from __future__ import annotations
@@ -115,6 +117,19 @@ def part(name: str, rec_file: Path, work: Path) -> dict:
             "windowed_vs_batch_mean_m": float(d.mean()),
             "windowed_peak_rss_mb": _peak_mb(),
         }
+    if name == "whole":
+        batch = np.load(work / "batch_xy.npy")
+        cfg = GraphConfig.for_recording(rec, batch_max_s=np.inf)
+        t0 = time.perf_counter()
+        res = BatchSmoother(rec, proto, models, cfg, covariance=False).solve()
+        d = np.linalg.norm(res.xy_n_m - batch, axis=1)
+        return {
+            "whole_s": time.perf_counter() - t0,
+            "whole_lm_iterations": res.stats["iterations"],
+            "batch_vs_whole_max_m": float(d.max()),
+            "batch_vs_whole_mean_m": float(d.mean()),
+            "whole_peak_rss_mb": _peak_mb(),
+        }
     lag = LAG_S if name == "lag" else None
     inc = run_incremental(rec, proto, models, GraphConfig(fixed_lag_s=lag))
     out = {**latency_percentiles_ms(inc.latency_s, prefix=name), f"{name}_peak_rss_mb": _peak_mb()}
@@ -131,6 +146,12 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--window-check", type=float, default=20.0, help="minutes at which to compare windowed and batch")
+    ap.add_argument(
+        "--whole-check",
+        type=float,
+        default=None,
+        help="minutes at which to solve the whole recording in one batch (whatever its memory) against the batch part",
+    )
     ap.add_argument("--part", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--rec", type=Path, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--work", type=Path, default=None, help=argparse.SUPPRESS)
@@ -152,6 +173,7 @@ def main() -> None:
             rec_file.write_bytes(pickle.dumps(_recording(m)))
             r = {"minutes": m}
             parts = ["batch", "isam2", "lag"] + (["window"] if abs(m - args.window_check) < 1e-9 else [])
+            parts += ["whole"] if args.whole_check is not None and abs(m - args.whole_check) < 1e-9 else []
             for p in parts:
                 cmd = [sys.executable, __file__, "--part", p, "--rec", str(rec_file), "--work", str(work)]
                 out = subprocess.run(cmd, capture_output=True, text=True, env=env)
@@ -172,6 +194,13 @@ def main() -> None:
                 f"     windowed ({r['windowed_windows']} window solves): {r['windowed_s']:.1f} s, "
                 f"{r['windowed_peak_rss_mb']:.0f} MB, from the whole batch: max {r['windowed_vs_batch_max_m'] * 100:.2f} cm, "
                 f"mean {r['windowed_vs_batch_mean_m'] * 100:.2f} cm",
+                flush=True,
+            )
+        if "whole_s" in r:
+            print(
+                f"     whole batch in one solve: {r['whole_s']:.1f} s, {r['whole_lm_iterations']} LM iterations, "
+                f"{r['whole_peak_rss_mb']:.0f} MB; the batch part from it: max {r['batch_vs_whole_max_m'] * 100:.2f} cm, "
+                f"mean {r['batch_vs_whole_mean_m'] * 100:.2f} cm",
                 flush=True,
             )
     if args.json:
