@@ -104,31 +104,22 @@ def part(name: str, rec_file: Path, work: Path) -> dict:
             # Where a windowed solve's time went (LM, marginals, back-substitution, spilled nets).
             "solver_stats": {k: v for k, v in res.stats.items() if isinstance(v, (int, float))},
         }
-    if name == "window":
+    if name in ("window", "whole"):
+        # Against the batch part: forced windows (window), or one solve however long (whole).
         batch = np.load(work / "batch_xy.npy")
-        cfg = GraphConfig.for_recording(rec, batch_max_s=0.0)
+        cfg = GraphConfig.for_recording(rec, batch_max_s=0.0 if name == "window" else np.inf)
         t0 = time.perf_counter()
         res = BatchSmoother(rec, proto, models, cfg, covariance=False).solve()
         d = np.linalg.norm(res.xy_n_m - batch, axis=1)
+        pre, dist = ("windowed", "windowed_vs_batch") if name == "window" else ("whole", "batch_vs_whole")
+        extra = {"windowed_windows": res.stats["windows"]} if name == "window" else {}
         return {
-            "windowed_s": time.perf_counter() - t0,
-            "windowed_windows": res.stats["windows"],
-            "windowed_vs_batch_max_m": float(d.max()),
-            "windowed_vs_batch_mean_m": float(d.mean()),
-            "windowed_peak_rss_mb": _peak_mb(),
-        }
-    if name == "whole":
-        batch = np.load(work / "batch_xy.npy")
-        cfg = GraphConfig.for_recording(rec, batch_max_s=np.inf)
-        t0 = time.perf_counter()
-        res = BatchSmoother(rec, proto, models, cfg, covariance=False).solve()
-        d = np.linalg.norm(res.xy_n_m - batch, axis=1)
-        return {
-            "whole_s": time.perf_counter() - t0,
-            "whole_lm_iterations": res.stats["iterations"],
-            "batch_vs_whole_max_m": float(d.max()),
-            "batch_vs_whole_mean_m": float(d.mean()),
-            "whole_peak_rss_mb": _peak_mb(),
+            f"{pre}_s": time.perf_counter() - t0,
+            f"{pre}_lm_iterations": res.stats["iterations"],
+            f"{dist}_max_m": float(d.max()),
+            f"{dist}_mean_m": float(d.mean()),
+            f"{pre}_peak_rss_mb": _peak_mb(),
+            **extra,
         }
     lag = LAG_S if name == "lag" else None
     inc = run_incremental(rec, proto, models, GraphConfig(fixed_lag_s=lag))
