@@ -17,7 +17,8 @@ recording (simulated once, handed over in a temporary file):
 recording gets them) against the whole batch: the largest and mean distance of the reference
 point, and its time. ``--whole-check M``: at M minutes also the whole recording in one batch
 solve, however much memory that takes (past ``batch_max_s`` the batch part is windowed): the
-windowed track's largest and mean distance from it, its time and peak memory. Targets (issue #16, 2 cores): see evaluation/README.md.
+windowed track's largest and mean distance from it, its time and peak memory. Targets (issue #16,
+2 cores): see evaluation/README.md.
 """
 
 from __future__ import annotations

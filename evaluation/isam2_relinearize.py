@@ -92,7 +92,6 @@ def main() -> None:
     ap.add_argument("--baseline", type=int, default=30, help="the skip to compare with (30: before this choice)")
     args = ap.parse_args()
     skips = [int(s) for s in args.skips.split(",")]
-    current = args.baseline
     models = load_models(REPO / "data" / "checkpoints" / "paper", {"wminet_hi"})
     # The paper preset as the demo simulates it (cached; the shipped checkpoints' own split).
     recs = load_recordings(cached_simulation("paper"))
@@ -105,9 +104,9 @@ def main() -> None:
     print("|---|---|---|")
     for s in skips:
         print(f"| {s} | {mean[s]:.4f} | {np.mean([f for _, f in train[s]]):.4f} |")
-    print(f"chosen on the training runs: skip {chosen} (baseline {current})")
+    print(f"chosen on the training runs: skip {chosen} (baseline {args.baseline})")
     print("test runs (the paper preset's):")
-    test = accuracy([r for r in recs if r.split == "test"], models, sorted({current, chosen}))
+    test = accuracy([r for r in recs if r.split == "test"], models, sorted({args.baseline, chosen}))
     print("| skip | running PRMSE per test run [m] | final PRMSE per test run [m] |")
     print("|---|---|---|")
     for s, v in test.items():
@@ -118,7 +117,7 @@ def main() -> None:
         print(f"latency on {rec.name} ({inputs.K} epochs):")
         print("| skip | relinearising updates | p50 / p99 / p99.9 / max [ms] | mean [ms] | relinearising p50 [ms] |")
         print("|---|---|---|---|---|")
-        for s in sorted({current, chosen}):
+        for s in sorted({args.baseline, chosen}):
             t0 = time.perf_counter()
             _, _, lat, relin = run(rec, inputs, s)
             p = np.percentile(lat, [50, 99, 99.9])

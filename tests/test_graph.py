@@ -237,14 +237,14 @@ def test_substeps_follow_each_intervals_spin(sample, models):
     bound = 0.5 * float(rot.max())
     cfg = GraphConfig(max_rotation_per_state_rad=bound)
     kinds, _ = _factor_census(rec, proto, models, cfg)
-    n = GraphInputs(rec, proto, models, cfg).substeps(ks)
+    bounded = GraphInputs(rec, proto, models, cfg)
+    n = bounded.substeps(ks)
     assert np.array_equal(n, np.ceil(rot / bound).astype(int))
     spins = np.array([np.nan, 0.0, 20.0, 1e9, np.inf])  # unknown, still, 4 rad, faster than any bound
     assert substeps_for(GraphConfig(), spins, 0.2).tolist() == [1, 1, 2, MAX_SUBSTEPS, MAX_SUBSTEPS]
     assert n.min() == 1 and n.max() == 2 and kinds["ImuFactor"] == 2 * int(n.sum()) == 2 * kinds["substeps"]
-    epoch = GraphInputs(rec, proto, models, cfg).epoch
     for k in (int(ks[np.argmax(n)]), int(ks[np.argmin(n)])):
-        inp = epoch(k)
+        inp = bounded.epoch(k)
         assert len(inp.sub_t_s) == n[k - 1] - 1 and all(len(c.pims) == n[k - 1] for c in inp.chains)
         assert all(inputs.t[k - 1] < t < inputs.t[k] for t in inp.sub_t_s)
 

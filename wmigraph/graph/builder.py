@@ -535,12 +535,10 @@ class GraphInputs:
             pims: dict[int, list] = {}
             todo = np.flatnonzero((ks > 0) & ~gap) if cfg.imu else np.zeros(0, int)
             if len(todo):
-                rows = np.concatenate([np.arange(first[j], first[j + 1]) for j in todo])
-                bias_prev = ch.bias_at(tp[todo])
+                rows = np.isin(owner, todo)  # the sub-intervals of the epochs with IMU data, in order
                 zero = np.zeros(3)
-                biases = [
-                    gtsam.imuBias.ConstantBias(zero, bias_prev[m]) for m, j in enumerate(todo) for _ in range(n[j])
-                ]
+                bias_prev = np.repeat(ch.bias_at(tp[todo]), n[todo], axis=0)  # each on its interval's start
+                biases = [gtsam.imuBias.ConstantBias(zero, b) for b in bias_prev]
                 flat = ch.pre.intervals(edges[rows], biases)
                 at = np.concatenate([[0], np.cumsum(n[todo])])
                 pims = {int(j): flat[at[m] : at[m + 1]] for m, j in enumerate(todo)}
@@ -903,7 +901,7 @@ def substeps_for(cfg: GraphConfig, spin_radps, dt_s):
     GTSAM's tangent-space preintegration degrades as one interval's rotation grows (the notes: 0.02
     deg at 2 rad, 0.9 deg at 5.6 rad), so a fast wheel gets intermediate pose/velocity states, each
     spanning at most ``max_rotation_per_state_rad``."""
-    rot = np.nan_to_num(np.asarray(spin_radps, float) * dt_s, nan=0.0, posinf=np.inf)  # NaN: unknown, 1
+    rot = np.nan_to_num(np.asarray(spin_radps, float) * dt_s, nan=0.0)  # NaN: unknown, 1
     n = np.clip(np.ceil(rot / cfg.max_rotation_per_state_rad), 1, MAX_SUBSTEPS).astype(int)
     if not cfg.imu:
         n = np.ones_like(n)
