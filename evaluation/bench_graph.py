@@ -125,6 +125,11 @@ def part(name: str, rec_file: Path, work: Path) -> dict:
     lag = LAG_S if name == "lag" else None
     inc = run_incremental(rec, proto, models, GraphConfig(fixed_lag_s=lag))
     out = {**latency_percentiles_ms(inc.latency_s, prefix=name), f"{name}_peak_rss_mb": _peak_mb()}
+    # How the latency grows along the run: the p50 of each 20 minutes of updates (6000 at 5 Hz; the
+    # last 20 also take what is left over).
+    lat_ms = np.asarray(inc.latency_s) * 1e3
+    block = np.minimum(np.arange(len(lat_ms)) // 6000, max(1, len(lat_ms) // 6000) - 1)
+    out[f"{name}_p50_by_20min_ms"] = [float(np.median(lat_ms[block == b])) for b in range(block[-1] + 1)]
     if name == "isam2" and minutes <= FINAL_UP_TO_MIN + 1e-6:
         batch = np.load(work / "batch_xy.npy")
         final = inc.final()

@@ -20,6 +20,7 @@ from wmigraph.graph.builder import (
     substeps_for,
 )
 from wmigraph.graph.smoother import BatchSmoother, IncrementalSmoother, run_incremental
+from wmigraph.graph.windowed import WindowedSmoother
 from wmigraph.metrics import path_length_m
 from wmigraph.pipeline import load_models
 from wmigraph.rest import rests_of
@@ -284,6 +285,37 @@ def test_windowed_smoother_matches_the_whole_batch(sample, models):
     assert np.array_equal(bare.xy_n_m, res.xy_n_m)
     one = BatchSmoother(rec, proto, models, GraphConfig(batch_max_s=0.0, window_s=2 * span), covariance=False).solve()
     assert one.stats["windows"] == 1 and np.abs(one.xy_n_m - batch.xy_n_m).max() < 1e-9
+
+
+def test_window_prior_is_the_marginal_without_its_constant(sample, models):
+    """The prior a window hands the next is the marginal of what it eliminated: the information
+    matrix and vector of the factors that elimination leaves on the separator, without their constant
+    (the eliminated part's residual, which would loosen the next window's relative LM tolerance)."""
+    rec, proto = sample
+    span = float(proto.t_s[-1] - proto.t_s[0])
+    ws = WindowedSmoother(GraphInputs(rec, proto, models, GraphConfig(batch_max_s=0.0)), span / 3, 2.0, False)
+    ws._stats = collections.defaultdict(float)
+    graph, values, epoch_graphs, _ = ws._window(0, ws.W, (gtsam.NonlinearFactorGraph(), gtsam.Values()), None)
+    est = gtsam.LevenbergMarquardtOptimizer(graph, values, gtsam.LevenbergMarquardtParams()).optimize()
+    keep = ws.W - ws.O
+    old, later = set(), set()
+    for g in epoch_graphs[:keep]:
+        old.update(g.keyVector())
+    for g in epoch_graphs[keep:]:
+        later.update(g.keyVector())
+    separator = sorted(old & later)
+    prior, lin_point = ws._onto(epoch_graphs[:keep], separator, est, "test")
+    marginal = prior.linearize(lin_point)
+    whole = gtsam.NonlinearFactorGraph()
+    for g in epoch_graphs[:keep]:
+        whole.push_back(g)
+    _, left = whole.linearize(est).eliminatePartialMultifrontal(sorted(old - set(separator)))
+    assert left.error(left.optimize()) > 1.0  # a constant to drop
+    assert marginal.error(marginal.optimize()) < 1e-9
+    order = gtsam.Ordering(separator)
+    (H, eta), (H_left, eta_left) = marginal.hessian(order), left.hessian(order)
+    np.testing.assert_allclose(H, H_left, rtol=0, atol=1e-9 * np.abs(H_left).max())
+    np.testing.assert_allclose(eta, eta_left, rtol=0, atol=1e-9 * np.abs(eta_left).max())
 
 
 def test_fixed_lag_runs_and_stays_close(sample, models):

@@ -219,11 +219,21 @@ class WindowedSmoother:
         except RuntimeError as exc:
             raise _explain(exc, f"{self.inputs.rec.name}: graph_batch {where} marginal") from None
         lin_point = est.extract(sorted(keep))
-        out = gtsam.NonlinearFactorGraph()
+        marginal = gtsam.GaussianFactorGraph()
         for i in range(remaining.size()):
-            f = remaining.at(i)
-            if f is not None:
-                out.add(gtsam.LinearContainerFactor(f, lin_point))
+            if remaining.at(i) is not None:
+                marginal.push_back(remaining.at(i))
+        try:
+            # The same information as a product of conditionals, whose minimum is 0: the factors
+            # left by elimination also carry the eliminated part's residual, a constant that grows
+            # window by window (15,845 of a fourth 5-minute window's 16,420) and that would make
+            # the next window's LM tolerance, relative to its cost, as loose as that.
+            factors = [gtsam.JacobianFactor(gtsam.GaussianFactorGraph(marginal.eliminateSequential()))]
+        except RuntimeError:  # a marginal without full rank keeps its factors as they are (and the constant)
+            factors = [marginal.at(i) for i in range(marginal.size())]
+        out = gtsam.NonlinearFactorGraph()
+        for f in factors:
+            out.add(gtsam.LinearContainerFactor(f, lin_point))
         self._stats["marginalise_s"] += time.perf_counter() - t0
         return ((out, lin_point), conditionals) if bayes_net else (out, lin_point)
 
