@@ -190,7 +190,8 @@ class GraphConfig:
     # window_overlap_s (wmigraph.graph.windowed: memory bounded by one window, forward then
     # backward by back-substitution). Measured on a simulated 20-minute run (evaluation/bench_graph.py):
     # 10-minute windows, 30 s shared, end 2.1 mm at most from the whole batch; 120 minutes in 1.6 GB,
-    # but up to 14 cm from that recording's whole batch (evaluation/README.md: not yet understood).
+    # but up to 7.6 cm from the whole graph's optimum there, where the whole batch's own LM stops
+    # 7.2 cm from it (evaluation/window_accuracy.py; evaluation/README.md, "Scale").
     batch_max_s: float = 1800.0
     window_s: float = 600.0
     window_overlap_s: float = 30.0
