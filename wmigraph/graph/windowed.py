@@ -223,14 +223,17 @@ class WindowedSmoother:
         for i in range(remaining.size()):
             if remaining.at(i) is not None:
                 marginal.push_back(remaining.at(i))
-        try:
-            # The same information as a product of conditionals, whose minimum is 0: the factors
-            # left by elimination also carry the eliminated part's residual, a constant that grows
-            # window by window (15,845 of a fourth 5-minute window's 16,420) and that would make
-            # the next window's LM tolerance, relative to its cost, as loose as that.
-            factors = [gtsam.JacobianFactor(gtsam.GaussianFactorGraph(marginal.eliminateSequential()))]
-        except RuntimeError:  # a marginal without full rank keeps its factors as they are (and the constant)
-            factors = [marginal.at(i) for i in range(marginal.size())]
+        factors = [marginal.at(i) for i in range(marginal.size())]
+        if factors:
+            # The same information as its conditionals, stacked into one factor, whose minimum is 0:
+            # the factors elimination leaves also carry the eliminated part's residual, a constant
+            # that grows window by window (15,845 of a fourth 5-minute window's 16,420) and would
+            # make the next window's LM tolerance, relative to its cost, as loose as that. (The
+            # conditionals as separate factors made the next window's Bayes net 20 % larger.)
+            try:
+                factors = [gtsam.JacobianFactor(gtsam.GaussianFactorGraph(marginal.eliminateSequential()))]
+            except RuntimeError:
+                pass  # a marginal without full rank keeps the factors as they are (and their constant)
         out = gtsam.NonlinearFactorGraph()
         for f in factors:
             out.add(gtsam.LinearContainerFactor(f, lin_point))
