@@ -8,7 +8,8 @@ with bench_graph's recipe): the windowed smoother with the shipped settings and 
 (``GraphConfig`` fields, e.g. ``lm_relative_error_tol=1e-6``), the whole batch in one solve (its
 memory whatever it is: 3.4 GB at 120 minutes), and the whole graph's optimum, Levenberg-Marquardt
 continued from the shipped windowed estimate until an iteration gains less than one unit of cost
-(starting from there took 9 iterations at 120 minutes; continuing the whole batch's own run crept).
+(9 and 13 iterations at 120 minutes from two windowed estimates; continuing the whole batch's own
+run instead crept).
 Prints, for each, its time, its cost in the whole graph and the reference point's largest, mean and
 95th-percentile distance from the optimum. A comparison at the shipped tolerance alone measures the
 two solvers' stopping points as much as the windows.

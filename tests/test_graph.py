@@ -20,7 +20,7 @@ from wmigraph.graph.builder import (
     substeps_for,
 )
 from wmigraph.graph.smoother import BatchSmoother, IncrementalSmoother, run_incremental
-from wmigraph.graph.windowed import WindowedSmoother
+from wmigraph.graph.windowed import WindowedSmoother, split_keys
 from wmigraph.metrics import path_length_m
 from wmigraph.pipeline import load_models
 from wmigraph.rest import rests_of
@@ -298,12 +298,7 @@ def test_window_prior_is_the_marginal_without_its_constant(sample, models):
     graph, values, epoch_graphs, _ = ws._window(0, ws.W, (gtsam.NonlinearFactorGraph(), gtsam.Values()), None)
     est = gtsam.LevenbergMarquardtOptimizer(graph, values, gtsam.LevenbergMarquardtParams()).optimize()
     keep = ws.W - ws.O
-    old, later = set(), set()
-    for g in epoch_graphs[:keep]:
-        old.update(g.keyVector())
-    for g in epoch_graphs[keep:]:
-        later.update(g.keyVector())
-    separator = sorted(old & later)
+    old, separator = split_keys(gtsam.NonlinearFactorGraph(), epoch_graphs, keep)
     prior, lin_point = ws._onto(epoch_graphs[:keep], separator, est, "test")
     marginal = prior.linearize(lin_point)
     whole = gtsam.NonlinearFactorGraph()

@@ -96,13 +96,8 @@ class WindowedSmoother:
             est = self._optimise(graph, values, f"window {s}-{e - 1}")
             if e == K:
                 break
-            old = set(prior[0].keyVector())
-            for g in epoch_graphs[: keep - s]:
-                old.update(g.keyVector())
-            later = set()
-            for g in epoch_graphs[keep - s :]:
-                later.update(g.keyVector())
-            where, separator = f"window {s}-{e - 1}", sorted(old & later)
+            old, separator = split_keys(prior[0], epoch_graphs, keep - s)
+            where = f"window {s}-{e - 1}"
             nxt, bayes_net = self._onto([prior[0]] + epoch_graphs[: keep - s], separator, est, where, True)
             # On disk until the backward pass: a 10-minute window's Bayes net is about 75 MB, and twelve
             # of them in memory took the 120-minute run from 1.6 to 2.6 GB.
@@ -219,12 +214,11 @@ class WindowedSmoother:
         except RuntimeError as exc:
             raise _explain(exc, f"{self.inputs.rec.name}: graph_batch {where} marginal") from None
         lin_point = est.extract(sorted(keep))
-        marginal = gtsam.GaussianFactorGraph()
-        for i in range(remaining.size()):
-            if remaining.at(i) is not None:
-                marginal.push_back(remaining.at(i))
-        factors = [marginal.at(i) for i in range(marginal.size())]
+        factors = [f for f in (remaining.at(i) for i in range(remaining.size())) if f is not None]
         if factors:
+            marginal = gtsam.GaussianFactorGraph()
+            for f in factors:
+                marginal.push_back(f)
             # The same information as its conditionals, stacked into one factor, whose minimum is 0:
             # the factors elimination leaves also carry the eliminated part's residual, a constant
             # that grows window by window (15,845 of a fourth 5-minute window's 16,420) and would
@@ -239,6 +233,18 @@ class WindowedSmoother:
             out.add(gtsam.LinearContainerFactor(f, lin_point))
         self._stats["marginalise_s"] += time.perf_counter() - t0
         return ((out, lin_point), conditionals) if bayes_net else (out, lin_point)
+
+
+def split_keys(prior_graph, epoch_graphs: list, kept: int) -> tuple[set, list]:
+    """A window's variables to eliminate (those of its prior and of its first ``kept`` epochs'
+    factors) and, among them, its separator (sorted): the ones the later epochs' factors touch too."""
+    old = set(prior_graph.keyVector())
+    for g in epoch_graphs[:kept]:
+        old.update(g.keyVector())
+    later = set()
+    for g in epoch_graphs[kept:]:
+        later.update(g.keyVector())
+    return old, sorted(old & later)
 
 
 def _store_conditionals(bayes_net, path: Path) -> None:
