@@ -7,7 +7,7 @@ recordings and prints the mean maximum error per outage; the smallest is the cho
 (``GraphConfig.gnss_sigma_inflate``, ``gnss_correlation_s``, ``methods._gnss_config``). Recordings
 run in parallel processes (each single-threaded); the numbers do not depend on the number of workers.
 
-    python evaluation/gnss_settings.py --data /tmp/outages --outages 60:180 --candidates 0.5,1/60,1/60/0 --jobs 2 [--method graph_gnss_isam2]
+    python evaluation/gnss_settings.py --data /tmp/outages --outages 60:180 --candidates 0.5,1/60,1/60/0 --jobs 2 [--method graph_gnss_isam2] [--set rho_rw=1e-5]
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import numpy as np
 
 
 def _one(args):
-    path, outages, (inflate, tau, imu), method = args
+    path, outages, (inflate, tau, imu), method, extra = args
     from wmigraph.baselines.gnss_odometry import gnss_odometry
     from wmigraph.graph import methods
     from wmigraph.graph.smoother import BatchSmoother, run_incremental
@@ -37,11 +37,11 @@ def _one(args):
             given,
             proto,
             {},
-            methods._gnss_config(given, gnss_sigma_inflate=inflate, gnss_correlation_s=tau, imu=bool(imu)),
+            methods._gnss_config(given, gnss_sigma_inflate=inflate, gnss_correlation_s=tau, imu=bool(imu), **extra),
             covariance=False,
         ).solve()
     elif method == "graph_gnss_isam2":
-        cfg = methods._gnss_config(given, gnss_sigma_inflate=inflate, gnss_correlation_s=tau, imu=bool(imu))
+        cfg = methods._gnss_config(given, gnss_sigma_inflate=inflate, gnss_correlation_s=tau, imu=bool(imu), **extra)
         res = run_incremental(given, proto, {}, cfg).running_result()
     else:
         res = gnss_odometry(given, proto, {})
@@ -65,7 +65,15 @@ def main() -> None:
         choices=["graph_gnss", "graph_gnss_isam2"],
         help="the smoothed (batch) or the online (iSAM2) graph",
     )
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="a GraphConfig field for every candidate (a float), e.g. rho_rw=1e-5; repeatable",
+    )
     args = ap.parse_args()
+    extra = {k: float(v) for k, v in (item.split("=", 1) for item in args.set)}
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import json
 
@@ -78,12 +86,14 @@ def main() -> None:
         tuple(float(x) for x in (c.split("/") + ["0", "1"][len(c.split("/")) - 1 :])[:3])
         for c in args.candidates.split(",")
     ]
-    jobs = [(p, args.outages, (None, None, None), "gnss_odometry") for p in paths] + [
-        (p, args.outages, c, args.method) for c in cands for p in paths
+    jobs = [(p, args.outages, (None, None, None), "gnss_odometry", extra) for p in paths] + [
+        (p, args.outages, c, args.method, extra) for c in cands for p in paths
     ]
     with ProcessPoolExecutor(args.jobs) as pool:
         results = list(pool.map(_one, jobs))
-    print(f"training recordings: {', '.join(os.path.basename(p) for p in paths)}; outages {args.outages}")
+    print(
+        f"training recordings: {', '.join(os.path.basename(p) for p in paths)}; outages {args.outages}; {extra or ''}"
+    )
     print("| method | inflation / Gauss-Markov [s] | max error per outage [m], per recording | mean |")
     print("|---|---|---|---|")
     means = {}

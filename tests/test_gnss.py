@@ -242,3 +242,26 @@ def test_morpinet_restarted_restarts_at_the_gap(rtk_run, tiny_models):
     # ... and across the outage it starts again from the last fix: better than from the start.
     err = lambda tr: outage_errors(gt.t_s, gt.score_xy_n_m, tr.xy_n_m, iv)[0]["max_err_m"]  # noqa: E731
     assert err(restarted) < err(plain)
+
+
+def test_heading_bias_prior_is_what_the_rests_leave(rtk_run):
+    """The heading state's residual chassis z bias starts as uncertain as the rests left it (a few
+    thousandths of a deg/s here), not at the loose fixed prior, which an online graph fitted to its
+    first seconds of fixes; without a rest it is that prior; far from every rest the random walk
+    makes it wider."""
+    from wmigraph.graph.builder import GraphConfig, GraphInputs
+    from wmigraph.heading import chassis_imu
+    from wmigraph.rest import Rests, gyro_bias_std_radps, rests_of
+
+    proto = Protocol.from_recording(rtk_run)
+    cfg = GraphConfig(nn=False, gnss=True)
+    sigma = GraphInputs(rtk_run, proto, {}, cfg).heading_bias_sigma_radps
+    assert len(rests_of(rtk_run).intervals_s) and 0.0 < sigma < 0.02 * cfg.heading_bias_sigma_radps
+    bare = dataclasses.replace(rtk_run, derived={"rests": Rests(np.zeros((0, 2)), "none", "detector off")})
+    assert GraphInputs(bare, proto, {}, cfg).heading_bias_sigma_radps == cfg.heading_bias_sigma_radps
+    imu, q = chassis_imu(rtk_run), cfg.heading_bias_rw**2
+    a, b = rests_of(rtk_run).intervals_s[0]
+    near = gyro_bias_std_radps(rtk_run, imu, 0.5 * (a + b), q)
+    far = gyro_bias_std_radps(rtk_run, imu, b + 3600.0, q)
+    assert np.all(far > 3 * near) and np.all(far < np.sqrt(q * 3600.0 + near**2) * 1.01)
+    assert gyro_bias_std_radps(rtk_run, imu, a - 1.0, q, causal=True) is None  # no rest begun yet

@@ -385,6 +385,25 @@ def gyro_bias_radps(rec: Recording, imu: ImuStream, causal: bool = False) -> np.
     return rec.derived[key]
 
 
+def gyro_bias_std_radps(
+    rec: Recording, imu: ImuStream, t_s: float, drift_q: float, causal: bool = False
+) -> np.ndarray | None:
+    """(3,) standard deviation [rad/s, sensor axes] of the rests' gyro bias at ``t_s``: each bias
+    node (:func:`bias_nodes`) measures it with its own variance plus the random walk ``drift_q``
+    [(rad/s)^2 / s] accumulated between the node and ``t_s``, and the nodes' information adds.
+    ``causal``: only the rests begun by ``t_s``. None when no rest informs it (the bias is then
+    uncalibrated, and the caller's prior says how far off it may be)."""
+    rests = rests_of(rec)
+    intervals = rests.intervals_s
+    if causal:
+        intervals = intervals[intervals[:, 0] <= t_s] if len(intervals) else intervals
+    t, _, var = nodes_of_bins([rest_bins(imu, a, b) for a, b in intervals])
+    if not len(t):
+        return None
+    total = var + drift_q * np.abs(t - t_s)[:, None]
+    return 1.0 / np.sqrt(np.sum(1.0 / total, axis=0))
+
+
 def rest_specific_force_mps2(rec: Recording, imu: ImuStream, t_s: float) -> np.ndarray:
     """:func:`levelling_specific_force_mps2` with ``rec``'s rests."""
     return levelling_specific_force_mps2(rests_of(rec), imu, t_s)

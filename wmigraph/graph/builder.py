@@ -57,6 +57,7 @@ from wmigraph.graph.gnss_factors import (
 from wmigraph.graph.preintegration import INTERVALS_PER_CALL, Preintegrator, imu_params
 from wmigraph.heading import chassis_imu, chassis_yaw_at
 from wmigraph.inertial import (
+    R_b_s,
     cumulative_trapezoid,
     spin_rate_radps,
     wheel_spin_angle0_rad,
@@ -65,7 +66,7 @@ from wmigraph.inertial import (
 from wmigraph.predictions import calibration_of, step_predictions
 from wmigraph.protocol import Protocol
 from wmigraph.recording import Recording
-from wmigraph.rest import gyro_bias_radps, rest_specific_force_mps2, rests_of
+from wmigraph.rest import gyro_bias_radps, gyro_bias_std_radps, rest_specific_force_mps2, rests_of
 from wmigraph.trajectory import point_to_reference
 
 #: (pose, velocity, bias, hub, hub-in-sensor) key builders per chain role.
@@ -128,7 +129,7 @@ class GraphConfig:
     gnss_tie_sigma_m: float = 1e-3
     gnss_heading_state: bool = True  # False: GNSS fixes only, the heading left to the chassis gyro
     heading0_sigma_rad: float = 0.02  # the protocol's initial heading
-    heading_bias_sigma_radps: float = 0.003  # residual chassis z bias after the rests' estimate
+    heading_bias_sigma_radps: float = 0.003  # residual chassis z bias where no rest gives it (else the rests' own)
     heading_arw_radps: float = 3e-4  # chassis gyro angle random walk [rad/sqrt(s)] (DOT: 1.2e-4, x2.5)
     heading_bias_rw: float = 2e-5  # [rad/s/sqrt(s)]
     heading_scale_sigma: float = 0.01  # chassis gyro z scale-factor error (DOT: up to 1 %)
@@ -362,6 +363,7 @@ class GraphInputs:
         self._nn = self._network_steps(models) if cfg.nn else [dict() for _ in self.chains]
         # GNSS: the fixes by the epoch that completes them; with them the heading state.
         self.heading_state = bool(cfg.gnss and cfg.physics and cfg.gnss_heading_state)
+        self.heading_bias_sigma_radps = self._heading_bias_sigma() if self.heading_state else None
         #: (K,) yaw corrections [rad] the factors' directions use (a batch's previous pass), else None.
         self.dpsi_ref: np.ndarray | None = None
         self._epochs: dict[int, EpochInputs] = {}
@@ -582,6 +584,19 @@ class GraphInputs:
         starts = rests_of(self.rec).intervals_s[:, 0]
         return bool((starts <= self.t[0]).any() if self.cfg.causal_biases else len(starts))
 
+    def _heading_bias_sigma(self) -> float:
+        """The heading state's prior on the residual chassis z bias [rad/s]: as uncertain as the
+        rests left it at the first epoch (their bins' spread, the random walk to the first epoch),
+        or ``heading_bias_sigma_radps`` where no rest informs it. A fixed loose prior let the online
+        graph fit the bias to its first seconds of fixes (WID trial 02: 0.09 deg/s where the rests
+        and the smoothed graph say 0.005; the outage after it ended 5.0 m off)."""
+        imu, cfg = self.chassis, self.cfg
+        std_s = gyro_bias_std_radps(self.rec, imu, float(self.t[0]), cfg.heading_bias_rw**2, cfg.causal_biases)
+        if std_s is None:
+            return cfg.heading_bias_sigma_radps
+        R = R_b_s(imu)
+        return float(np.sqrt(np.sum(R[2] ** 2 * std_s**2)))
+
     def hub0(self, ch: Chain) -> np.ndarray:
         xy = point_to_reference(self.proto.xy0_n_m[None], np.array([self.proto.yaw0_rad]), -ch.lever)[0]
         return np.array([xy[0], xy[1], 0.0])
@@ -703,7 +718,7 @@ class GraphInputs:
                 cfg.gnss_rho_sigma,
                 cfg.slip_sigma,
                 cfg.heading0_sigma_rad,
-                cfg.heading_bias_sigma_radps,
+                self.heading_bias_sigma_radps,
                 cfg.heading_scale_sigma,
             ]
         vehicle0 = np.zeros(self.vehicle_dim)

@@ -1,0 +1,113 @@
+"""WID car under GNSS outages, leave one trial out with nested choice of the GNSS graph's settings.
+
+    python evaluation/wid_gnss_loo.py [--trials 02,04,06,08] [--outages 30:45:30] [--jobs 2]
+
+The trials' files give no accuracy for their fixes (the adapter assumes the RTK's nominal 5 cm),
+and two of the four (04, 06) have noisy GNSS: how far to trust the fixes is a setting, and it is
+chosen here on the training trials only. Every trial runs once per candidate (the receiver's sigma
+inflation / the Gauss-Markov correlation time of its error [s], 0: independent fixes); for each
+held-out trial T the candidate with the lowest mean maximum error per outage on the other trials is
+chosen, separately for ``graph_gnss`` (smoothed) and ``graph_gnss_isam2`` (online), and T is scored
+with it. The GNSS graph has no network, so no fold retrains anything. Prints the per-trial table
+(mean over each trial's outages of the maximum horizontal error [m]), the mean over all outages [m]
+and [% of the outage's distance], and each fold's choice. Trials run in parallel processes (each
+single-threaded); the numbers do not depend on ``--jobs``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+ROOT = REPO / ".." / "shared" / "data" / "wid-car"
+CANDIDATES = "1/120,3/120,10/120,30/120,1/0,3/0,10/0,30/0"
+
+
+def _one(args):
+    trial, outages, cand = args
+    from wmigraph.baselines.gnss_odometry import gnss_odometry, gnss_odometry_closed
+    from wmigraph.datasets.wid import load_trial
+    from wmigraph.graph import methods
+    from wmigraph.graph.smoother import BatchSmoother, run_incremental
+    from wmigraph.outages import OutageSchedule, outage_errors, withhold
+    from wmigraph.protocol import Protocol
+
+    rec = load_trial(ROOT / f"trial{trial}", test=True)
+    gt = rec.ground_truth
+    iv = OutageSchedule.parse(outages).intervals(gt.t_s[0], gt.t_s[-1])
+    given, proto = withhold(rec, iv), Protocol.from_recording(rec)
+    out = {}
+    if cand is None:
+        tracks = {
+            "gnss_odometry": gnss_odometry(given, proto, {}),
+            "gnss_odometry_closed": gnss_odometry_closed(given, proto, {}),
+        }
+        tracks = {name: t.xy_n_m for name, t in tracks.items()}
+    else:
+        inflate, tau = cand
+        cfg = methods._gnss_config(given, gnss_sigma_inflate=inflate, gnss_correlation_s=tau)
+        tracks = {
+            "graph_gnss": BatchSmoother(given, proto, {}, cfg, covariance=False).solve().xy_n_m,
+            "graph_gnss_isam2": run_incremental(given, proto, {}, cfg).running_result().xy_n_m,
+        }
+    for name, xy in tracks.items():
+        rows = outage_errors(gt.t_s, gt.score_xy_n_m, xy, iv)
+        out[name] = ([r["max_err_m"] for r in rows], [r["max_err_pct"] for r in rows])
+    return trial, cand, out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--trials", default="02,04,06,08")
+    ap.add_argument("--outages", default="30:45:30")
+    ap.add_argument("--candidates", default=CANDIDATES, help="INFLATE/TAU, comma-separated")
+    ap.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1))
+    args = ap.parse_args()
+    trials = args.trials.split(",")
+    cands = [tuple(float(v) for v in c.split("/")) for c in args.candidates.split(",")]
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    units = [(t, args.outages, c) for t in trials for c in [None, *cands]]
+    res: dict = {}
+    with ProcessPoolExecutor(args.jobs) as ex:
+        for trial, cand, out in ex.map(_one, units):
+            for name, errs in out.items():
+                res[(trial, cand, name)] = errs
+
+    def score(trial_set, cand, name):
+        errs = [e for t in trial_set for e in res[(t, cand, name)][0]]
+        return float(np.mean(errs)) if errs else np.inf
+
+    print("| candidate (inflation / Gauss-Markov s) | method | " + " | ".join(trials) + " |")
+    print("|---|---|" + "---|" * len(trials))
+    for c in cands:
+        for name in ("graph_gnss", "graph_gnss_isam2"):
+            cells = " | ".join(f"{score([t], c, name):.2f}" for t in trials)
+            print(f"| {c[0]:g} / {c[1]:g} | {name} | {cells} |")
+    table = {name: {t: res[(t, None, name)] for t in trials} for name in ("gnss_odometry", "gnss_odometry_closed")}
+    for name in ("graph_gnss", "graph_gnss_isam2"):
+        table[name] = {}
+        for t in trials:
+            train = [v for v in trials if v != t]
+            best = min(cands, key=lambda c: score(train, c, name))
+            table[name][t] = res[(t, best, name)]
+            print(
+                f"{name}, held out {t}: chosen {best[0]:g} / {best[1]:g} (training mean {score(train, best, name):.2f} m)"
+            )
+    print()
+    print("| method | " + " | ".join(trials) + " | mean [m] | mean [% of distance] |")
+    print("|---|" + "---|" * (len(trials) + 2))
+    for name, per in table.items():
+        cells = " | ".join(f"{np.mean(per[t][0]):.2f}" if per[t][0] else "-" for t in trials)
+        m = np.mean([e for t in trials for e in per[t][0]])
+        p = np.mean([e for t in trials for e in per[t][1]])
+        label = name if name.startswith("gnss") else f"{name} (nested choice)"
+        print(f"| {label} | {cells} | {m:.2f} | {p:.2f} |")
+
+
+if __name__ == "__main__":
+    main()
