@@ -51,7 +51,13 @@ def _one(args):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", required=True, help="folder of recordings; its split 'train' ones are used")
+    ap.add_argument(
+        "--data",
+        required=True,
+        action="append",
+        help="folder of recordings; its split 'train' ones are used; repeatable (e.g. the preset simulated "
+        "again with another --seed: more training runs, the test runs untouched)",
+    )
     ap.add_argument("--outages", default="60:180")
     ap.add_argument(
         "--candidates",
@@ -80,7 +86,10 @@ def main() -> None:
     from wmigraph.recording_io import list_recordings
 
     paths = [
-        str(p) for p in list_recordings(args.data) if json.loads((p / "meta.json").read_text()).get("split") == "train"
+        str(p)
+        for folder in args.data
+        for p in list_recordings(folder)
+        if json.loads((p / "meta.json").read_text()).get("split") == "train"
     ]
     cands = [
         tuple(float(x) for x in (c.split("/") + ["0", "1"][len(c.split("/")) - 1 :])[:3])

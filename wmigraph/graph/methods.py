@@ -117,7 +117,8 @@ def _gnss_config(rec: Recording, **overrides) -> GraphConfig:
     """graph_gnss's configuration. Without the wheel IMU chains: with them the smoother held the
     heading near the chassis gyro's (up to 18 deg off on a training run, its scale error) against
     the fixes; chosen on the outages preset's training runs, mean max error per outage 3.75 m with
-    the chains, 1.52 m without (x1, 60 s; 1.34 m with the chosen 120 s; evaluation/gnss_settings.py).
+    the chains, 1.52 m without (x1 / 60 s, the setting chosen since on six training runs;
+    evaluation/gnss_settings.py).
     QR: Cholesky called the first epochs' wheel poses indeterminate (with the chains). Diagonal
     damping: the heading state's bias and scale trade off in a long, narrow valley that plain LM
     left 18 % above its minimum."""
