@@ -76,10 +76,16 @@ def main() -> None:
         action="append",
         default=[],
         metavar="FIELD=VALUE",
-        help="a GraphConfig field for every candidate (a float), e.g. rho_rw=1e-5; repeatable",
+        help="a GraphConfig field for every candidate, e.g. rho_rw=1e-5; repeatable",
     )
     args = ap.parse_args()
-    extra = {k: float(v) for k, v in (item.split("=", 1) for item in args.set)}
+    from wmigraph.errors import WmigraphError
+    from wmigraph.graph.builder import GraphConfig
+
+    try:
+        extra = {k: v for item in args.set for k, v in GraphConfig.override(item).items()}
+    except WmigraphError as exc:
+        raise SystemExit(f"gnss_settings: --set {exc}") from None
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import json
 

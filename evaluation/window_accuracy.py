@@ -26,6 +26,7 @@ from pathlib import Path
 import gtsam
 import numpy as np
 
+from wmigraph.errors import WmigraphError
 from wmigraph.graph.builder import GraphConfig, GraphInputs
 from wmigraph.graph.smoother import BatchSmoother
 from wmigraph.graph.windowed import WindowedSmoother
@@ -55,13 +56,10 @@ def _recording(args):
 
 
 def _variant(text: str) -> dict:
-    key, _, value = text.partition("=")
-    if key not in GraphConfig.__dataclass_fields__:
-        raise SystemExit(f"window_accuracy: --variant {text!r}: {key!r} is not a GraphConfig field")
-    default = getattr(GraphConfig(), key)
-    if isinstance(default, bool):
-        return {key: value.lower() in ("1", "true", "yes")}
-    return {key: type(default)(value) if default is not None else float(value)}
+    try:
+        return GraphConfig.override(text)
+    except WmigraphError as exc:
+        raise SystemExit(f"window_accuracy: --variant {exc}") from None
 
 
 def _distance(xy, ref) -> str:

@@ -9,6 +9,7 @@ import pytest
 from conftest import SAMPLE
 from gtsam.symbol_shorthand import P, Q, V
 
+from wmigraph.errors import WmigraphError
 from wmigraph.graph.builder import (
     FAMILIES,
     MAX_SUBSTEPS,
@@ -412,3 +413,12 @@ def test_a_calibrated_radius_scale_prior_scales_the_rolled_distance(sample, mode
         return path_length_m(xy)
 
     assert length_m(rho_prior=1.02) / length_m() == pytest.approx(1.02, abs=2e-3)
+
+
+def test_config_override_types_values_and_names_unknown_fields():
+    assert GraphConfig.override("rho_rw=1e-5") == {"rho_rw": 1e-5}
+    assert GraphConfig.override("nn=false") == {"nn": False} and GraphConfig.override("wc=1") == {"wc": True}
+    assert GraphConfig.override("lm_max_iterations=7") == {"lm_max_iterations": 7}
+    assert GraphConfig.override("nn_var_inflate=3") == {"nn_var_inflate": 3.0}  # default None: a float
+    with pytest.raises(WmigraphError, match="'rho_rv' is not a GraphConfig field"):
+        GraphConfig.override("rho_rv=1e-5")

@@ -393,10 +393,9 @@ def gyro_bias_std_radps(
     [(rad/s)^2 / s] accumulated between the node and ``t_s``, and the nodes' information adds.
     ``causal``: only the rests begun by ``t_s``. None when no rest informs it (the bias is then
     uncalibrated, and the caller's prior says how far off it may be)."""
-    rests = rests_of(rec)
-    intervals = rests.intervals_s
+    intervals = rests_of(rec).intervals_s  # (n, 2), n may be 0
     if causal:
-        intervals = intervals[intervals[:, 0] <= t_s] if len(intervals) else intervals
+        intervals = intervals[intervals[:, 0] <= t_s]
     t, _, var = nodes_of_bins([rest_bins(imu, a, b) for a, b in intervals])
     if not len(t):
         return None

@@ -230,6 +230,19 @@ class GraphConfig:
         (``meta["graph_config"]``, e.g. the WID car's hub-gyro weight), then ``overrides``."""
         return cls(**{**rec.meta.get("graph_config", {}), **overrides})
 
+    @classmethod
+    def override(cls, text: str) -> dict:
+        """A command line's ``FIELD=VALUE`` as ``{field: value}``, typed as the field's default (a
+        bool from 1 / true / yes; a field whose default is None takes a float). Raises
+        ``WmigraphError`` naming a field the configuration does not have."""
+        key, _, value = text.partition("=")
+        if key not in cls.__dataclass_fields__:
+            raise WmigraphError(f"{text!r}: {key!r} is not a GraphConfig field")
+        default = getattr(cls(), key)
+        if isinstance(default, bool):
+            return {key: value.lower() in ("1", "true", "yes")}
+        return {key: type(default)(value) if default is not None else float(value)}
+
     def without(self, family: str) -> "GraphConfig":
         if family not in FAMILIES:
             raise WmigraphError(f"unknown factor family {family!r}; known: {', '.join(FAMILIES)}")
