@@ -19,34 +19,39 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 
-def _one(args):
-    path, outages, (inflate, tau, imu), method, extra = args
-    from wmigraph.baselines.gnss_odometry import gnss_odometry
+def outage_maxima(rec, outages: str, method: str, **config) -> tuple[list[float], list[float]]:
+    """``method`` on ``rec`` under the outage schedule ``outages``, handed the fixes outside it: per
+    outage the maximum horizontal error [m] and that as % of the outage's distance. ``graph_gnss``
+    and ``graph_gnss_isam2`` run on ``methods._gnss_config(rec, **config)``; ``gnss_odometry`` and
+    ``gnss_odometry_closed`` as they are."""
+    from wmigraph.baselines import gnss_odometry as baselines
     from wmigraph.graph import methods
     from wmigraph.graph.smoother import BatchSmoother, run_incremental
     from wmigraph.outages import OutageSchedule, outage_errors, withhold
     from wmigraph.protocol import Protocol
-    from wmigraph.recording_io import read_recording
 
-    rec = read_recording(path)
     gt = rec.ground_truth
     iv = OutageSchedule.parse(outages).intervals(gt.t_s[0], gt.t_s[-1])
     given, proto = withhold(rec, iv), Protocol.from_recording(rec)
     if method == "graph_gnss":
-        res = BatchSmoother(
-            given,
-            proto,
-            {},
-            methods._gnss_config(given, gnss_sigma_inflate=inflate, gnss_correlation_s=tau, imu=bool(imu), **extra),
-            covariance=False,
-        ).solve()
+        res = BatchSmoother(given, proto, {}, methods._gnss_config(given, **config), covariance=False).solve()
     elif method == "graph_gnss_isam2":
-        cfg = methods._gnss_config(given, gnss_sigma_inflate=inflate, gnss_correlation_s=tau, imu=bool(imu), **extra)
-        res = run_incremental(given, proto, {}, cfg).running_result()
+        res = run_incremental(given, proto, {}, methods._gnss_config(given, **config)).running_result()
     else:
-        res = gnss_odometry(given, proto, {})
+        res = getattr(baselines, method)(given, proto, {})
     rows = outage_errors(gt.t_s, gt.score_xy_n_m, res.xy_n_m, iv)
-    return path, (inflate, tau, imu), method, [r["max_err_m"] for r in rows]
+    return [r["max_err_m"] for r in rows], [r["max_err_pct"] for r in rows]
+
+
+def _one(args):
+    path, outages, (inflate, tau, imu), method, extra = args
+    from wmigraph.recording_io import read_recording
+
+    config = {} if method == "gnss_odometry" else {"gnss_sigma_inflate": inflate, "gnss_correlation_s": tau}
+    if config:
+        config.update(imu=bool(imu), **extra)
+    errs, _ = outage_maxima(read_recording(path), outages, method, **config)
+    return path, (inflate, tau, imu), method, errs
 
 
 def main() -> None:

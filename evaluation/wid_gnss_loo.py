@@ -17,6 +17,7 @@ single-threaded); the numbers do not depend on ``--jobs``.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import os
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -28,36 +29,25 @@ ROOT = REPO / ".." / "shared" / "data" / "wid-car"
 CANDIDATES = "1/120,3/120,10/120,30/120,1/0,3/0,10/0,30/0"
 
 
+def _settings():
+    """gnss_settings.py (its ``outage_maxima``: one recording's maximum error per outage)."""
+    spec = importlib.util.spec_from_file_location("gnss_settings", REPO / "evaluation" / "gnss_settings.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def _one(args):
     trial, outages, cand = args
-    from wmigraph.baselines.gnss_odometry import gnss_odometry, gnss_odometry_closed
     from wmigraph.datasets.wid import load_trial
-    from wmigraph.graph import methods
-    from wmigraph.graph.smoother import BatchSmoother, run_incremental
-    from wmigraph.outages import OutageSchedule, outage_errors, withhold
-    from wmigraph.protocol import Protocol
 
     rec = load_trial(ROOT / f"trial{trial}", test=True)
-    gt = rec.ground_truth
-    iv = OutageSchedule.parse(outages).intervals(gt.t_s[0], gt.t_s[-1])
-    given, proto = withhold(rec, iv), Protocol.from_recording(rec)
-    out = {}
+    maxima = _settings().outage_maxima
     if cand is None:
-        tracks = {
-            "gnss_odometry": gnss_odometry(given, proto, {}),
-            "gnss_odometry_closed": gnss_odometry_closed(given, proto, {}),
-        }
-        tracks = {name: t.xy_n_m for name, t in tracks.items()}
+        out = {name: maxima(rec, outages, name) for name in ("gnss_odometry", "gnss_odometry_closed")}
     else:
-        inflate, tau = cand
-        cfg = methods._gnss_config(given, gnss_sigma_inflate=inflate, gnss_correlation_s=tau)
-        tracks = {
-            "graph_gnss": BatchSmoother(given, proto, {}, cfg, covariance=False).solve().xy_n_m,
-            "graph_gnss_isam2": run_incremental(given, proto, {}, cfg).running_result().xy_n_m,
-        }
-    for name, xy in tracks.items():
-        rows = outage_errors(gt.t_s, gt.score_xy_n_m, xy, iv)
-        out[name] = ([r["max_err_m"] for r in rows], [r["max_err_pct"] for r in rows])
+        config = {"gnss_sigma_inflate": cand[0], "gnss_correlation_s": cand[1]}
+        out = {name: maxima(rec, outages, name, **config) for name in ("graph_gnss", "graph_gnss_isam2")}
     return trial, cand, out
 
 
