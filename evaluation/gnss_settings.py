@@ -22,7 +22,7 @@ import numpy as np
 def outage_maxima(rec, outages: str, method: str, **config) -> tuple[list[float], list[float]]:
     """``method`` on ``rec`` under the outage schedule ``outages``, handed the fixes outside it: per
     outage the maximum horizontal error [m] and that as % of the outage's distance. ``graph_gnss``
-    and ``graph_gnss_isam2`` run on ``methods._gnss_config(rec, **config)``; ``gnss_odometry`` and
+    and ``graph_gnss_isam2`` run on ``methods._gnss_config`` / ``_gnss_online_config(rec, **config)``; ``gnss_odometry`` and
     ``gnss_odometry_closed`` as they are."""
     from wmigraph.baselines import gnss_odometry as baselines
     from wmigraph.graph import methods
@@ -36,7 +36,7 @@ def outage_maxima(rec, outages: str, method: str, **config) -> tuple[list[float]
     if method == "graph_gnss":
         res = BatchSmoother(given, proto, {}, methods._gnss_config(given, **config), covariance=False).solve()
     elif method == "graph_gnss_isam2":
-        res = run_incremental(given, proto, {}, methods._gnss_config(given, **config)).running_result()
+        res = run_incremental(given, proto, {}, methods._gnss_online_config(given, **config)).running_result()
     else:
         res = getattr(baselines, method)(given, proto, {})
     rows = outage_errors(gt.t_s, gt.score_xy_n_m, res.xy_n_m, iv)

@@ -265,3 +265,73 @@ def test_heading_bias_prior_is_what_the_rests_leave(rtk_run):
     far = gyro_bias_std_radps(rtk_run, imu, b + 3600.0, q)
     assert np.all(far > 3 * near) and np.all(far < np.sqrt(q * 3600.0 + near**2) * 1.01)
     assert gyro_bias_std_radps(rtk_run, imu, a - 1.0, q, causal=True) is None  # no rest begun yet
+
+
+def _noisy_track(rate_hz, sigma_m, episode_sigma_m, episode_s, seed=3):
+    """A car-like path (8 m/s, weaving) sampled at ``rate_hz`` with a 10 s dropout at 100 s, white
+    noise ``sigma_m`` per axis and ``episode_sigma_m`` over ``episode_s`` (start, end)."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, 300.0, 1.0 / rate_hz)
+    t = t[(t < 100) | (t > 110)]
+    truth = np.column_stack([8 * t + 3 * np.sin(t / 5), 20 * np.sin(t / 7), 0.2 * np.sin(t / 9)])
+    sigma = np.where((t > episode_s[0]) & (t < episode_s[1]), episode_sigma_m, sigma_m)
+    return t, truth + rng.normal(size=truth.shape) * sigma[:, None]
+
+
+@pytest.mark.parametrize("causal", [False, True])
+def test_track_noise_recovers_the_white_sigma_and_its_episodes(causal):
+    from wmigraph.gnss_noise import POOL_S, white_sigma_m
+
+    # A 1 Hz pool holds 5 fixes: its episode is longer, for the median to mean something.
+    for rate_hz, sigma_m, episode_m, (a, b) in ((5.0, 0.03, 1.5, (150, 170)), (1.0, 1.0, 10.0, (140, 200))):
+        t, p = _noisy_track(rate_hz, sigma_m, episode_m, (a, b))
+        h, v = white_sigma_m(t, p, causal=causal)
+        assert np.isfinite(h).all() and np.isfinite(v).all()
+        away = (t < a - POOL_S) | (t > b + POOL_S)
+        inside = (t > a + POOL_S) & (t < b - POOL_S)
+        assert abs(np.median(h[away]) / sigma_m - 1) < 0.1, rate_hz
+        assert abs(np.median(v[away]) / sigma_m - 1) < 0.15, rate_hz
+        assert abs(np.median(h[inside]) / episode_m - 1) < 0.15, rate_hz
+        near_dropout = (t > 100 - 2 * POOL_S) & (t < 110 + 2 * POOL_S)
+        assert h[near_dropout].max() < 2 * sigma_m  # the 10 s dropout reads as no noise
+    if causal:  # a fix's figure never depends on a later fix
+        late = p.copy()
+        late[t > 200] += 50.0
+        assert np.array_equal(white_sigma_m(t, late, causal=True)[0][t <= 200], h[t <= 200])
+
+
+def test_fixes_without_sigma_are_kept_and_the_graph_estimates_it(tmp_path, rtk_run):
+    """gnss.csv with empty sigmas: every fix loads, data_quality counts them, and the GNSS graph's
+    fix priors take the track's white noise (over the Gauss-Markov white share); the solve lands
+    where it does with the receiver's sigma."""
+    from wmigraph.graph.builder import GraphConfig
+    from wmigraph.graph.gnss_factors import with_track_sigmas
+    from wmigraph.graph.smoother import BatchSmoother
+    from wmigraph.pipeline import data_quality
+
+    f = rtk_run.gnss
+    rng = np.random.default_rng(0)
+    t5 = np.arange(f.t_s[0], f.t_s[-1], 0.2)  # 5 Hz, white 2 cm (a WID-like receiver)
+    pos5 = np.column_stack([np.interp(t5, f.t_s, f.pos_n_m[:, a]) for a in range(3)])
+    pos5 += rng.normal(0.0, 0.02, pos5.shape)
+    known = GnssFixes(t5, pos5, np.full(len(t5), 0.02 / 0.3), np.full(len(t5), 0.03 / 0.3), f.lever_arm_b_m)
+    rec = dataclasses.replace(rtk_run, gnss=known, derived={})
+    folder = write_recording(rec, tmp_path / "rec")
+    lines = (folder / "gnss.csv").read_text().splitlines()
+    lines[1:] = [",".join(line.split(",")[:4] + ["", ""]) for line in lines[1:]]
+    (folder / "gnss.csv").write_text("\n".join(lines) + "\n")
+    back = read_recording(folder)
+    assert len(back.gnss) == len(t5) and np.isnan(back.gnss.sigma_h_m).all()
+    assert data_quality([back])[back.name]["gnss_unknown_sigmas"] == len(t5)
+    cfg = GraphConfig(nn=False, gnss=True, lm_diagonal_damping=True)
+    filled = with_track_sigmas(back.gnss, cfg.gnss_white_frac, causal=False)
+    assert 0.8 < np.median(filled.sigma_h_m) / (0.02 / cfg.gnss_white_frac) < 1.2
+    assert with_track_sigmas(known, cfg.gnss_white_frac, causal=False) is known  # known sigmas untouched
+    proto = Protocol.from_recording(rtk_run)
+    est = BatchSmoother(back, proto, {}, cfg, covariance=False).solve()
+    ref = BatchSmoother(rec, proto, {}, cfg, covariance=False).solve()
+    assert np.isfinite(est.xy_n_m).all()
+    assert np.abs(est.xy_n_m - ref.xy_n_m).max() < 0.02
+    short = dataclasses.replace(back, gnss=back.gnss.select(np.arange(len(t5)) < 5), derived={})
+    with pytest.raises(DataError, match="sigma_h_m.*too few"):
+        BatchSmoother(short, proto, {}, cfg, covariance=False)

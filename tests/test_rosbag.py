@@ -87,6 +87,18 @@ def test_graph_batch_on_the_bag_is_graph_batch_on_the_csv(bag, csv_rec, tiny_mod
     np.testing.assert_allclose(b.xy_n_m, a.xy_n_m, rtol=0, atol=1e-9)
 
 
+def test_fixes_without_covariance_load_as_unknown_sigmas(csv_rec, tmp_path):
+    """A NavSatFix whose covariance is unknown, with no sigma in the rig: marked (NaN), not refused."""
+    from wmigraph.pipeline import data_quality
+
+    path = tmp_path / "nocov.mcap"
+    write_recording_bag(csv_rec, path, "mcap", gnss_origin_llh=ORIGIN, gnss_sigma_h_m=float("nan"))
+    (rec,) = load_recordings(f"rosbag:{path}?rig={write_rig(csv_rec, tmp_path / 'rig.yaml')}")
+    assert len(rec.gnss) == len(csv_rec.ground_truth.t_s[::5])
+    assert np.isnan(rec.gnss.sigma_h_m).all() and np.isnan(rec.gnss.sigma_v_m).all()
+    assert data_quality([rec])[rec.name]["gnss_unknown_sigmas"] == len(rec.gnss)
+
+
 def _cli(*args):
     return run_cli(*args)
 

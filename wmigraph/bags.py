@@ -117,7 +117,8 @@ def path_msg(ts, t_s, xyz, yaw_rad, frame: str = "map"):
 
 def navsatfix_msg(ts, t_s: float, lat_deg: float, lon_deg: float, alt_m: float, sigma_h_m: float, sigma_v_m: float):
     status = ts.types["sensor_msgs/msg/NavSatStatus"](status=0, service=1)
-    cov = np.diag([sigma_h_m**2, sigma_h_m**2, sigma_v_m**2]).ravel()
+    known = bool(np.isfinite(sigma_h_m) and np.isfinite(sigma_v_m))  # else: a receiver that gives none
+    cov = np.diag([sigma_h_m**2, sigma_h_m**2, sigma_v_m**2]).ravel() if known else np.zeros(9)
     return ts.types[NAV_SAT_FIX](
         header=_header(ts, t_s, "gnss"),
         status=status,
@@ -125,7 +126,7 @@ def navsatfix_msg(ts, t_s: float, lat_deg: float, lon_deg: float, alt_m: float, 
         longitude=float(lon_deg),
         altitude=float(alt_m),
         position_covariance=cov,
-        position_covariance_type=2,  # diagonal known
+        position_covariance_type=2 if known else 0,  # diagonal known / unknown
     )
 
 

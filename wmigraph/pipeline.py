@@ -142,6 +142,10 @@ def data_quality(recs) -> dict:
     for r in recs:
         q = {k: r.meta[k] for k in keys if r.meta.get(k)}
         q["rests"] = rests_of(r).summary()
+        if r.gnss is not None and len(r.gnss):
+            unknown = int((~np.isfinite(r.gnss.sigma_h_m) | ~np.isfinite(r.gnss.sigma_v_m)).sum())
+            if unknown:  # a receiver that gives no accuracy: the graphs estimate it from the track
+                q["gnss_unknown_sigmas"] = unknown
         out[r.name] = _plain(q)
     return out
 
@@ -157,11 +161,18 @@ def _plain(x):
 
 def _quality_line(q: dict) -> str:
     parts = []
+    if q.get("gnss_unknown_sigmas"):
+        parts.append(f"{q['gnss_unknown_sigmas']} GNSS fixes without a sigma (estimated from the track)")
     if q.get("missing_files"):
         parts.append(f"missing {', '.join(q['missing_files'])}")
     for name, why in (q.get("dropped_imus") or {}).items():
         parts.append(f"dropped {name} ({why})")
     for name, d in (q.get("defects") or {}).items():
+        if name == "gnss":  # fixes, not samples
+            parts.append(
+                f"gnss: {d.get('bad_fixes', 0)} bad fixes dropped" + (f" ({d['dropped']})" if "dropped" in d else "")
+            )
+            continue
         parts.append(
             f"{name}: {d.get('bad_samples', 0)} bad samples, {d.get('interpolated_samples', 0)} interpolated, "
             f"{d.get('gaps', 0)} gap(s) kept ({d.get('gap_total_s', 0)} s)"
@@ -238,7 +249,7 @@ class EvaluationPipeline:
             tqdm.write(f"refused {name}: {reason}", file=sys.stderr)
         quality = data_quality(recs)
         for name, q in quality.items():
-            if q.get("defects") or q.get("missing_files") or q.get("dropped_imus"):
+            if any(q.get(k) for k in ("defects", "missing_files", "dropped_imus", "gnss_unknown_sigmas")):
                 tqdm.write(f"{name}: {_quality_line(q)}", file=sys.stderr)
         models = load_models(self.models_dir, {k for m in self.methods for k in METHODS[m][1]})
         outage_s = {r.name: self._outages(r) for r in recs}  # recording -> (n, 2) intervals, or None

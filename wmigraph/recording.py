@@ -167,7 +167,8 @@ class GnssFixes:
 
     t_s: (N,) fix times [s], strictly increasing, on the recording's clock. pos_n_m: (N, 3) antenna
     position in the navigation frame [m]. sigma_h_m / sigma_v_m: (N,) the receiver's horizontal
-    (per axis) and vertical standard deviation [m]. lever_arm_b_m: (3,) the antenna in the body
+    (per axis) and vertical standard deviation [m], NaN where the receiver gives none (a graph
+    then estimates it from the track: :mod:`wmigraph.gnss_noise`). lever_arm_b_m: (3,) the antenna in the body
     frame (FLU) from the vehicle reference point [m].
     """
 

@@ -288,11 +288,14 @@ def _read_truth(path: Path, gt: GroundTruth) -> None:
 
 def _read_gnss(path: Path, meta: dict, meta_path: Path) -> tuple[GnssFixes | None, dict]:
     """gnss.csv -> (fixes, defects report). A fix with a non-finite or non-positive value, or a
-    time not after the previous good fix's, is dropped and counted (the others stay usable)."""
+    time not after the previous good fix's, is dropped and counted (the others stay usable). An
+    empty (NaN) sigma is a receiver that gives none: kept (``data_quality`` counts them)."""
     lever = _vector(_require(meta, GNSS_LEVER_FIELD, meta_path, ""), 3, meta_path, GNSS_LEVER_FIELD)
     df = _read_numeric_csv(path, GNSS_COLUMNS, strict=False)
     data = df[list(GNSS_COLUMNS)].to_numpy(float)
-    good = np.isfinite(data).all(axis=1) & (data[:, 4] > 0) & (data[:, 5] > 0)
+    sig = data[:, 4:6]
+    unknown = np.isnan(sig)
+    good = np.isfinite(data[:, :4]).all(axis=1) & (unknown | (np.isfinite(sig) & (sig > 0))).all(axis=1)
     last = -np.inf
     for i in np.flatnonzero(good):  # a time that goes backwards or repeats: that fix is dropped
         if data[i, 0] <= last:

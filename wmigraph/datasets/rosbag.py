@@ -18,8 +18,8 @@ Rig file (YAML)::
       topic: /gnss/fix
       lever_arm_m: [0.0, 0.0, 0.3]    # antenna from the reference point, body frame
       origin_llh: [52.1, 5.2, 10.0]   # optional: the ENU origin [deg, deg, m]; default: the first fix
-      sigma_h_m: 1.0                  # used when a fix's covariance is unknown
-      sigma_v_m: 2.0
+      sigma_h_m: 1.0                  # optional: used when a fix's covariance is unknown (else
+      sigma_v_m: 2.0                  #   left unknown, and a graph estimates it from the track)
 
 A mounting is exactly a ``meta.json`` IMU entry (README, "On-disk recording format"). Times are the
 messages' header stamps, not the bag's arrival times; samples are sorted by stamp (their count in
@@ -151,10 +151,8 @@ def convert_bag(bag: str | Path, rig_path: str | Path, folder: Path) -> dict:
                     sh, sv = float(np.sqrt(max(c[0], c[4]))), float(np.sqrt(c[8]))
                 elif "sigma_h_m" in g and "sigma_v_m" in g:
                     sh, sv = float(g["sigma_h_m"]), float(g["sigma_v_m"])
-                else:
-                    raise DataError(
-                        bag, g["topic"], "a fix without covariance and no gnss.sigma_h_m / sigma_v_m in the rig"
-                    )
+                else:  # unknown: marked (gnss.csv's empty sigma), not refused
+                    sh = sv = float("nan")
                 rows.append((stamp_s(m.header.stamp), e, n, u, sh, sv))
             rows = np.array(rows, float)
             _save(folder / "gnss.csv", GNSS_COLUMNS, rows[np.argsort(rows[:, 0], kind="stable")])
@@ -272,11 +270,14 @@ GT_TOPIC = "/gt/odom"
 GNSS_TOPIC = "/gnss/fix"
 
 
-def write_recording_bag(rec: Recording, path: str | Path, fmt: str, gnss_origin_llh=None, gnss_every: int = 5):
+def write_recording_bag(
+    rec: Recording, path: str | Path, fmt: str, gnss_origin_llh=None, gnss_every: int = 5, gnss_sigma_h_m: float = 0.02
+):
     """A recording as a bag, in the order a recorder writes them (by stamp): each IMU's samples as
     ``sensor_msgs/msg/Imu`` on ``/<name>/imu`` (header stamp = sample time), the ground truth as
     ``nav_msgs/msg/Odometry`` on ``/gt/odom``, and with ``gnss_origin_llh`` [deg, deg, m] a
-    ``NavSatFix`` at every ``gnss_every``-th ground-truth epoch (ENU -> geodetic about it)."""
+    ``NavSatFix`` at every ``gnss_every``-th ground-truth epoch (ENU -> geodetic about it), its
+    covariance ``gnss_sigma_h_m`` (vertical twice that; NaN: unknown)."""
     import pymap3d
 
     from wmigraph.bags import BagWriter, imu_msg, navsatfix_msg, odometry_msg
@@ -294,7 +295,7 @@ def write_recording_bag(rec: Recording, path: str | Path, fmt: str, gnss_origin_
                 w.write(gt_conn, t, odometry_msg(w.ts, t, gt.pos_n_m[k], gt.yaw_rad[k]))
                 if fix_conn is not None and k % gnss_every == 0:
                     lat, lon, alt = pymap3d.enu2geodetic(*gt.pos_n_m[k], *gnss_origin_llh)
-                    w.write(fix_conn, t, navsatfix_msg(w.ts, t, lat, lon, alt, 0.02, 0.04))
+                    w.write(fix_conn, t, navsatfix_msg(w.ts, t, lat, lon, alt, gnss_sigma_h_m, 2 * gnss_sigma_h_m))
             else:
                 s = rec.imus[what]
                 w.write(imus[what], t, imu_msg(w.ts, t, s.acc_mps2[k], s.gyr_radps[k], what))

@@ -54,10 +54,6 @@ from wmigraph.trajectory import heading_from_track
 DOT_RATE_HZ = 120.0
 DOT_DT_US = 1e6 / DOT_RATE_HZ
 GNSS_ROW_HZ = 100.0
-#: GNSS.csv has no accuracy column: the reference unit's GNSS-RTK, nominally (trials 04 and 06 are
-#: noisier: the graphs' robust kernel is what copes with that).
-GNSS_SIGMA_H_M = 0.05
-GNSS_SIGMA_V_M = 0.10
 GT_RATE_HZ = 5.0
 MAX_GAP_SAMPLES = MAX_INTERPOLATED_SAMPLES  # 50 ms: interpolate; longer: kept as a gap
 MIN_SYNC_CORRELATION = 0.9
@@ -400,11 +396,11 @@ def load_trial(folder: str | Path, use_radial: bool = False, test: bool = False)
     pos = np.column_stack([np.interp(t_gt, t_fix, enu[:, i]) for i in range(3)])
     gt = GroundTruth(t_gt, pos, reference_heading(t_gt, pos[:, :2], t_rows, gyro_z, folder / "GNSS.csv.gz"))
     # The same fixes as GNSS input (what the outage protocol hands out); the file has no accuracy
-    # column, so the RTK reference's nominal figures; the antenna is the reference point.
+    # column, so the sigmas are unknown (NaN: a graph estimates them from the track, which on the
+    # noisy trials 04 and 06 is metres in places, centimetres elsewhere); the antenna is the
+    # reference point.
     n_fix = len(t_fix)
-    gnss = GnssFixes(
-        t_fix.copy(), enu.copy(), np.full(n_fix, GNSS_SIGMA_H_M), np.full(n_fix, GNSS_SIGMA_V_M), np.zeros(3)
-    )
+    gnss = GnssFixes(t_fix.copy(), enu.copy(), np.full(n_fix, np.nan), np.full(n_fix, np.nan), np.zeros(3))
     return Recording(
         name=f"wid_{folder.name}",
         imus=imus,

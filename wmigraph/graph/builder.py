@@ -53,6 +53,7 @@ from wmigraph.graph.gnss_factors import (
     antenna_weights,
     fix_noise,
     fix_slots,
+    with_track_sigmas,
 )
 from wmigraph.graph.preintegration import INTERVALS_PER_CALL, Preintegrator, imu_params
 from wmigraph.heading import chassis_imu, chassis_yaw_at
@@ -127,6 +128,9 @@ class GraphConfig:
     gnss_correlation_s: float = 60.0
     gnss_white_frac: float = 0.3
     gnss_sigma_floor_m: float = 0.01
+    # Where the fixes carry no sigma (NaN): estimated from the track around each fix, or (True, an
+    # online graph) from the fixes up to it.
+    gnss_sigma_causal: bool = False
     gnss_huber_k: float = 1.345
     gnss_tie_sigma_m: float = 1e-3
     gnss_heading_state: bool = True  # False: GNSS fixes only, the heading left to the chassis gyro
@@ -386,7 +390,15 @@ class GraphInputs:
         if cfg.gnss:
             if rec.gnss is None or not len(rec.gnss):
                 raise DataError(rec.name, "gnss.csv", "missing: the GNSS-aided graph needs GNSS fixes")
-            self._fixes = fix_slots(self.t, rec.gnss)
+            # Fixes the file gives no accuracy for: the track's own noise (the white share of the
+            # Gauss-Markov model, or all of it with independent fixes); online from the past only.
+            white_frac = cfg.gnss_white_frac if cfg.gnss_correlation_s > 0 else 1.0
+            self.fixes = with_track_sigmas(rec.gnss, white_frac, cfg.gnss_sigma_causal)
+            if not (np.isfinite(self.fixes.sigma_h_m).all() and np.isfinite(self.fixes.sigma_v_m).all()):
+                raise DataError(
+                    rec.name, "gnss.csv sigma_h_m", f"unknown, and {len(rec.gnss)} fixes are too few to estimate it"
+                )
+            self._fixes = fix_slots(self.t, self.fixes)
             self._antenna_w = antenna_weights(
                 self.chains[0].lever, self.chains[1].lever, rec.gnss.lever_arm_b_m, self.geometry.wheelbase_m
             )
@@ -763,7 +775,7 @@ class GraphInputs:
         error, the receiver's view (m) = antenna + error (r). The robust prior at the fix goes on
         the last of these. Every tie is an exact linear factor of at most three keys (the most
         GTSAM's Python JacobianFactor takes)."""
-        cfg, fixes = self.cfg, self.rec.gnss
+        cfg, fixes = self.cfg, self.fixes
         tie = np.eye(2) * cfg.gnss_tie_sigma_m**2
         tau = cfg.gnss_correlation_s
         for slot in self._fixes.get(k, []):

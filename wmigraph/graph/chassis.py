@@ -30,7 +30,8 @@ import gtsam
 import numpy as np
 import torch
 
-from wmigraph.errors import WmigraphError
+from wmigraph.errors import DataError, WmigraphError
+from wmigraph.graph.gnss_factors import with_track_sigmas
 from wmigraph.graph.preintegration import INTERVALS_PER_CALL, Preintegrator, imu_params
 from wmigraph.graph.smoother import (
     Estimate,
@@ -114,7 +115,8 @@ class ChassisGraphConfig:
     dnet: bool = True
     #: GNSS fixes of the antenna: ``GPSFactorArm`` at the nearest state (robust; sigma widened by the
     #: distance the vehicle moves between fix and state), the receiver's sigma x ``gnss_sigma_inflate``
-    #: (3: a first figure, not yet chosen on training data; the fixes as independent).
+    #: (3: a first figure, not yet chosen on training data; the fixes as independent). Fixes without
+    #: a sigma take the track's white noise from the fixes up to them (one graph serves both solves).
     gnss: bool = False
     gnss_sigma_inflate: float = 3.0
     gnss_sigma_floor_m: float = 0.01
@@ -213,11 +215,15 @@ class ChassisSmoother:
     def _fix_states(self) -> dict[int, list[tuple[int, float]]]:
         """{state: [(fix index, |fix time - state time| [s]), ...]}: each fix at its nearest state."""
         out: dict[int, list] = {}
-        fixes = self.rec.gnss
         if not self.cfg.gnss:
             return out
-        if fixes is None or not len(fixes):
+        if self.rec.gnss is None or not len(self.rec.gnss):
             raise WmigraphError(f"{self.rec.name}: the GNSS-aided chassis graph needs GNSS fixes (gnss.csv)")
+        self.fixes = fixes = with_track_sigmas(self.rec.gnss, 1.0, causal=True)
+        if not (np.isfinite(fixes.sigma_h_m).all() and np.isfinite(fixes.sigma_v_m).all()):
+            raise DataError(
+                self.rec.name, "gnss.csv sigma_h_m", f"unknown, and {len(fixes)} fixes are too few to estimate it"
+            )
         t = self.t_knot_s
         for i, tf in enumerate(fixes.t_s):
             if t[0] - 0.1 <= tf <= t[-1] + 0.1:
@@ -229,7 +235,7 @@ class ChassisSmoother:
         """The fixes nearest state j: the antenna (IMU pose + body lever arm) at the fix."""
         if j not in self.fixes_at:
             return
-        cfg, fixes = self.cfg, self.rec.gnss
+        cfg, fixes = self.cfg, self.fixes
         lever = fixes.lever_arm_b_m - np.asarray(self.imu.mounting.lever_arm_m, float)
         for i, dt in self.fixes_at[j]:
             sh = np.hypot(max(fixes.sigma_h_m[i] * cfg.gnss_sigma_inflate, cfg.gnss_sigma_floor_m), speed_mps * dt)

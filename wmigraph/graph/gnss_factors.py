@@ -16,6 +16,9 @@ A receiver's errors are correlated over tens of seconds: a graph that takes 1 Hz
 independent trusts their mean too much. Either the reported sigma is inflated
 (``gnss_sigma_inflate``), or (``gnss_correlation_s`` > 0) each fix carries a Gauss-Markov error
 state (key r, linear factors between consecutive fixes) and only a white remainder.
+
+Fixes whose file gives no accuracy (``sigma_h_m`` NaN) take the track's own white noise
+(:func:`wmigraph.gnss_noise.white_sigma_m`) as that white remainder: :func:`with_track_sigmas`.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
+from wmigraph.gnss_noise import white_sigma_m
 from wmigraph.recording import GnssFixes
 
 ANTENNA = gtsam.symbol_shorthand.A  # the antenna's horizontal position at epoch k (Point2)
@@ -75,6 +79,24 @@ def fix_slots(t_epochs_s: np.ndarray, fixes: GnssFixes | None) -> dict[int, list
             k0, f = k0 + 1, 0.0
         out.setdefault(k0 + (1 if f > 0 else 0), []).append(FixSlot(i, k0, f, k0 + (1 if f > 0 else 0)))
     return out
+
+
+def with_track_sigmas(fixes: GnssFixes, white_frac: float, causal: bool) -> GnssFixes:
+    """The fixes with every unknown (NaN) sigma estimated from the track: the white noise it shows,
+    over ``white_frac`` (the white share of the receiver's sigma in the graph's Gauss-Markov model;
+    1 where the graph takes the fixes as independent). ``causal``: each fix's from fixes up to it.
+    The fixes unchanged where every sigma is known; NaN left only where the track is too short."""
+    unknown_h, unknown_v = ~np.isfinite(fixes.sigma_h_m), ~np.isfinite(fixes.sigma_v_m)
+    if not (unknown_h.any() or unknown_v.any()):
+        return fixes
+    white_h, white_v = white_sigma_m(fixes.t_s, fixes.pos_n_m, causal)
+    return GnssFixes(
+        fixes.t_s,
+        fixes.pos_n_m,
+        np.where(unknown_h, white_h / white_frac, fixes.sigma_h_m),
+        np.where(unknown_v, white_v / white_frac, fixes.sigma_v_m),
+        fixes.lever_arm_b_m,
+    )
 
 
 def fix_noise(fixes: GnssFixes, i: int, inflate: float, floor_m: float, huber_k: float, dim: int = 2):

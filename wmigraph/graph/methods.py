@@ -127,6 +127,11 @@ def _gnss_config(rec: Recording, **overrides) -> GraphConfig:
     )
 
 
+def _gnss_online_config(rec: Recording, **overrides) -> GraphConfig:
+    """graph_gnss_isam2's: graph_gnss's, with a fix's unknown sigma from the fixes before it."""
+    return _gnss_config(rec, **{"gnss_sigma_causal": True, **overrides})
+
+
 #: The GNSS graph's vehicle vector: (quantity, unit, factor to that unit).
 CALIBRATION = (
     ("radius_scale", "r_eff/r_nominal", 1.0),
@@ -169,7 +174,7 @@ def graph_gnss(rec: Recording, proto: Protocol, models: dict) -> Trajectory:
 @_once_per_recording
 def _gnss_isam2(rec, proto, models):
     t0 = time.perf_counter()
-    sm = run_incremental(rec, proto, models, _gnss_config(rec), covariance=True, covariance_every=NEES_EVERY)
+    sm = run_incremental(rec, proto, models, _gnss_online_config(rec), covariance=True, covariance_every=NEES_EVERY)
     cal = []
     if sm.vehicle_running:  # the physics family is on
         last = [(sm.k, np.asarray(sm.isam.marginalCovariance(VEHICLE(sm.k))))]
