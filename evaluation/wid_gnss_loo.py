@@ -2,8 +2,9 @@
 
     python evaluation/wid_gnss_loo.py [--trials 02,04,06,08] [--outages 30:45:30] [--jobs 2]
 
-The trials' files give no accuracy for their fixes (the adapter assumes the RTK's nominal 5 cm),
-and two of the four (04, 06) have noisy GNSS: how far to trust the fixes is a setting, and it is
+The trials' files give no accuracy for their fixes (the graph estimates each fix's from the track,
+``wmigraph.gnss_noise``), and two of the four (04, 06) have noisy GNSS: how far to trust the fixes
+(the inflation of that estimate) is a setting, and it is
 chosen here on the training trials only. Every trial runs once per candidate (the receiver's sigma
 inflation / the Gauss-Markov correlation time of its error [s], 0: independent fixes); for each
 held-out trial T the candidate with the lowest mean maximum error per outage on the other trials is
