@@ -324,9 +324,9 @@ def test_fixes_without_sigma_are_kept_and_the_graph_estimates_it(tmp_path, rtk_r
     assert len(back.gnss) == len(t5) and np.isnan(back.gnss.sigma_h_m).all()
     assert data_quality([back])[back.name]["gnss_unknown_sigmas"] == len(t5)
     cfg = GraphConfig(nn=False, gnss=True, lm_diagonal_damping=True)
-    filled = with_track_sigmas(back.gnss, cfg.gnss_white_frac, causal=False)
+    filled = with_track_sigmas(back.gnss, cfg.gnss_white_frac, False, back.name)
     assert 0.8 < np.median(filled.sigma_h_m) / (0.02 / cfg.gnss_white_frac) < 1.2
-    assert with_track_sigmas(known, cfg.gnss_white_frac, causal=False) is known  # known sigmas untouched
+    assert with_track_sigmas(known, cfg.gnss_white_frac, False, rec.name) is known  # known sigmas untouched
     proto = Protocol.from_recording(rtk_run)
     est = BatchSmoother(back, proto, {}, cfg, covariance=False).solve()
     ref = BatchSmoother(rec, proto, {}, cfg, covariance=False).solve()

@@ -18,7 +18,8 @@ import numpy as np
 #: fixes leaves 5 degrees of freedom.
 NEIGHBOURS = 4
 #: A window spanning more than this many times the track's median span for as many fixes holds
-#: a dropout: it gives no residual (the path over it is no cubic).
+#: a dropout: it gives no residual (the path over it is no cubic). The median is over the whole
+#: track's times, the one thing a causal figure takes from later fixes (their times, not positions).
 MAX_SPAN_FACTOR = 2.0
 #: Pooling span [s]: as long as a multipath episode lasts (the simulator draws 1-5 s), so that an
 #: episode gets its own sigma and one bad fix does not lend its size to a whole recording.

@@ -393,11 +393,7 @@ class GraphInputs:
             # Fixes the file gives no accuracy for: the track's own noise (the white share of the
             # Gauss-Markov model, or all of it with independent fixes); online from the past only.
             white_frac = cfg.gnss_white_frac if cfg.gnss_correlation_s > 0 else 1.0
-            self.fixes = with_track_sigmas(rec.gnss, white_frac, cfg.gnss_sigma_causal)
-            if not (np.isfinite(self.fixes.sigma_h_m).all() and np.isfinite(self.fixes.sigma_v_m).all()):
-                raise DataError(
-                    rec.name, "gnss.csv sigma_h_m", f"unknown, and {len(rec.gnss)} fixes are too few to estimate it"
-                )
+            self.fixes = with_track_sigmas(rec.gnss, white_frac, cfg.gnss_sigma_causal, rec.name)
             self._fixes = fix_slots(self.t, self.fixes)
             self._antenna_w = antenna_weights(
                 self.chains[0].lever, self.chains[1].lever, rec.gnss.lever_arm_b_m, self.geometry.wheelbase_m

@@ -30,7 +30,7 @@ import gtsam
 import numpy as np
 import torch
 
-from wmigraph.errors import DataError, WmigraphError
+from wmigraph.errors import WmigraphError
 from wmigraph.graph.gnss_factors import with_track_sigmas
 from wmigraph.graph.preintegration import INTERVALS_PER_CALL, Preintegrator, imu_params
 from wmigraph.graph.smoother import (
@@ -219,11 +219,7 @@ class ChassisSmoother:
             return out
         if self.rec.gnss is None or not len(self.rec.gnss):
             raise WmigraphError(f"{self.rec.name}: the GNSS-aided chassis graph needs GNSS fixes (gnss.csv)")
-        self.fixes = fixes = with_track_sigmas(self.rec.gnss, 1.0, causal=True)
-        if not (np.isfinite(fixes.sigma_h_m).all() and np.isfinite(fixes.sigma_v_m).all()):
-            raise DataError(
-                self.rec.name, "gnss.csv sigma_h_m", f"unknown, and {len(fixes)} fixes are too few to estimate it"
-            )
+        self.fixes = fixes = with_track_sigmas(self.rec.gnss, 1.0, True, self.rec.name)
         t = self.t_knot_s
         for i, tf in enumerate(fixes.t_s):
             if t[0] - 0.1 <= tf <= t[-1] + 0.1:

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
+from wmigraph.errors import DataError
 from wmigraph.gnss_noise import white_sigma_m
 from wmigraph.recording import GnssFixes
 
@@ -81,22 +82,26 @@ def fix_slots(t_epochs_s: np.ndarray, fixes: GnssFixes | None) -> dict[int, list
     return out
 
 
-def with_track_sigmas(fixes: GnssFixes, white_frac: float, causal: bool) -> GnssFixes:
+def with_track_sigmas(fixes: GnssFixes, white_frac: float, causal: bool, name: str) -> GnssFixes:
     """The fixes with every unknown (NaN) sigma estimated from the track: the white noise it shows,
     over ``white_frac`` (the white share of the receiver's sigma in the graph's Gauss-Markov model;
     1 where the graph takes the fixes as independent). ``causal``: each fix's from fixes up to it.
-    The fixes unchanged where every sigma is known; NaN left only where the track is too short."""
+    The fixes unchanged where every sigma is known; a track too short to tell is refused (a
+    ``DataError`` naming the recording ``name``)."""
     unknown_h, unknown_v = ~np.isfinite(fixes.sigma_h_m), ~np.isfinite(fixes.sigma_v_m)
     if not (unknown_h.any() or unknown_v.any()):
         return fixes
     white_h, white_v = white_sigma_m(fixes.t_s, fixes.pos_n_m, causal)
-    return GnssFixes(
+    out = GnssFixes(
         fixes.t_s,
         fixes.pos_n_m,
         np.where(unknown_h, white_h / white_frac, fixes.sigma_h_m),
         np.where(unknown_v, white_v / white_frac, fixes.sigma_v_m),
         fixes.lever_arm_b_m,
     )
+    if not (np.isfinite(out.sigma_h_m).all() and np.isfinite(out.sigma_v_m).all()):
+        raise DataError(name, "gnss.csv sigma_h_m", f"unknown, and {len(fixes)} fixes are too few to estimate it")
+    return out
 
 
 def fix_noise(fixes: GnssFixes, i: int, inflate: float, floor_m: float, huber_k: float, dim: int = 2):
