@@ -422,3 +422,46 @@ def test_config_override_types_values_and_names_unknown_fields():
     assert GraphConfig.override("nn_var_inflate=3") == {"nn_var_inflate": 3.0}  # default None: a float
     with pytest.raises(WmigraphError, match="'rho_rv' is not a GraphConfig field"):
         GraphConfig.override("rho_rv=1e-5")
+
+
+def test_ackermann_rolling_is_the_bicycle_model_and_skid_steer_is_not(sample, models):
+    """A car turning on a circle about its rear axle's centre (the kinematic bicycle model): each
+    hub's step as the rolling factor predicts it (the body's x-velocity along the mean heading plus
+    the lever arm's turn about the point that does not slide) is the hub's true step with
+    ``ackermann``, and off by the centre's side-slide without; the front wheel's steering angle is
+    its hub velocity's direction."""
+    from types import SimpleNamespace
+
+    from wmigraph.frames import rot_z
+    from wmigraph.graph.builder import _rolling_chord
+
+    rec, proto = sample
+    v_mps, omega_radps, dt_s = 3.0, 0.4, 0.2  # rear axle centre speed, yaw rate
+    L = rec.geometry.wheelbase_m
+    misses = {}
+    for ackermann in (True, False):
+        inputs = GraphInputs(rec, proto, models, GraphConfig(nn=False, ackermann=ackermann))
+        err = 0.0
+        for ch in inputs.chains:
+            from_rear = ch.lever + np.array([0.5 * L, 0.0, 0.0])  # the hub from the rear axle centre
+
+            def hub_at(t):  # the rear axle centre on its circle of radius v / omega, the hub rigidly
+                psi = omega_radps * t
+                centre = (v_mps / omega_radps) * np.array([np.sin(psi), 1.0 - np.cos(psi), 0.0])
+                return centre + rot_z(psi) @ from_rear
+
+            truth = (hub_at(dt_s) - hub_at(0.0))[:2]
+            fwd, rigid, _ = _rolling_chord(inputs._roll_lever(ch), 0.0, omega_radps * dt_s)
+            # The rolled distance D is the body's x-velocity at the axis (the rear axle centre's speed).
+            err = max(err, float(np.linalg.norm(fwd * v_mps * dt_s + rigid - truth)))
+            inp = SimpleNamespace(speed_mps=v_mps, yaw_rate_radps=omega_radps)
+            if ackermann and ch.role == "front":
+                vel = np.array([v_mps - omega_radps * from_rear[1], omega_radps * from_rear[0]])
+                assert inputs._steer_rad(ch, inp) == pytest.approx(np.arctan2(vel[1], vel[0]), abs=1e-12)
+            else:
+                assert inputs._steer_rad(ch, inp) == 0.0
+        misses[ackermann] = err
+    # Bicycle model: the chord's second-order term only (R dpsi^3 / 24 = 0.4 mm); skid steer: the
+    # centre's side-slide, omega (L / 2) dt.
+    assert misses[True] < 1e-3
+    assert misses[False] > 0.5 * omega_radps * 0.5 * L * dt_s

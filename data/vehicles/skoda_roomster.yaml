@@ -28,9 +28,13 @@ mounting:
 # (the IMU left as a gyro) 3.38 / 1.20 %. Chosen on 04 and 06 only.
 # LM runs to a 1e-6 relative decrease here, not the default 1e-3: with the network the cost is
 # flat along the radius scale on this car, and the default stopped before the optimum.
+# ackermann: the car steers its front wheels, so the body turns about the rear axle (the kinematic
+# bicycle model; the graph's default is skid steer about the centre, the simulator's vehicles).
+# Physics of the drive above, not a choice among settings.
 graph_config:
   gyro_noise_inflate: 100.0
   lm_relative_error_tol: 1.0e-6
+  ackermann: true
 simulation:
   effective_radius_run_spread: 0.01
   effective_radius_wheel_spread: 0.008

@@ -20,7 +20,8 @@ Factor families (each a :class:`GraphConfig` flag, so an ablation is one flag):
 - ``wc``: ``RangeFactor3`` between the two hubs at every epoch (the wheelbase);
 - ``physics``: the hub rolls: its displacement per interval is the vehicle centre's rolled distance
   (all wheel IMUs' spin x nominal radius, rigid-body corrected), scaled by ``rho`` and reduced by
-  ``slip`` x |yaw rate|, along the chassis heading, plus the lever arm's turn; the wheel IMU's velocity
+  ``slip`` x |yaw rate|, along the chassis heading, plus the lever arm's turn about the point that
+  does not slide sideways (the centre; an Ackermann car's rear axle, ``GraphConfig.ackermann``); the wheel IMU's velocity
   has no component along the axle, and its forward/vertical components follow from rolling; at
   every rest :mod:`wmigraph.rest` detects, zero velocity and no rotation between rest epochs
   (where the gyro biases become observable; their random walk follows a warm-up drift);
@@ -77,6 +78,8 @@ KEYS = {"front": (X, V, B, P, H), "rear": (Y, U, C, Q, G)}
 #: back-substitution visit the whole tree on every update).
 VEHICLE = gtsam.symbol_shorthand.W
 FAMILIES = ("priors", "imu", "nn", "wc", "physics", "heading", "gnss")
+#: Below this speed [m/s] an Ackermann car's steering angle is taken at this speed (GraphInputs._steer_rad).
+STEER_MIN_SPEED_MPS = 0.5
 #: Intermediate IMU states inside an epoch interval (fast wheels): pose / velocity keys per chain,
 #: index k * MAX_SUBSTEPS + i.
 SUB_KEYS = {
@@ -172,6 +175,10 @@ class GraphConfig:
     rho_rw: float = 1e-4  # per sqrt(s)
     slip_rw: float = 1e-3  # per sqrt(s)
     lateral_sigma_mps: float = 0.02
+    # A front-steered car (its vehicle preset says so): the rear axle does not slide sideways, the
+    # body turns about it, and the front wheels steer to roll along their own velocity (the
+    # kinematic bicycle model). False: skid steer, the body turns about its centre and no wheel steers.
+    ackermann: bool = False
     velocity_sigma_mps: float = 0.05
     zupt_sigma_mps: float = 0.003  # the wheel IMU's velocity at a detected rest
     zaru_sigma_rad: float = 1e-3  # rotation between two epochs of one rest
@@ -413,7 +420,8 @@ class GraphInputs:
 
     def _centre_rolling(self):
         """Centre speed from every wheel IMU: rolling rate x nominal radius, rigid-body corrected for
-        the wheel's lateral lever arm (opposite sides' skid-steer turn slip then cancels)."""
+        the wheel's lever arm (:func:`body_speed_mps`; opposite sides' skid-steer turn slip then
+        cancels)."""
         r = self.geometry.wheel_radius_m
         t_imu = self.chassis.t_s
         yaw_rate_imu = np.interp(t_imu, self.t, self.yaw_rate)
@@ -422,7 +430,7 @@ class GraphInputs:
             rate = np.interp(
                 t_imu, imu.t_s, spin_rate_radps(imu, gyro_bias_radps(self.rec, imu, self.cfg.causal_biases))
             )
-            speeds.append(rate * r + yaw_rate_imu * imu.mounting.lever_arm_m[1])
+            speeds.append(body_speed_mps(rate * r, yaw_rate_imu, imu.mounting.lever_arm_m, self._turn_x_m))
             has.append(covered(imu, t_imu, t_imu))
         # The wheels with data at each instant (a wheel in a gap is left out); none: bridged by all.
         speed = mean_where_covered(np.array(speeds), np.array(has))
@@ -493,7 +501,7 @@ class GraphInputs:
         turn), with both uncertainties: the network's and rolling's (radius-scale doubt along,
         heading doubt across). A step beyond ``nn_gate_chi2`` disagrees with physics: dropped."""
         cfg = self.cfg
-        fwd, rigid, Fm = _rolling_chord(ch.lever, self.yaw[j], self.yaw[j + 1])
+        fwd, rigid, Fm = _rolling_chord(self._roll_lever(ch), self.yaw[j], self.yaw[j + 1])
         d = self.dist[j + 1] - self.dist[j]
         pred = fwd * d + rigid
         sig = np.array(
@@ -647,16 +655,16 @@ class GraphInputs:
                 hub = self.hub0(ch)
             else:
                 p_prev, yaw_prev = prev[ch.role]
-                rigid = (rot_z(yaw_ref) - rot_z(yaw_prev)) @ ch.lever
+                rigid = (rot_z(yaw_ref) - rot_z(yaw_prev)) @ self._roll_lever(ch)
                 hub = p_prev + rot_z(0.5 * (yaw_prev + yaw_ref))[:, 0] * inp.dist_m + rigid
                 hub[2] = p_prev[2]
             guess[ch.role] = (hub, yaw_ref)
             vals.insert(kp(k), hub)
             if cfg.imu:
-                R = ch.attitude(yaw_ref, ce.alpha_rad)
+                R = ch.attitude(yaw_ref + self._steer_rad(ch, inp), ce.alpha_rad)
                 v_roll = (
                     F[:, 0] * (inp.speed_mps - inp.yaw_rate_radps * ch.lever[1])
-                    + F[:, 1] * inp.yaw_rate_radps * ch.lever[0]
+                    + F[:, 1] * inp.yaw_rate_radps * self._roll_lever(ch)[0]
                 )
                 lever_v = R @ _cross(ce.gyr_s_radps, -ch.hub_s)  # sensor = hub - R hub_s
                 vals.insert(kx(k), gtsam.Pose3(gtsam.Rot3(R), hub - R @ ch.hub_s))
@@ -689,7 +697,7 @@ class GraphInputs:
                 else:
                     self._imu_factors(g, vals, ch, ce, inp, prev[ch.role][0], hub, v_roll + lever_v)
             if cfg.heading and cfg.imu:
-                self._heading_factor(g, ch, k, yaw_ref)
+                self._heading_factor(g, ch, k, yaw_ref + self._steer_rad(ch, inp))
             if cfg.physics:
                 if k > 0:
                     self._rolling_displacement(g, ch, inp, prev[ch.role][1], yaw_ref, ref)
@@ -883,6 +891,26 @@ class GraphInputs:
             sig = 0.01 if self.cfg.priors else 1.0
             g.add(gtsam.PriorFactorPoint3(kp(0), hub, gtsam.noiseModel.Isotropic.Sigma(3, sig)))
 
+    @property
+    def _turn_x_m(self) -> float:
+        """Body x [m] of the point the body turns about: the centre (the reference point), or an
+        Ackermann car's rear axle at -wheelbase / 2."""
+        return -0.5 * self.geometry.wheelbase_m if self.cfg.ackermann else 0.0
+
+    def _roll_lever(self, ch: Chain) -> np.ndarray:
+        """The chain's hub from the point the body turns about (body FLU) [m]."""
+        return ch.lever - np.array([self._turn_x_m, 0.0, 0.0])
+
+    def _steer_rad(self, ch: Chain, inp: EpochInputs) -> float:
+        """The wheel's steering angle [rad]: an Ackermann car's front wheel points along its hub's
+        velocity (x from the rear axle times the yaw rate, across; the speed along), else 0. Below
+        STEER_MIN_SPEED_MPS the curvature from yaw rate / speed is noise: the speed is held there."""
+        if not (self.cfg.ackermann and ch.role == "front"):
+            return 0.0
+        lever = self._roll_lever(ch)
+        along = max(inp.speed_mps - inp.yaw_rate_radps * lever[1], STEER_MIN_SPEED_MPS)
+        return float(np.arctan2(inp.yaw_rate_radps * lever[0], along))
+
     def _heading_factor(self, g, ch: Chain, k: int, yaw: float):
         left_n = np.array([-np.sin(yaw), np.cos(yaw), 0.0])
         g.add(gtsam.AttitudeFactorPose3(ch.keys[0](k), gtsam.Unit3(left_n), self._noise["heading"], ch.left_unit))
@@ -891,7 +919,7 @@ class GraphInputs:
         """hub_k - hub_{k-1} = fwd_mid (rho D - slip E) + (R(yaw_k) - R(yaw_{k-1})) lever   (x, y);
         with the heading state, + J step (dpsi - ref): the headings are the gyro's + ref."""
         cfg, k = self.cfg, inp.k
-        fwd, rigid, Fm = _rolling_chord(ch.lever, yaw_prev, yaw)
+        fwd, rigid, Fm = _rolling_chord(self._roll_lever(ch), yaw_prev, yaw)
         E2 = np.eye(3)[:2]
         sig_along = cfg.rolling_sigma_m + cfg.rolling_sigma_rel * abs(inp.dist_m)
         sig_cross = cfg.rolling_sigma_m + cfg.rolling_cross_rel * abs(inp.dist_m)
@@ -914,7 +942,8 @@ class GraphInputs:
         """The wheel IMU's velocity: rolling forward, nothing along the axle, vertical from rolling
         only through the hub offset's lever-arm term (whose spin-angle guess may be off: widened)."""
         cfg = self.cfg
-        b = np.array([-inp.yaw_rate_radps * ch.lever[1], inp.yaw_rate_radps * ch.lever[0], 0.0]) + F.T @ lever_v
+        lever = self._roll_lever(ch)
+        b = np.array([-inp.yaw_rate_radps * lever[1], inp.yaw_rate_radps * lever[0], 0.0]) + F.T @ lever_v
         A_w = -np.array([[inp.speed_mps, -inp.speed_mps * abs(inp.yaw_rate_radps)], [0.0, 0.0], [0.0, 0.0]])
         if self.heading_state:
             # F(yaw + d)^T v = F^T v - d Jz F^T v (first order at the rolling guess, F at the gyro
@@ -932,6 +961,18 @@ class GraphInputs:
             ]
         )
         _add_linear(g, [(ch.keys[1](inp.k), F.T), (VEHICLE(inp.k), A_w)], b, sqrt_info=np.diag(1.0 / sig))
+
+
+def body_speed_mps(rolling_mps, yaw_rate_radps, lever_m, turn_x_m: float = 0.0):
+    """The body's forward speed [m/s] from one wheel's rolling speed (spin x radius): the wheel at
+    body ``lever_m`` (from the reference point) moves at (v - yaw_rate y, yaw_rate (x - turn_x)) in
+    the body frame, the body turning about the point (turn_x, 0) that does not slide sideways, and
+    rolls at that velocity's magnitude (a steered wheel; 0 across for a wheel on that axle). Arrays
+    or scalars; the across part never exceeds the rolling speed (a spin-rate outlier: held at 0)."""
+    across = np.asarray(yaw_rate_radps) * (float(lever_m[0]) - turn_x_m)
+    roll = np.asarray(rolling_mps, float)
+    along = np.sign(roll) * np.sqrt(np.maximum(roll * roll - across * across, 0.0)) if turn_x_m else roll
+    return along + np.asarray(yaw_rate_radps) * float(lever_m[1])
 
 
 def substeps_for(cfg: GraphConfig, spin_radps, dt_s):

@@ -42,7 +42,7 @@ import numpy as np
 
 from wmigraph.errors import WmigraphError
 from wmigraph.gaps import covered, mean_where_covered
-from wmigraph.graph.builder import Chain, GraphConfig, GraphInputs, wheel_pair
+from wmigraph.graph.builder import Chain, GraphConfig, GraphInputs, body_speed_mps, wheel_pair
 from wmigraph.graph.preintegration import Preintegrator, imu_params
 from wmigraph.graph.smoother import Estimate, IncrementalSmoother, SmootherResult
 from wmigraph.heading import chassis_imu
@@ -571,7 +571,7 @@ class StreamingSmoother:
                     continue
                 s = buf.stream()
                 spin = np.interp(tc, buf.t, spin_rate_radps(s, self._bias_samples(name)))
-                speeds.append(spin * r + yaw_rate * s.mounting.lever_arm_m[1])
+                speeds.append(body_speed_mps(spin * r, yaw_rate, s.mounting.lever_arm_m, inp._turn_x_m))
                 has.append(covered(s, tc, tc))
             speed = mean_where_covered(np.array(speeds), np.array(has))
             rates = np.column_stack([speed, speed * np.abs(yaw_rate)])  # rolled and slip distance rates
