@@ -2,7 +2,8 @@
 
     python evaluation/wid_gnss_loo.py [--trials 02,04,06,08] [--outages 30:45:30] [--jobs 2]
 
-The trials' files give no accuracy for their fixes (the graph estimates each fix's from the track,
+Every trial is loaded with the GNSS antenna's place along the car fitted on the fold's training
+trials (``wid_antenna.py``). The trials' files give no accuracy for their fixes (the graph estimates each fix's from the track,
 ``wmigraph.gnss_noise``), and two of the four (04, 06) have noisy GNSS: how far to trust the fixes
 (the inflation of that estimate) is a setting, and it is
 chosen here on the training trials only. Every trial runs once per candidate (the receiver's sigma
@@ -27,7 +28,7 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 ROOT = REPO / ".." / "shared" / "data" / "wid-car"
-CANDIDATES = "1/120,3/120,10/120,30/120,1/0,3/0,10/0,30/0"
+CANDIDATES = "1/60,1/120,3/120,10/120,30/120,1/0,3/0,10/0,30/0"
 
 
 def _settings():
@@ -38,18 +39,27 @@ def _settings():
     return module
 
 
+def _antenna_x_m(trials: list[str]) -> float:
+    """wid_antenna.py's fit of the antenna's x from the car's centre on ``trials``."""
+    spec = importlib.util.spec_from_file_location("wid_antenna", REPO / "evaluation" / "wid_antenna.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.fold_antenna_x_m(trials)
+
+
 def _one(args):
-    trial, outages, cand = args
+    trial, outages, cand, others = args
     from wmigraph.datasets.wid import load_trial
 
-    rec = load_trial(ROOT / f"trial{trial}", test=True)
+    # The antenna's place along the car from the other trials (the fold's training trials).
+    rec = load_trial(ROOT / f"trial{trial}", test=True, antenna_x_m=_antenna_x_m(others))
     maxima = _settings().outage_maxima
     if cand is None:
         out = {name: maxima(rec, outages, name) for name in ("gnss_odometry", "gnss_odometry_closed")}
     else:
         config = {"gnss_sigma_inflate": cand[0], "gnss_correlation_s": cand[1]}
         out = {name: maxima(rec, outages, name, **config) for name in ("graph_gnss", "graph_gnss_isam2")}
-    return trial, cand, out
+    return trial, cand, tuple(others), out
 
 
 def main() -> None:
@@ -62,15 +72,28 @@ def main() -> None:
     trials = args.trials.split(",")
     cands = [tuple(float(v) for v in c.split("/")) for c in args.candidates.split(",")]
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    units = [(t, args.outages, c) for t in trials for c in [None, *cands]]
+
+    # A trial held out is loaded with the antenna of the other three; inside the fold of a held-out
+    # trial T, a training trial V with that of the two left (T's track never informs T's choice).
+    def others(t, *out):
+        return tuple(o for o in trials if o != t and o not in out)
+
+    units = [(t, args.outages, c, list(others(t))) for t in trials for c in [None, *cands]]
+    units += [(v, args.outages, c, list(others(v, t))) for t in trials for v in others(t) for c in cands]
     res: dict = {}
     with ProcessPoolExecutor(args.jobs) as ex:
-        for trial, cand, out in ex.map(_one, units):
+        for trial, cand, train, out in ex.map(_one, units):
             for name, errs in out.items():
-                res[(trial, cand, name)] = errs
+                res[(trial, cand, train, name)] = errs
 
-    def score(trial_set, cand, name):
-        errs = [e for t in trial_set for e in res[(t, cand, name)][0]]
+    def score(trial_set, cand, name, held_out=None):
+        """Mean error over ``trial_set``; each trial as loaded held out (``held_out`` None) or inside
+        ``held_out``'s fold."""
+        errs = [
+            e
+            for t in trial_set
+            for e in res[(t, cand, others(t) if held_out is None else others(t, held_out), name)][0]
+        ]
         return float(np.mean(errs)) if errs else np.inf
 
     print("| candidate (inflation / Gauss-Markov s) | method | " + " | ".join(trials) + " |")
@@ -79,15 +102,18 @@ def main() -> None:
         for name in ("graph_gnss", "graph_gnss_isam2"):
             cells = " | ".join(f"{score([t], c, name):.2f}" for t in trials)
             print(f"| {c[0]:g} / {c[1]:g} | {name} | {cells} |")
-    table = {name: {t: res[(t, None, name)] for t in trials} for name in ("gnss_odometry", "gnss_odometry_closed")}
+    table = {
+        name: {t: res[(t, None, others(t), name)] for t in trials} for name in ("gnss_odometry", "gnss_odometry_closed")
+    }
     for name in ("graph_gnss", "graph_gnss_isam2"):
         table[name] = {}
         for t in trials:
-            train = [v for v in trials if v != t]
-            best = min(cands, key=lambda c: score(train, c, name))
-            table[name][t] = res[(t, best, name)]
+            train = others(t)
+            best = min(cands, key=lambda c: score(train, c, name, held_out=t))
+            table[name][t] = res[(t, best, others(t), name)]
             print(
-                f"{name}, held out {t}: chosen {best[0]:g} / {best[1]:g} (training mean {score(train, best, name):.2f} m)"
+                f"{name}, held out {t}: chosen {best[0]:g} / {best[1]:g} "
+                f"(training mean {score(train, best, name, held_out=t):.2f} m)"
             )
     print()
     print("| method | " + " | ".join(trials) + " | mean [m] | mean [% of distance] |")

@@ -11,6 +11,10 @@ For each test trial T (each of the four shared trials once):
 2. outer: the network is trained on the three training trials, and every method runs on T, the
    graph with the chosen setting.
 
+Every trial is loaded with the GNSS antenna's place along the car (the ground truth's point, from
+which every lever arm is measured) fitted on that fold's training trials (``wid_antenna.py``: the
+two inner ones for a validation trial, the three for the test trial).
+
 The grid (the settings tuned so far on the WID car, now per fold): the hub-DOT gyro noise inflation
 (``gyro_noise_inflate``, the vehicle preset's x100 was chosen on 04 and 06) and the graph's
 inflation of the network's calibrated variance (``nn_var_inflate``; each network carries the
@@ -25,6 +29,7 @@ Checkpoints are cached under ``--work`` (a rerun only evaluates). Prints the tab
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import itertools
 import tempfile
 import time
@@ -46,12 +51,14 @@ ROOT = REPO / ".." / "shared" / "data" / "wid-car"
 GRID = {"gyro_noise_inflate": [10.0, 30.0, 100.0, 300.0], "nn_var_inflate": [1.0, 10.0, 100.0]}
 
 
-def network(held_out: list[str], work: Path) -> dict:
-    """wminet_hi trained on the shared trials not in ``held_out`` (cached)."""
+def network(held_out: list[str], work: Path, trials: list[str]) -> dict:
+    """wminet_hi trained on the shared trials not in ``held_out`` (cached), loaded with the antenna
+    those trials give (its labels, the hubs' steps, are the antenna track's through the levers)."""
     ckpt = work / f"wminet_hi_without_{'_'.join(sorted(held_out))}.pt"
     if not ckpt.is_file():
         cfg = TrainConfig.from_yaml(REPO / "training" / "wid_wminet_hi.yaml")
-        train(cfg, f"wid:{ROOT}@{','.join(held_out)}", ckpt, progress=False)
+        antenna = fold_antenna_x_m([t for t in trials if t not in held_out])
+        train(cfg, f"wid:{ROOT}@{','.join(held_out)}?antenna_x_m={antenna!r}", ckpt, progress=False)
     return {"wminet_hi": load_model(ckpt, expected_type="wminet_hi")}
 
 
@@ -67,14 +74,31 @@ def graph(rec, models, setting: dict, nn: bool = True):
     return batch(rec, Protocol.from_recording(rec), models, cfg)
 
 
+def fold_antenna_x_m(train: list[str]) -> float:
+    """wid_antenna.py's fit of the antenna's x from the car's centre on the trials ``train``."""
+    spec = importlib.util.spec_from_file_location("wid_antenna", Path(__file__).with_name("wid_antenna.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.fold_antenna_x_m(train)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--trials", default="02,04,06,08")
-    ap.add_argument("--work", type=Path, default=Path(tempfile.gettempdir()) / "wid_nested")
+    ap.add_argument("--work", type=Path, default=Path(tempfile.gettempdir()) / "wid_nested_antenna")
     args = ap.parse_args()
     args.work.mkdir(parents=True, exist_ok=True)
     trials = args.trials.split(",")
-    recs = {t: load_trial(ROOT / f"trial{t}", test=True) for t in trials}
+    # The antenna's place along the car is fitted too (evaluation/wid_antenna.py): a trial is
+    # loaded with the antenna its fold's training trials give (inner: the two, outer: the three).
+    loaded = {}
+
+    def rec_of(trial, train):
+        key = (trial, tuple(sorted(train)))
+        if key not in loaded:
+            loaded[key] = load_trial(ROOT / f"trial{trial}", test=True, antenna_x_m=fold_antenna_x_m(list(train)))
+        return loaded[key]
+
     settings = [dict(zip(GRID, values)) for values in itertools.product(*GRID.values())]
     rows, chosen = {}, {}
     t_start = time.perf_counter()
@@ -82,13 +106,14 @@ def main() -> None:
         inner = [v for v in trials if v != test]
         table = np.zeros((len(settings), len(inner)))
         for j, val in enumerate(inner):
-            models = network([test, val], args.work)
+            models = network([test, val], args.work, trials)
+            rec_val = rec_of(val, [t for t in inner if t != val])
             for i, s in enumerate(settings):
-                table[i, j] = scores(recs[val], graph(recs[val], models, s))[0]
+                table[i, j] = scores(rec_val, graph(rec_val, models, s))[0]
         best = int(np.argmin(table.mean(axis=1)))
         chosen[test] = (settings[best], table[best].tolist())
-        models = network([test], args.work)
-        rec = recs[test]
+        models = network([test], args.work, trials)
+        rec = rec_of(test, inner)
         proto = Protocol.from_recording(rec)
         rows[test] = {
             "wheel_odometry": scores(rec, wheel_odometry(rec, proto)),

@@ -145,3 +145,25 @@ def test_shipped_sample_is_what_the_simulator_makes(tmp_path):
     assert names == sorted(p.name for p in made.iterdir())
     match, mismatch, errors = filecmp.cmpfiles(SAMPLE, made, names, shallow=False)
     assert mismatch == [] and errors == [], "regenerate data/sample (see README)"
+
+
+@pytest.mark.parametrize("icr_offset_m", [0.0, 0.3])
+def test_turn_point_fit_recovers_the_simulated_side_slide(icr_offset_m):
+    """A vehicle turning about a point ``icr_offset_m`` ahead of its reference point (the reference
+    slides sideways at -offset x yaw rate): the fit of the reference's track direction against the
+    chassis gyro heading puts the reference that far behind the point it turns about."""
+    from wmigraph.heading import ahead_of_turn_point_m
+
+    cfg = sim_config(
+        duration_s=90,
+        course="random",
+        leg_length_m=[4, 8],
+        turn_deg=[60, 150],
+        turn_radius_m=[0.5, 1.0],
+        speed_mps=[0.4, 0.6],
+    )
+    cfg.vehicle["simulation"]["icr_offset_m"] = icr_offset_m
+    spec, ss = cfg.runs()[0]
+    rec = simulate_run(cfg, spec, ss).recording
+    k, var = ahead_of_turn_point_m(rec, min_speed_mps=0.2)
+    assert abs(k + icr_offset_m) < 0.05 and np.sqrt(var) < 0.05

@@ -243,3 +243,22 @@ def test_corrupted_real_trial_loads_marked_or_is_refused_in_one_line(tmp_path, c
     )
     marked = rec.meta["defects"].get(stem) or rec.meta["dropped_imus"]
     assert marked, rec.meta
+
+
+def test_the_antenna_option_moves_every_lever_arm_and_the_fit_finds_it_behind_the_centre():
+    """``wid:PATH?antenna_x_m=X``: every IMU's lever arm is measured from an antenna X ahead of the
+    car's centre; the shared trials' own fit (the antenna ahead of the rear axle, from the track's
+    direction against the gyro heading in turns) puts it between the axles, behind the centre."""
+    from wmigraph.datasets import load_recordings
+    from wmigraph.heading import ahead_of_turn_point_m
+
+    (centre,) = load_recordings(f"wid:{ROOT / 'trial08'}?antenna_x_m=0")
+    (moved,) = load_recordings(f"wid:{ROOT / 'trial08'}?antenna_x_m=-0.8")
+    assert moved.meta["antenna_x_m"] == -0.8
+    for name, s in centre.imus.items():
+        shift = np.subtract(moved.imus[name].mounting.lever_arm_m, s.mounting.lever_arm_m)
+        np.testing.assert_allclose(shift, [0.8, 0.0, 0.0], atol=1e-12)
+    k, var = ahead_of_turn_point_m(centre, min_speed_mps=3.0)
+    assert 0.0 < k < 0.5 * centre.geometry.wheelbase_m and np.sqrt(var) < 0.1
+    with pytest.raises(DataError, match="antenna_x_m"):
+        load_recordings(f"wid:{ROOT / 'trial08'}?antenna=1")

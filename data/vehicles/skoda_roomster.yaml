@@ -19,7 +19,10 @@ mounting:
   wheel_imu_spin_axis_sensor: [0.0, 0.0, 1.0]
   chassis_imu_lever_arm_m: [0.0, 0.0, 0.0]   # not given in the dataset
   chassis_imu_rpy_deg: [0.0, 0.0, -90.0]     # CAR DOT: x right, y forward, z up
-  rtk_lever_arm_m: [0.0, 0.0, 0.0]           # unknown in the dataset
+  # The antenna (the WID ground truth's point; every lever arm is measured from it): not given in
+  # the dataset; 0.50 / 0.70 / 0.30 m ahead of the rear axle on 02 / 04 / 08 (06: noise), pooled
+  # over the four shared trials by evaluation/wid_antenna.py. Leave-one-out runs fit their own.
+  rtk_lever_arm_m: [-0.843, 0.0, 0.0]
 # Smoother settings for this car's sensors (GraphConfig fields; the WID adapter passes them on).
 # With the simulator-tuned weights the hub DOTs' IMU chains pull the graph's radius scale 1-1.6 %
 # long on trials 04 and 06 (no network; final error 3.76 / 1.48 % against wheel odometry's

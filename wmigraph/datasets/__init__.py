@@ -6,6 +6,8 @@ A data argument is either a folder in wmigraph's own format (a recording, or a f
 ``wid:PATH`` (a trial folder or a folder of trials) or ``rosbag:BAG?rig=RIG.yaml`` (a ROS 1 or ROS 2
 bag through a rig file; :mod:`wmigraph.datasets.rosbag`). ``@b,c,i`` after the path marks those missions
 (``wid:PATH@02,08``: trials) as the test recordings; MoRPINet's default is b, c, i.
+``wid:PATH@02?antenna_x_m=-0.8`` loads the WID trials with the GNSS antenna that far ahead of the
+car's centre (a leave-one-out fold's own fit; default: the vehicle preset's).
 """
 
 from __future__ import annotations
@@ -49,10 +51,20 @@ def recording_loaders(spec: str | Path, tests_only: bool = False) -> list[tuple[
         if kind == "wid":
             from wmigraph.datasets.wid import list_trials, load_trial
 
+            path, _, query = path.partition("?")
             path, _, tests = path.partition("@")
             tests = tuple(t for t in tests.split(",") if t)
+            antenna = _wid_antenna_x_m(spec, query)
             return [
-                (f"wid_{p.name}", partial(load_trial, p, test=p.name in tests or p.name.replace("trial", "") in tests))
+                (
+                    f"wid_{p.name}",
+                    partial(
+                        load_trial,
+                        p,
+                        test=p.name in tests or p.name.replace("trial", "") in tests,
+                        antenna_x_m=antenna,
+                    ),
+                )
                 for p in list_trials(path)
             ]
         if kind == "rosbag":
@@ -65,6 +77,20 @@ def recording_loaders(spec: str | Path, tests_only: bool = False) -> list[tuple[
     if tests_only and any(peek_split(p) == "test" for p in folders):
         folders = [p for p in folders if peek_split(p) in ("test", None)]  # unreadable: read_recording says why
     return [(p.name, partial(read_recording, p)) for p in folders]
+
+
+def _wid_antenna_x_m(spec, query: str) -> float | None:
+    """``?antenna_x_m=X`` of a ``wid:`` spec (the antenna's x from the car's centre [m]); None: the
+    vehicle preset's."""
+    if not query:
+        return None
+    key, _, value = query.partition("=")
+    try:
+        if key != "antenna_x_m":
+            raise ValueError
+        return float(value)
+    except ValueError:
+        raise DataError(spec, query, "expected ?antenna_x_m=METRES") from None
 
 
 def load_recordings(spec: str | Path, refused: list | None = None, tests_only: bool = False) -> list[Recording]:

@@ -311,12 +311,21 @@ def estimate_clock_a_from_speed(hubs_a: dict, t_fix, enu_m, radius_m: float):
     return estimates[use][0], float(np.ptp(offsets)), estimates[use][1], offsets.tolist()
 
 
-def load_trial(folder: str | Path, use_radial: bool = False, test: bool = False) -> Recording:
-    """One WID trial folder -> a synchronised :class:`Recording` in the ENU frame (GNSS time)."""
+def load_trial(
+    folder: str | Path, use_radial: bool = False, test: bool = False, antenna_x_m: float | None = None
+) -> Recording:
+    """One WID trial folder -> a synchronised :class:`Recording` in the ENU frame (GNSS time). The
+    reference point is the GNSS antenna (the ground truth is its track): every IMU's lever arm is
+    measured from it, the antenna ``antenna_x_m`` ahead of the car's centre (default: the vehicle
+    preset's ``rtk_lever_arm_m``; ``wmigraph.heading.fit_ahead_of_turn_point_m`` fits it on
+    training trials: ``evaluation/wid_antenna.py``)."""
     folder = Path(folder)
     if not folder.is_dir():
         raise DataError(folder, None, "no such trial folder")
     vehicle = load_preset("vehicles", "skoda_roomster")
+    if antenna_x_m is None:
+        antenna_x_m = float(vehicle["mounting"]["rtk_lever_arm_m"][0])
+    from_antenna = np.array([antenna_x_m, 0.0, 0.0])
     g = vehicle["geometry"]
     geometry = VehicleGeometry(float(g["wheel_radius_m"]), float(g["wheelbase_m"]), float(g["track_m"]))
     t_rows, t_fix, enu, gyro_z, origin = read_gnss(folder / "GNSS.csv.gz")
@@ -381,10 +390,14 @@ def load_trial(folder: str | Path, use_radial: bool = False, test: bool = False)
     for stem, (name, wheel, clock, t, acc, gyr) in raw.items():
         if wheel == "chassis":
             mount = Mounting(
-                "chassis", (0.0, 0.0, 0.0), None, 0.0, tuple(np.deg2rad(vehicle["mounting"]["chassis_imu_rpy_deg"]))
+                "chassis",
+                tuple(float(v) for v in -from_antenna),
+                None,
+                0.0,
+                tuple(np.deg2rad(vehicle["mounting"]["chassis_imu_rpy_deg"])),
             )
         else:
-            lever = tuple(geometry.hub_lever_arm_m(wheel))
+            lever = tuple(float(v) for v in geometry.hub_lever_arm_m(wheel) - from_antenna)
             radial, axis = _radial_offset(acc, gyr)
             mount = Mounting(wheel, lever, (0.0, 0.0, 1.0), radial, (0.0, 0.0, 0.0), axis)
         imus[name] = ImuStream(name, t + offsets[clock], acc, gyr, mount, DOT_RATE_HZ)
@@ -425,6 +438,7 @@ def load_trial(folder: str | Path, use_radial: bool = False, test: bool = False)
             "missing_files": missing,
             "dropped_imus": dropped,
             "gnss_fixes": int(len(t_fix)),
+            "antenna_x_m": float(antenna_x_m),
             "graph_config": dict(vehicle.get("graph_config", {})),
         },
         gnss=gnss,

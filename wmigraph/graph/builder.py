@@ -893,9 +893,9 @@ class GraphInputs:
 
     @property
     def _turn_x_m(self) -> float:
-        """Body x [m] of the point the body turns about: the centre (the reference point), or an
-        Ackermann car's rear axle at -wheelbase / 2."""
-        return -0.5 * self.geometry.wheelbase_m if self.cfg.ackermann else 0.0
+        """Body x [m] of the point the body turns about: the reference point, or an Ackermann car's
+        rear axle (the rear chain's hub x)."""
+        return float(self.chains[1].lever[0]) if self.cfg.ackermann else 0.0
 
     def _roll_lever(self, ch: Chain) -> np.ndarray:
         """The chain's hub from the point the body turns about (body FLU) [m]."""
