@@ -4,7 +4,8 @@ wheels' DOTs, against the intact trial (issue: real recordings as they come).
     python evaluation/wid_dropouts.py [--trials 02,08] [--models-root /tmp/wid_loo]
 
 For each test trial, the heading-invariant WMINet is trained leave-one-trial-out on the other
-shared trials (``training/wid_wminet_hi.yaml``; cached under ``--models-root``), then each variant
+shared trials (``training/wid_wminet_hi.yaml``; cached under ``--models-root``), every trial loaded
+with the GNSS antenna those trials give (``wid_antenna.py``), then each variant
 is built as a folder of links to the real files, with the edited DOT files rewritten there (the
 shared data is never modified), and evaluated. Prints the clock offsets (against the README's) and
 the final error [% of distance] of wheel odometry and graph_batch per variant.
@@ -14,12 +15,13 @@ from __future__ import annotations
 
 import argparse
 import gzip
+import importlib.util
 import sys
 import tempfile
 from pathlib import Path
 
 from wmigraph.baselines.odometry import wheel_odometry
-from wmigraph.datasets.wid import load_trial
+from wmigraph.datasets.wid import list_trials, load_trial
 from wmigraph.errors import WmigraphError
 from wmigraph.graph.methods import graph_batch
 from wmigraph.metrics import trajectory_metrics
@@ -58,11 +60,21 @@ def variant(trial: Path, root: Path, name: str, cut: tuple[str, ...] = (), leave
     return folder
 
 
-def models_for(trial: str, models_root: Path) -> dict:
+def fold_antenna_x_m(trial: str) -> float:
+    """wid_antenna.py's fit of the antenna's x from the car's centre on the shared trials but ``trial``."""
+    spec = importlib.util.spec_from_file_location("wid_antenna", Path(__file__).with_name("wid_antenna.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.fold_antenna_x_m(
+        [p.name.replace("trial", "") for p in list_trials(ROOT) if p.name != f"trial{trial}"]
+    )
+
+
+def models_for(trial: str, models_root: Path, antenna_x_m: float) -> dict:
     ckpt = models_root / f"loo{trial}" / "wminet_hi.pt"
     if not ckpt.is_file():
         cfg = TrainConfig.from_yaml(Path(__file__).resolve().parents[1] / "training" / "wid_wminet_hi.yaml")
-        train(cfg, f"wid:{ROOT}@{trial}", ckpt, progress=False)
+        train(cfg, f"wid:{ROOT}@{trial}?antenna_x_m={antenna_x_m!r}", ckpt, progress=False)
     return {"wminet_hi": load_model(ckpt, expected_type="wminet_hi")}
 
 
@@ -75,7 +87,7 @@ def final_pct(rec, method, models) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--trials", default="02,08")
-    ap.add_argument("--models-root", type=Path, default=Path(tempfile.gettempdir()) / "wid_loo")
+    ap.add_argument("--models-root", type=Path, default=Path(tempfile.gettempdir()) / "wid_loo_antenna")
     args = ap.parse_args()
     work = Path(tempfile.mkdtemp(prefix="wid_dropouts_"))
     print(
@@ -84,7 +96,8 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|")
     for t in args.trials.split(","):
         trial = ROOT / f"trial{t}"
-        models = models_for(t, args.models_root)
+        antenna = fold_antenna_x_m(t)  # the other trials' fit: the fold's training data
+        models = models_for(t, args.models_root, antenna)
         variants = {
             "intact": variant(trial, work, "intact"),
             "2 s cut from IMU4 (rear left)": variant(trial, work, "cut1", cut=("IMU4",)),
@@ -93,7 +106,7 @@ def main() -> None:
         }
         for label, folder in variants.items():
             try:
-                rec = load_trial(folder, test=True)
+                rec = load_trial(folder, test=True, antenna_x_m=antenna)
             except WmigraphError as exc:
                 print(f"| {t} | {label} | refused: {exc} | | | | |")
                 continue
