@@ -433,7 +433,7 @@ def test_ackermann_rolling_is_the_bicycle_model_and_skid_steer_is_not(sample, mo
     from types import SimpleNamespace
 
     from wmigraph.frames import rot_z
-    from wmigraph.graph.builder import _rolling_chord
+    from wmigraph.graph.builder import _rolling_chord, body_speed_mps
 
     rec, proto = sample
     v_mps, omega_radps, dt_s = 3.0, 0.4, 0.2  # rear axle centre speed, yaw rate
@@ -455,11 +455,14 @@ def test_ackermann_rolling_is_the_bicycle_model_and_skid_steer_is_not(sample, mo
             # The rolled distance D is the body's x-velocity at the axis (the rear axle centre's speed).
             err = max(err, float(np.linalg.norm(fwd * v_mps * dt_s + rigid - truth)))
             inp = SimpleNamespace(speed_mps=v_mps, yaw_rate_radps=omega_radps)
+            vel = np.array([v_mps - omega_radps * from_rear[1], omega_radps * from_rear[0]])  # the hub's, body frame
             if ackermann and ch.role == "front":
-                vel = np.array([v_mps - omega_radps * from_rear[1], omega_radps * from_rear[0]])
                 assert inputs._steer_rad(ch, inp) == pytest.approx(np.arctan2(vel[1], vel[0]), abs=1e-12)
             else:
                 assert inputs._steer_rad(ch, inp) == 0.0
+            if ackermann:  # the wheel rolls at its hub's speed: the body's forward speed back from it
+                speed = body_speed_mps(np.linalg.norm(vel), omega_radps, ch.lever, inputs._steered_turn_x_m)
+                assert speed == pytest.approx(v_mps, abs=1e-12)
         misses[ackermann] = err
     # Bicycle model: the chord's second-order term only (R dpsi^3 / 24 = 0.4 mm); skid steer: the
     # centre's side-slide, omega (L / 2) dt.

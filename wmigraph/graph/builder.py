@@ -430,7 +430,7 @@ class GraphInputs:
             rate = np.interp(
                 t_imu, imu.t_s, spin_rate_radps(imu, gyro_bias_radps(self.rec, imu, self.cfg.causal_biases))
             )
-            speeds.append(body_speed_mps(rate * r, yaw_rate_imu, imu.mounting.lever_arm_m, self._turn_x_m))
+            speeds.append(body_speed_mps(rate * r, yaw_rate_imu, imu.mounting.lever_arm_m, self._steered_turn_x_m))
             has.append(covered(imu, t_imu, t_imu))
         # The wheels with data at each instant (a wheel in a gap is left out); none: bridged by all.
         speed = mean_where_covered(np.array(speeds), np.array(has))
@@ -897,6 +897,11 @@ class GraphInputs:
         rear axle (the rear chain's hub x)."""
         return float(self.chains[1].lever[0]) if self.cfg.ackermann else 0.0
 
+    @property
+    def _steered_turn_x_m(self) -> float | None:
+        """:func:`body_speed_mps`'s ``turn_x_m``: the rear axle's x for an Ackermann car, else None."""
+        return self._turn_x_m if self.cfg.ackermann else None
+
     def _roll_lever(self, ch: Chain) -> np.ndarray:
         """The chain's hub from the point the body turns about (body FLU) [m]."""
         return ch.lever - np.array([self._turn_x_m, 0.0, 0.0])
@@ -963,15 +968,18 @@ class GraphInputs:
         _add_linear(g, [(ch.keys[1](inp.k), F.T), (VEHICLE(inp.k), A_w)], b, sqrt_info=np.diag(1.0 / sig))
 
 
-def body_speed_mps(rolling_mps, yaw_rate_radps, lever_m, turn_x_m: float = 0.0):
-    """The body's forward speed [m/s] from one wheel's rolling speed (spin x radius): the wheel at
-    body ``lever_m`` (from the reference point) moves at (v - yaw_rate y, yaw_rate (x - turn_x)) in
-    the body frame, the body turning about the point (turn_x, 0) that does not slide sideways, and
-    rolls at that velocity's magnitude (a steered wheel; 0 across for a wheel on that axle). Arrays
-    or scalars; the across part never exceeds the rolling speed (a spin-rate outlier: held at 0)."""
-    across = np.asarray(yaw_rate_radps) * (float(lever_m[0]) - turn_x_m)
+def body_speed_mps(rolling_mps, yaw_rate_radps, lever_m, turn_x_m: float | None = None):
+    """The body's forward speed [m/s] from one wheel's rolling speed (spin x radius), the wheel at
+    body ``lever_m`` (from the reference point). ``turn_x_m`` None (skid steer): the wheel rolls at
+    the body's forward speed there, v - yaw_rate y. Else (Ackermann) the body turns about (turn_x, 0),
+    the wheel moves at (v - yaw_rate y, yaw_rate (x - turn_x)) and rolls at that velocity's magnitude
+    (a steered wheel; 0 across on the rear axle). Arrays or scalars; the across part is held at the
+    rolling speed where it would exceed it (a spin-rate outlier)."""
     roll = np.asarray(rolling_mps, float)
-    along = np.sign(roll) * np.sqrt(np.maximum(roll * roll - across * across, 0.0)) if turn_x_m else roll
+    along = roll
+    if turn_x_m is not None:
+        across = np.asarray(yaw_rate_radps) * (float(lever_m[0]) - turn_x_m)
+        along = np.sign(roll) * np.sqrt(np.maximum(roll * roll - across * across, 0.0))
     return along + np.asarray(yaw_rate_radps) * float(lever_m[1])
 
 

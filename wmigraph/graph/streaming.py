@@ -571,7 +571,7 @@ class StreamingSmoother:
                     continue
                 s = buf.stream()
                 spin = np.interp(tc, buf.t, spin_rate_radps(s, self._bias_samples(name)))
-                speeds.append(body_speed_mps(spin * r, yaw_rate, s.mounting.lever_arm_m, inp._turn_x_m))
+                speeds.append(body_speed_mps(spin * r, yaw_rate, s.mounting.lever_arm_m, inp._steered_turn_x_m))
                 has.append(covered(s, tc, tc))
             speed = mean_where_covered(np.array(speeds), np.array(has))
             rates = np.column_stack([speed, speed * np.abs(yaw_rate)])  # rolled and slip distance rates
