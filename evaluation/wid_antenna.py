@@ -30,7 +30,12 @@ def fold_antenna_x_m(train: list[str]) -> float:
     from wmigraph.heading import fit_ahead_of_turn_point_m
 
     recs = [load_trial(ROOT / f"trial{t}") for t in train]
-    return -0.5 * float(recs[0].geometry.wheelbase_m) + fit_ahead_of_turn_point_m(recs, MIN_SPEED_MPS)
+    k = fit_ahead_of_turn_point_m(recs, MIN_SPEED_MPS)
+    if not np.isfinite(k):
+        raise SystemExit(
+            f"trials {', '.join(train)}: none moves faster than {MIN_SPEED_MPS} m/s in turns: no antenna fit"
+        )
+    return -0.5 * float(recs[0].geometry.wheelbase_m) + k
 
 
 def main() -> None:

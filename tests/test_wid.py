@@ -260,5 +260,6 @@ def test_the_antenna_option_moves_every_lever_arm_and_the_fit_finds_it_behind_th
         np.testing.assert_allclose(shift, [0.8, 0.0, 0.0], atol=1e-12)
     k, var = ahead_of_turn_point_m(centre, min_speed_mps=3.0)
     assert 0.0 < k < 0.5 * centre.geometry.wheelbase_m and np.sqrt(var) < 0.1
-    with pytest.raises(DataError, match="antenna_x_m"):
-        load_recordings(f"wid:{ROOT / 'trial08'}?antenna=1")
+    for bad in ("antenna=1", "antenna_x_m=nan"):
+        with pytest.raises(DataError, match="antenna_x_m"):
+            load_recordings(f"wid:{ROOT / 'trial08'}?{bad}")

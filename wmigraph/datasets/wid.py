@@ -325,6 +325,8 @@ def load_trial(
     vehicle = load_preset("vehicles", "skoda_roomster")
     if antenna_x_m is None:
         antenna_x_m = float(vehicle["mounting"]["rtk_lever_arm_m"][0])
+    if not np.isfinite(antenna_x_m):
+        raise DataError(folder, "antenna_x_m", f"must be a finite distance [m], got {antenna_x_m!r}")
     from_antenna = np.array([antenna_x_m, 0.0, 0.0])
     g = vehicle["geometry"]
     geometry = VehicleGeometry(float(g["wheel_radius_m"]), float(g["wheelbase_m"]), float(g["track_m"]))
