@@ -458,6 +458,9 @@ def test_ackermann_rolling_is_the_bicycle_model_and_skid_steer_is_not(sample, mo
             vel = np.array([v_mps - omega_radps * from_rear[1], omega_radps * from_rear[0]])  # the hub's, body frame
             if ackermann and ch.role == "front":
                 assert inputs._steer_rad(ch, inp) == pytest.approx(np.arctan2(vel[1], vel[0]), abs=1e-12)
+                # Reversing on the same circle: the wheel plane is the same line.
+                back = SimpleNamespace(speed_mps=-v_mps, yaw_rate_radps=-omega_radps)
+                assert inputs._steer_rad(ch, back) == pytest.approx(inputs._steer_rad(ch, inp), abs=1e-12)
             else:
                 assert inputs._steer_rad(ch, inp) == 0.0
             if ackermann:  # the wheel rolls at its hub's speed: the body's forward speed back from it

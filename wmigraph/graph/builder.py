@@ -907,14 +907,16 @@ class GraphInputs:
         return ch.lever - np.array([self._turn_x_m, 0.0, 0.0])
 
     def _steer_rad(self, ch: Chain, inp: EpochInputs) -> float:
-        """The wheel's steering angle [rad]: an Ackermann car's front wheel points along its hub's
-        velocity (x from the rear axle times the yaw rate, across; the speed along), else 0. Below
-        STEER_MIN_SPEED_MPS the curvature from yaw rate / speed is noise: the speed is held there."""
+        """The wheel's steering angle [rad]: an Ackermann car's front wheel lies along its hub's
+        velocity (x from the rear axle times the yaw rate, across; the speed along: forward or
+        reversing, the same wheel plane), else 0. Below STEER_MIN_SPEED_MPS the curvature from yaw
+        rate / speed is noise: the speed is held there (its sign kept)."""
         if not (self.cfg.ackermann and ch.role == "front"):
             return 0.0
         lever = self._roll_lever(ch)
-        along = max(inp.speed_mps - inp.yaw_rate_radps * lever[1], STEER_MIN_SPEED_MPS)
-        return float(np.arctan2(inp.yaw_rate_radps * lever[0], along))
+        along = inp.speed_mps - inp.yaw_rate_radps * lever[1]
+        along = np.copysign(max(abs(along), STEER_MIN_SPEED_MPS), along)
+        return float(np.arctan(inp.yaw_rate_radps * lever[0] / along))
 
     def _heading_factor(self, g, ch: Chain, k: int, yaw: float):
         left_n = np.array([-np.sin(yaw), np.cos(yaw), 0.0])
