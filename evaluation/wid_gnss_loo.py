@@ -124,6 +124,11 @@ def main() -> None:
         p = np.mean([e for t in trials for e in per[t][1]])
         label = name if name.startswith("gnss") else f"{name} (nested choice)"
         print(f"| {label} | {cells} | {m:.2f} | {p:.2f} |")
+    print("\nthe same, mean over each trial's outages [% of distance]:")
+    print("| method | " + " | ".join(trials) + " |")
+    print("|---|" + "---|" * len(trials))
+    for name, per in table.items():
+        print(f"| {name} | " + " | ".join(f"{np.mean(per[t][1]):.2f}" if per[t][1] else "-" for t in trials) + " |")
 
 
 if __name__ == "__main__":
