@@ -24,38 +24,43 @@ ROOT = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "wid-car
 MIN_SPEED_MPS = 3.0
 
 
-def fold_antenna_x_m(train: list[str]) -> float:
-    """The antenna's x [m] from the car's centre, fitted on the trials ``train``."""
+def trial_fits(trials: list[str]) -> dict[str, tuple[float, float]]:
+    """{trial: (antenna ahead of the rear axle [m], its variance)}: each trial loaded and fitted once
+    (a fold's figure pools these, so no fold loads a trial again)."""
     from wmigraph.datasets.wid import load_trial
-    from wmigraph.heading import fit_ahead_of_turn_point_m
+    from wmigraph.heading import ahead_of_turn_point_m
 
-    recs = [load_trial(ROOT / f"trial{t}") for t in train]
-    k = fit_ahead_of_turn_point_m(recs, MIN_SPEED_MPS)
+    return {t: ahead_of_turn_point_m(load_trial(ROOT / f"trial{t}"), MIN_SPEED_MPS) for t in trials}
+
+
+def fold_antenna_x_m(fits: dict[str, tuple[float, float]], train: list[str]) -> float:
+    """The antenna's x [m] from the car's centre, pooled over the trials ``train`` of ``fits``."""
+    from wmigraph.heading import pool_ahead_of_turn_point_m
+    from wmigraph.presets import load_preset
+
+    k = pool_ahead_of_turn_point_m([fits[t] for t in train])
     if not np.isfinite(k):
         raise SystemExit(
             f"trials {', '.join(train)}: none moves faster than {MIN_SPEED_MPS} m/s in turns: no antenna fit"
         )
-    return -0.5 * float(recs[0].geometry.wheelbase_m) + k
+    return -0.5 * float(load_preset("vehicles", "skoda_roomster")["geometry"]["wheelbase_m"]) + k
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--trials", default="02,04,06,08")
     args = ap.parse_args()
-    from wmigraph.datasets.wid import load_trial
-    from wmigraph.heading import ahead_of_turn_point_m
-
     trials = args.trials.split(",")
+    fits = trial_fits(trials)
     print("| trial | antenna ahead of the rear axle [m] | std [m] |")
     print("|---|---|---|")
-    for t in trials:
-        k, var = ahead_of_turn_point_m(load_trial(ROOT / f"trial{t}"), MIN_SPEED_MPS)
+    for t, (k, var) in fits.items():
         print(f"| {t} | {k:.3f} | {np.sqrt(var):.3f} |")
     print("\n| held out | antenna x from the centre, fitted on the others [m] |")
     print("|---|---|")
     for t in trials:
-        print(f"| {t} | {fold_antenna_x_m([o for o in trials if o != t]):.3f} |")
-    print(f"\nall shared trials: antenna x from the centre {fold_antenna_x_m(trials):.3f} m")
+        print(f"| {t} | {fold_antenna_x_m(fits, [o for o in trials if o != t]):.3f} |")
+    print(f"\nall shared trials: antenna x from the centre {fold_antenna_x_m(fits, trials):.3f} m")
 
 
 if __name__ == "__main__":

@@ -60,14 +60,12 @@ def variant(trial: Path, root: Path, name: str, cut: tuple[str, ...] = (), leave
     return folder
 
 
-def fold_antenna_x_m(trial: str) -> float:
-    """wid_antenna.py's fit of the antenna's x from the car's centre on the shared trials but ``trial``."""
+def wid_antenna():
+    """The sibling script wid_antenna.py as a module (its per-trial fits and their pooling)."""
     spec = importlib.util.spec_from_file_location("wid_antenna", Path(__file__).with_name("wid_antenna.py"))
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    return module.fold_antenna_x_m(
-        [p.name.replace("trial", "") for p in list_trials(ROOT) if p.name != f"trial{trial}"]
-    )
+    return module
 
 
 def models_for(trial: str, models_root: Path, antenna_x_m: float) -> dict:
@@ -94,9 +92,12 @@ def main() -> None:
         "| trial | variant | IMUs | clock B error [ms] | clock A error [ms] | wheel_odometry final [%] | graph_batch final [%] |"
     )
     print("|---|---|---|---|---|---|---|")
+    shared = [p.name.replace("trial", "") for p in list_trials(ROOT)]
+    fitter = wid_antenna()
+    fits = fitter.trial_fits(shared)
     for t in args.trials.split(","):
         trial = ROOT / f"trial{t}"
-        antenna = fold_antenna_x_m(t)  # the other trials' fit: the fold's training data
+        antenna = fitter.fold_antenna_x_m(fits, [o for o in shared if o != t])  # the fold's training trials
         models = models_for(t, args.models_root, antenna)
         variants = {
             "intact": variant(trial, work, "intact"),

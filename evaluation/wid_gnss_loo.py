@@ -31,35 +31,28 @@ ROOT = REPO / ".." / "shared" / "data" / "wid-car"
 CANDIDATES = "1/60,1/120,3/120,10/120,30/120,1/0,3/0,10/0,30/0"
 
 
-def _settings():
-    """gnss_settings.py (its ``outage_maxima``: one recording's maximum error per outage)."""
-    spec = importlib.util.spec_from_file_location("gnss_settings", REPO / "evaluation" / "gnss_settings.py")
+def _sibling(name: str):
+    """A sibling script as a module: gnss_settings.py (its ``outage_maxima``: one recording's
+    maximum error per outage), wid_antenna.py (the antenna's fit per trial, and its pooling)."""
+    spec = importlib.util.spec_from_file_location(name, REPO / "evaluation" / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
 
 
-def _antenna_x_m(trials: list[str]) -> float:
-    """wid_antenna.py's fit of the antenna's x from the car's centre on ``trials``."""
-    spec = importlib.util.spec_from_file_location("wid_antenna", REPO / "evaluation" / "wid_antenna.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module.fold_antenna_x_m(trials)
-
-
 def _one(args):
-    trial, outages, cand, others = args
+    trial, outages, cand, train, antenna_x_m = args
     from wmigraph.datasets.wid import load_trial
 
-    # The antenna's place along the car from the other trials (the fold's training trials).
-    rec = load_trial(ROOT / f"trial{trial}", test=True, antenna_x_m=_antenna_x_m(others))
-    maxima = _settings().outage_maxima
+    # The antenna's place along the car from the fold's training trials ``train``.
+    rec = load_trial(ROOT / f"trial{trial}", test=True, antenna_x_m=antenna_x_m)
+    maxima = _sibling("gnss_settings").outage_maxima
     if cand is None:
         out = {name: maxima(rec, outages, name) for name in ("gnss_odometry", "gnss_odometry_closed")}
     else:
         config = {"gnss_sigma_inflate": cand[0], "gnss_correlation_s": cand[1]}
         out = {name: maxima(rec, outages, name, **config) for name in ("graph_gnss", "graph_gnss_isam2")}
-    return trial, cand, tuple(others), out
+    return trial, cand, tuple(train), out
 
 
 def main() -> None:
@@ -78,8 +71,14 @@ def main() -> None:
     def others(t, *out):
         return tuple(o for o in trials if o != t and o not in out)
 
-    units = [(t, args.outages, c, list(others(t))) for t in trials for c in [None, *cands]]
-    units += [(v, args.outages, c, list(others(v, t))) for t in trials for v in others(t) for c in cands]
+    antenna = _sibling("wid_antenna")
+    fits = antenna.trial_fits(trials)  # each trial fitted once; a fold pools its training trials'
+
+    def unit(trial, cand, train):
+        return trial, args.outages, cand, train, antenna.fold_antenna_x_m(fits, list(train))
+
+    units = [unit(t, c, others(t)) for t in trials for c in [None, *cands]]
+    units += [unit(v, c, others(v, t)) for t in trials for v in others(t) for c in cands]
     res: dict = {}
     with ProcessPoolExecutor(args.jobs) as ex:
         for trial, cand, train, out in ex.map(_one, units):

@@ -51,14 +51,13 @@ ROOT = REPO / ".." / "shared" / "data" / "wid-car"
 GRID = {"gyro_noise_inflate": [10.0, 30.0, 100.0, 300.0], "nn_var_inflate": [1.0, 10.0, 100.0]}
 
 
-def network(held_out: list[str], work: Path, trials: list[str]) -> dict:
+def network(held_out: list[str], work: Path, antenna_x_m: float) -> dict:
     """wminet_hi trained on the shared trials not in ``held_out`` (cached), loaded with the antenna
     those trials give (its labels, the hubs' steps, are the antenna track's through the levers)."""
     ckpt = work / f"wminet_hi_without_{'_'.join(sorted(held_out))}.pt"
     if not ckpt.is_file():
         cfg = TrainConfig.from_yaml(REPO / "training" / "wid_wminet_hi.yaml")
-        antenna = fold_antenna_x_m([t for t in trials if t not in held_out])
-        train(cfg, f"wid:{ROOT}@{','.join(held_out)}?antenna_x_m={antenna!r}", ckpt, progress=False)
+        train(cfg, f"wid:{ROOT}@{','.join(held_out)}?antenna_x_m={antenna_x_m!r}", ckpt, progress=False)
     return {"wminet_hi": load_model(ckpt, expected_type="wminet_hi")}
 
 
@@ -74,12 +73,12 @@ def graph(rec, models, setting: dict, nn: bool = True):
     return batch(rec, Protocol.from_recording(rec), models, cfg)
 
 
-def fold_antenna_x_m(train: list[str]) -> float:
-    """wid_antenna.py's fit of the antenna's x from the car's centre on the trials ``train``."""
+def wid_antenna():
+    """The sibling script wid_antenna.py as a module (its per-trial fits and their pooling)."""
     spec = importlib.util.spec_from_file_location("wid_antenna", Path(__file__).with_name("wid_antenna.py"))
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    return module.fold_antenna_x_m(train)
+    return module
 
 
 def main() -> None:
@@ -92,11 +91,16 @@ def main() -> None:
     # The antenna's place along the car is fitted too (evaluation/wid_antenna.py): a trial is
     # loaded with the antenna its fold's training trials give (inner: the two, outer: the three).
     loaded = {}
+    antenna = wid_antenna()
+    fits = antenna.trial_fits(trials)
+
+    def antenna_of(train):
+        return antenna.fold_antenna_x_m(fits, list(train))
 
     def rec_of(trial, train):
         key = (trial, tuple(sorted(train)))
         if key not in loaded:
-            loaded[key] = load_trial(ROOT / f"trial{trial}", test=True, antenna_x_m=fold_antenna_x_m(list(train)))
+            loaded[key] = load_trial(ROOT / f"trial{trial}", test=True, antenna_x_m=antenna_of(train))
         return loaded[key]
 
     settings = [dict(zip(GRID, values)) for values in itertools.product(*GRID.values())]
@@ -106,13 +110,14 @@ def main() -> None:
         inner = [v for v in trials if v != test]
         table = np.zeros((len(settings), len(inner)))
         for j, val in enumerate(inner):
-            models = network([test, val], args.work, trials)
-            rec_val = rec_of(val, [t for t in inner if t != val])
+            fold = [t for t in inner if t != val]
+            models = network([test, val], args.work, antenna_of(fold))
+            rec_val = rec_of(val, fold)
             for i, s in enumerate(settings):
                 table[i, j] = scores(rec_val, graph(rec_val, models, s))[0]
         best = int(np.argmin(table.mean(axis=1)))
         chosen[test] = (settings[best], table[best].tolist())
-        models = network([test], args.work, trials)
+        models = network([test], args.work, antenna_of(inner))
         rec = rec_of(test, inner)
         proto = Protocol.from_recording(rec)
         rows[test] = {

@@ -50,9 +50,13 @@ def ahead_of_turn_point_m(rec: Recording, min_speed_mps: float) -> tuple[float, 
 
 
 def fit_ahead_of_turn_point_m(recs: list[Recording], min_speed_mps: float) -> float:
-    """:func:`ahead_of_turn_point_m` pooled over recordings by inverse variance (a recording with a
-    noisy reference counts little); NaN where none moves fast enough."""
-    fits = [ahead_of_turn_point_m(r, min_speed_mps) for r in recs]
+    """:func:`ahead_of_turn_point_m` pooled over recordings (:func:`pool_ahead_of_turn_point_m`)."""
+    return pool_ahead_of_turn_point_m([ahead_of_turn_point_m(r, min_speed_mps) for r in recs])
+
+
+def pool_ahead_of_turn_point_m(fits: list[tuple[float, float]]) -> float:
+    """Recordings' (k, variance) fits pooled by inverse variance (a recording with a noisy reference
+    counts little); NaN where none moved fast enough."""
     w = np.array([1.0 / v if np.isfinite(v) and v > 0 else 0.0 for _, v in fits])
     if w.sum() == 0:
         return float("nan")
