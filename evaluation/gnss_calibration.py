@@ -3,9 +3,11 @@ which no method may).
 
 Runs ``graph_gnss_isam2`` (online: the estimate every minute as it stood then) and ``graph_gnss``
 (smoothed, at the end) under the outage protocol on simulated recordings and prints, per recording,
-the radius scale (truth: the four wheels' mean effective radius / nominal) and the chassis gyro's z
-bias (truth: its turn-on bias; the simulator adds a 10 deg/h Gauss-Markov wander on top) with
-their estimates and standard deviations, and the largest online error after the first two minutes.
+the radius scale (truth: the four wheels' mean effective radius / nominal as the graph sees it,
+through the wheel gyros' spin factor, ``wmigraph.sim.truth.radius_scale``; the tyres' alone beside
+it) and the chassis gyro's z bias (truth: its turn-on bias; the simulator adds a 10 deg/h
+Gauss-Markov wander on top) with their estimates and standard deviations, and the largest online
+error after the first two minutes.
 
     python evaluation/gnss_calibration.py --data /tmp/outages_rtk --outages 60:180 --jobs 2
 """
@@ -18,8 +20,6 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-WHEELS = ("front_left", "front_right", "rear_left", "rear_right")
-
 
 def _one(args):
     path, outages = args
@@ -27,20 +27,18 @@ def _one(args):
     from wmigraph.outages import OutageSchedule, withhold
     from wmigraph.protocol import Protocol
     from wmigraph.recording_io import read_recording
+    from wmigraph.sim.truth import radius_scale
 
     rec = read_recording(path)
     gt = rec.ground_truth
     iv = OutageSchedule.parse(outages).intervals(gt.t_s[0], gt.t_s[-1])
     given, proto = withhold(rec, iv), Protocol.from_recording(rec)
     truth = rec.meta["simulation"]["truth"]
-    r_nom = rec.geometry.wheel_radius_m
     true = {
-        "radius_scale": float(
-            np.mean([truth["imus"][w]["effective_radius_m"] for w in WHEELS if w in truth["imus"]]) / r_nom
-        ),
+        "radius_scale": radius_scale(rec),
         "chassis_gyro_z_bias": float(np.rad2deg(truth["imus"]["chassis"]["gyro_turn_on_bias_radps"][2])),
     }
-    out = {"name": rec.name, "true": true}
+    out = {"name": rec.name, "true": true, "tyres": radius_scale(rec, through_gyro=False)}
     for label, method in (("online", graph_gnss_isam2), ("smoothed", graph_gnss)):
         rows = method(given, proto, {}).calibration
         out[label] = [r for r in rows if r["quantity"] in true]
@@ -68,7 +66,7 @@ def main() -> None:
         results = list(pool.map(_one, [(p, args.outages) for p in paths]))
     print(f"{args.data} ({args.split}), outages {args.outages}")
     print(
-        "| recording | quantity | truth | smoothed (end) +- std | online at the end +- std | online, largest error after 120 s |"
+        "| recording | quantity | truth (tyres alone) | smoothed (end) +- std | online at the end +- std | online, largest error after 120 s |"
     )
     print("|---|---|---|---|---|---|")
     for res in results:
@@ -76,8 +74,9 @@ def main() -> None:
             sm = [r for r in res["smoothed"] if r["quantity"] == q][-1]
             on = [r for r in res["online"] if r["quantity"] == q]
             late = [abs(r["value"] - true) for r in on if r["t_s"] >= 120.0]
+            tyres = f" ({res['tyres']:.5f})" if q == "radius_scale" else ""
             print(
-                f"| {res['name']} | {q} | {true:.5f} | {sm['value']:.5f} +- {sm['std']:.5f} | "
+                f"| {res['name']} | {q} | {true:.5f}{tyres} | {sm['value']:.5f} +- {sm['std']:.5f} | "
                 f"{on[-1]['value']:.5f} +- {on[-1]['std']:.5f} | {max(late) if late else float('nan'):.5f} |"
             )
     print()

@@ -24,6 +24,7 @@ from wmigraph.graph.smoother import BatchSmoother, IncrementalSmoother, run_incr
 from wmigraph.graph.windowed import WindowedSmoother, split_keys
 from wmigraph.metrics import path_length_m
 from wmigraph.pipeline import load_models
+from wmigraph.presets import load_preset
 from wmigraph.rest import rests_of
 
 
@@ -271,7 +272,7 @@ def test_windowed_smoother_matches_the_whole_batch(sample, models):
     rec, proto = sample
     batch = BatchSmoother(rec, proto, models, covariance_every=10).solve()
     span = float(proto.t_s[-1] - proto.t_s[0])
-    cfg = GraphConfig(batch_max_s=0.0, window_s=span / 3, window_overlap_s=2.0)
+    cfg = GraphConfig.for_recording(rec, batch_max_s=0.0, window_s=span / 3, window_overlap_s=2.0)
     res = BatchSmoother(rec, proto, models, cfg, covariance_every=10).solve()
     assert res.stats["windows"] >= 3 and res.stats["back_substitute_s"] > 0  # 3+ windows, then backward
     d = np.linalg.norm(res.xy_n_m - batch.xy_n_m, axis=1)
@@ -284,7 +285,8 @@ def test_windowed_smoother_matches_the_whole_batch(sample, models):
         assert np.abs(ratio - 1).max() < 0.01, ratio
     bare = BatchSmoother(rec, proto, models, cfg, covariance=False).solve()
     assert np.array_equal(bare.xy_n_m, res.xy_n_m)
-    one = BatchSmoother(rec, proto, models, GraphConfig(batch_max_s=0.0, window_s=2 * span), covariance=False).solve()
+    whole = GraphConfig.for_recording(rec, batch_max_s=0.0, window_s=2 * span)
+    one = BatchSmoother(rec, proto, models, whole, covariance=False).solve()
     assert one.stats["windows"] == 1 and np.abs(one.xy_n_m - batch.xy_n_m).max() < 1e-9
 
 
@@ -316,7 +318,7 @@ def test_window_prior_is_the_marginal_without_its_constant(sample, models):
 
 def test_fixed_lag_runs_and_stays_close(sample, models):
     rec, proto = sample
-    sm = run_incremental(rec, proto, models, GraphConfig(fixed_lag_s=3.0))
+    sm = run_incremental(rec, proto, models, GraphConfig.for_recording(rec, fixed_lag_s=3.0))
     assert len(sm.running) == len(proto.t_s)
     full = run_incremental(rec, proto, models).running_result()
     lagged = sm.running_result()
@@ -396,11 +398,36 @@ def test_vehicle_graph_settings_reach_every_graph_method(sample):
     import dataclasses
 
     rec, _ = sample
-    tuned = dataclasses.replace(rec, meta={**rec.meta, "graph_config": {"acc_noise_inflate": 1000.0}})
-    assert GraphConfig.for_recording(rec) == GraphConfig()
+    bare = dataclasses.replace(rec, meta={k: v for k, v in rec.meta.items() if k != "graph_config"})
+    tuned = dataclasses.replace(rec, meta={**bare.meta, "graph_config": {"acc_noise_inflate": 1000.0}})
+    assert GraphConfig.for_recording(bare) == GraphConfig()
     cfg = GraphConfig.for_recording(tuned)
     assert cfg.acc_noise_inflate == 1000.0 and cfg.without("wc").acc_noise_inflate == 1000.0
     assert GraphConfig.for_recording(tuned, acc_noise_inflate=5.0).acc_noise_inflate == 5.0
+    typo = dataclasses.replace(rec, meta={**bare.meta, "graph_config": {"slip_prior_": 0.1}})
+    with pytest.raises(WmigraphError, match=r"sample_test_00: graph_config\.slip_prior_ .*not a GraphConfig field"):
+        GraphConfig.for_recording(typo)
+
+
+def test_simulated_recordings_carry_their_vehicles_graph_settings(sample):
+    rec, _ = sample
+    preset = load_preset("vehicles", rec.meta["vehicle"])
+    assert rec.meta["graph_config"] == preset["graph_config"]
+    assert GraphConfig.for_recording(rec).slip_prior == preset["graph_config"]["slip_prior"]
+
+
+def test_the_over_spin_regressor_is_the_vehicles_smoothed_turn_rate(sample):
+    """The same rolled distance; the regressor sqrt(w^2 + c^2) - c of the yaw rate w weighs each
+    metre rolled less than |w| does, by between 0 and c."""
+    rec, proto = sample
+    c = GraphConfig.for_recording(rec).over_spin_smoothing_radps
+    assert c > 0.0  # the ROSbot preset's
+    sharp = GraphInputs(rec, proto, {}, GraphConfig.for_recording(rec, nn=False, over_spin_smoothing_radps=0.0))
+    smooth = GraphInputs(rec, proto, {}, GraphConfig.for_recording(rec, nn=False))
+    np.testing.assert_array_equal(sharp.dist, smooth.dist)
+    less = np.diff(sharp.slip_dist) - np.diff(smooth.slip_dist)
+    # (to 10 nm: at rest the rolling speed is noise about zero, either sign)
+    assert less.min() >= -1e-8 and np.all(less <= c * np.abs(np.diff(sharp.dist)) + 1e-8) and less.max() > 1e-4
 
 
 def test_a_calibrated_radius_scale_prior_scales_the_rolled_distance(sample, models):

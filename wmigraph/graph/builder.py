@@ -174,6 +174,10 @@ class GraphConfig:
     slip_sigma: float = 0.01
     rho_rw: float = 1e-4  # per sqrt(s)
     slip_rw: float = 1e-3  # per sqrt(s)
+    # The over-spin grows with |yaw rate| smoothed at zero, sqrt(w^2 + c^2) - c: scrub builds up
+    # gradually as a turn tightens. 0: |yaw rate| itself. A vehicle's preset sets it (and the
+    # over-spin prior above) from its training runs (evaluation/vehicle_prior.py).
+    over_spin_smoothing_radps: float = 0.0
     lateral_sigma_mps: float = 0.02
     # A front-steered car (its vehicle preset says so): the rear axle does not slide sideways, the
     # body turns about it, and the front wheels steer to roll along their own velocity (the
@@ -238,8 +242,15 @@ class GraphConfig:
     @classmethod
     def for_recording(cls, rec: Recording, **overrides) -> "GraphConfig":
         """The defaults, then what the recording's vehicle preset sets for its sensors
-        (``meta["graph_config"]``, e.g. the WID car's hub-gyro weight), then ``overrides``."""
-        return cls(**{**rec.meta.get("graph_config", {}), **overrides})
+        (``meta["graph_config"]``, e.g. the WID car's hub-gyro weight), then ``overrides``. Raises
+        ``WmigraphError`` naming a field of the recording's that the configuration does not have."""
+        vehicle = rec.meta.get("graph_config") or {}
+        unknown = sorted(set(vehicle) - set(cls.__dataclass_fields__))
+        if unknown:
+            raise WmigraphError(
+                f"{rec.name}: graph_config.{unknown[0]} (meta.json or rig file): not a GraphConfig field"
+            )
+        return cls(**{**vehicle, **overrides})
 
     @classmethod
     def override(cls, text: str) -> dict:
@@ -291,7 +302,7 @@ class EpochInputs:
     yaw_rate_radps: float
     speed_mps: float  # centre rolling speed from the wheel spins, nominal radius, no slip
     dist_m: float  # centre rolled distance over k-1 -> k (0 at k = 0)
-    slip_dist_m: float  # integral of speed x |yaw rate| over k-1 -> k
+    slip_dist_m: float  # integral of speed x |yaw rate| (turn_rate_radps) over k-1 -> k
     chains: list  # ChainEpoch per chain (front, rear)
     sub_t_s: list = field(default_factory=list)  # times of the intermediate IMU states inside k-1 -> k
     sub_yaw_rad: list = field(default_factory=list)
@@ -435,7 +446,8 @@ class GraphInputs:
         # The wheels with data at each instant (a wheel in a gap is left out); none: bridged by all.
         speed = mean_where_covered(np.array(speeds), np.array(has))
         dist = cumulative_trapezoid(t_imu, speed)
-        slip_dist = cumulative_trapezoid(t_imu, speed * np.abs(yaw_rate_imu))
+        turn = turn_rate_radps(yaw_rate_imu, self.cfg.over_spin_smoothing_radps)
+        slip_dist = cumulative_trapezoid(t_imu, speed * turn)
         self.speed = np.interp(self.t, t_imu, speed)
         self.dist = np.interp(self.t, t_imu, dist)
         self.slip_dist = np.interp(self.t, t_imu, slip_dist)
@@ -983,6 +995,15 @@ def body_speed_mps(rolling_mps, yaw_rate_radps, lever_m, turn_x_m: float | None 
         across = np.asarray(yaw_rate_radps) * (float(lever_m[0]) - turn_x_m)
         along = np.sign(roll) * np.sqrt(np.maximum(roll * roll - across * across, 0.0))
     return along + np.asarray(yaw_rate_radps) * float(lever_m[1])
+
+
+def turn_rate_radps(yaw_rate_radps, smoothing_radps: float = 0.0):
+    """The over-spin's regressor [rad/s]: |yaw rate|, smoothed at zero by ``smoothing_radps``
+    (sqrt(w^2 + c^2) - c; 0: |w| exactly)."""
+    w = np.asarray(yaw_rate_radps, float)
+    if smoothing_radps <= 0.0:
+        return np.abs(w)
+    return np.sqrt(w * w + smoothing_radps**2) - smoothing_radps
 
 
 def substeps_for(cfg: GraphConfig, spin_radps, dt_s):

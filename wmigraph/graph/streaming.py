@@ -42,7 +42,7 @@ import numpy as np
 
 from wmigraph.errors import WmigraphError
 from wmigraph.gaps import covered, mean_where_covered
-from wmigraph.graph.builder import Chain, GraphConfig, GraphInputs, body_speed_mps, wheel_pair
+from wmigraph.graph.builder import Chain, GraphConfig, GraphInputs, body_speed_mps, turn_rate_radps, wheel_pair
 from wmigraph.graph.preintegration import Preintegrator, imu_params
 from wmigraph.graph.smoother import Estimate, IncrementalSmoother, SmootherResult
 from wmigraph.heading import chassis_imu
@@ -574,7 +574,8 @@ class StreamingSmoother:
                 speeds.append(body_speed_mps(spin * r, yaw_rate, s.mounting.lever_arm_m, inp._steered_turn_x_m))
                 has.append(covered(s, tc, tc))
             speed = mean_where_covered(np.array(speeds), np.array(has))
-            rates = np.column_stack([speed, speed * np.abs(yaw_rate)])  # rolled and slip distance rates
+            turn = turn_rate_radps(yaw_rate, self.cfg.over_spin_smoothing_radps)
+            rates = np.column_stack([speed, speed * turn])  # rolled and slip distance rates
             last = None if self._dc_last is None else (self._dc_last[0], self._dc_last[1], self._dc.view[-1, 2:])
             self._dc.extend(np.column_stack([tc, speed, _running_integral(tc, rates, last)]))
             self._dc_last = (float(tc[-1]), rates[-1])

@@ -250,6 +250,8 @@ def simulate_run(cfg: SimConfig, spec: RunSpec, seed_seq: np.random.SeedSequence
         "gt_rate_hz": cfg.gt_rate_hz,
         "rtk_lever_arm_m": mount.get("rtk_lever_arm_m", [0.0, 0.0, 0.0]),
         "vehicle": cfg.vehicle.get("name"),
+        # The vehicle preset's graph settings travel with its recordings (as the WID adapter's do).
+        **({"graph_config": dict(cfg.vehicle["graph_config"])} if cfg.vehicle.get("graph_config") else {}),
         "simulation": {
             "preset": cfg.name,
             "seed": cfg.seed,
