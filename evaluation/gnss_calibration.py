@@ -9,7 +9,10 @@ it) and the chassis gyro's z bias (truth: its turn-on bias; the simulator adds a
 Gauss-Markov wander on top) with their estimates and standard deviations, and the largest online
 error after the first two minutes.
 
-    python evaluation/gnss_calibration.py --data /tmp/outages_rtk --outages 60:180 --jobs 2
+    python evaluation/gnss_calibration.py --data /tmp/outages_rtk --outages 60:180 --jobs 2 [--split train --set rho_rw=1e-5]
+
+``--set FIELD=VALUE`` (repeatable) runs both graphs with that ``GraphConfig`` field, as a vehicle
+preset's ``graph_config`` would set it: for choosing a setting on training runs (``--split train``).
 """
 
 from __future__ import annotations
@@ -22,7 +25,9 @@ import numpy as np
 
 
 def _one(args):
-    path, outages = args
+    path, outages, extra = args
+    import dataclasses
+
     from wmigraph.graph.methods import graph_gnss, graph_gnss_isam2
     from wmigraph.outages import OutageSchedule, withhold
     from wmigraph.protocol import Protocol
@@ -30,6 +35,8 @@ def _one(args):
     from wmigraph.sim.truth import radius_scale
 
     rec = read_recording(path)
+    if extra:  # as the vehicle preset's graph_config would
+        rec = dataclasses.replace(rec, meta={**rec.meta, "graph_config": {**rec.meta.get("graph_config", {}), **extra}})
     gt = rec.ground_truth
     iv = OutageSchedule.parse(outages).intervals(gt.t_s[0], gt.t_s[-1])
     given, proto = withhold(rec, iv), Protocol.from_recording(rec)
@@ -47,11 +54,19 @@ def _one(args):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", required=True)
+    ap.add_argument("--data", required=True, action="append", help="folder of simulated recordings; repeatable")
     ap.add_argument("--outages", default="60:180")
     ap.add_argument("--split", default="test")
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="a GraphConfig field; repeatable")
     args = ap.parse_args()
+    from wmigraph.errors import WmigraphError
+    from wmigraph.graph.builder import GraphConfig
+
+    try:
+        extra = {k: v for item in args.set for k, v in GraphConfig.override(item).items()}
+    except WmigraphError as exc:
+        raise SystemExit(f"gnss_calibration: --set {exc}") from None
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import json
 
@@ -59,12 +74,13 @@ def main() -> None:
 
     paths = [
         str(p)
-        for p in list_recordings(args.data)
+        for folder in args.data
+        for p in list_recordings(folder)
         if json.loads((p / "meta.json").read_text()).get("split") == args.split
     ]
     with ProcessPoolExecutor(args.jobs) as pool:
-        results = list(pool.map(_one, [(p, args.outages) for p in paths]))
-    print(f"{args.data} ({args.split}), outages {args.outages}")
+        results = list(pool.map(_one, [(p, args.outages, extra) for p in paths]))
+    print(f"{', '.join(args.data)} ({args.split}), outages {args.outages}; {extra or ''}")
     print(
         "| recording | quantity | truth (tyres alone) | smoothed (end) +- std | online at the end +- std | online, largest error after 120 s |"
     )
@@ -79,6 +95,15 @@ def main() -> None:
                 f"| {res['name']} | {q} | {true:.5f}{tyres} | {sm['value']:.5f} +- {sm['std']:.5f} | "
                 f"{on[-1]['value']:.5f} +- {on[-1]['std']:.5f} | {max(late) if late else float('nan'):.5f} |"
             )
+    for q, bound in (("radius_scale", 0.001), ("chassis_gyro_z_bias", 0.01)):
+        late = [
+            max(abs(r["value"] - res["true"][q]) for r in res["online"] if r["quantity"] == q and r["t_s"] >= 120.0)
+            for res in results
+        ]
+        print(
+            f"{q} online after 120 s, largest error: mean {np.mean(late):.5f}, worst {max(late):.5f}, "
+            f"within {bound:g} on {sum(x <= bound for x in late)} of {len(late)}"
+        )
     print()
     print("Online convergence (estimate - truth, every minute):")
     for res in results:
