@@ -410,20 +410,30 @@ def test_vehicle_graph_settings_reach_every_graph_method(sample):
 
 
 def test_simulated_recordings_carry_their_vehicles_graph_settings(sample):
+    """The ROSbot preset's GNSS-graph settings reach its recordings and the GNSS graphs, not the others."""
+    import dataclasses
+
+    from wmigraph.graph.methods import _gnss_config
+
     rec, _ = sample
     preset = load_preset("vehicles", rec.meta["vehicle"])
-    assert rec.meta["graph_config"] == preset["graph_config"]
-    assert GraphConfig.for_recording(rec).slip_prior == preset["graph_config"]["slip_prior"]
+    assert rec.meta["gnss_graph_config"] == preset["gnss_graph_config"] and "graph_config" not in rec.meta
+    assert GraphConfig.for_recording(rec) == GraphConfig()
+    assert GraphConfig.for_gnss_recording(rec).slip_prior == preset["gnss_graph_config"]["slip_prior"] != 0.0
+    assert _gnss_config(rec).over_spin_smoothing_radps == preset["gnss_graph_config"]["over_spin_smoothing_radps"]
+    typo = dataclasses.replace(rec, meta={**rec.meta, "gnss_graph_config": {"slipprior": 0.1}})
+    with pytest.raises(WmigraphError, match=r"gnss_graph_config\.slipprior .*not a GraphConfig field"):
+        _gnss_config(typo)
 
 
 def test_the_over_spin_regressor_is_the_vehicles_smoothed_turn_rate(sample):
     """The same rolled distance; the regressor sqrt(w^2 + c^2) - c of the yaw rate w weighs each
     metre rolled less than |w| does, by between 0 and c."""
     rec, proto = sample
-    c = GraphConfig.for_recording(rec).over_spin_smoothing_radps
-    assert c > 0.0  # the ROSbot preset's
-    sharp = GraphInputs(rec, proto, {}, GraphConfig.for_recording(rec, nn=False, over_spin_smoothing_radps=0.0))
-    smooth = GraphInputs(rec, proto, {}, GraphConfig.for_recording(rec, nn=False))
+    c = GraphConfig.for_gnss_recording(rec).over_spin_smoothing_radps
+    assert c > 0.0  # the ROSbot preset's, for its GNSS graphs
+    sharp = GraphInputs(rec, proto, {}, GraphConfig.for_recording(rec, nn=False))
+    smooth = GraphInputs(rec, proto, {}, GraphConfig.for_recording(rec, nn=False, over_spin_smoothing_radps=c))
     np.testing.assert_array_equal(sharp.dist, smooth.dist)
     less = np.diff(sharp.slip_dist) - np.diff(smooth.slip_dist)
     # (to 10 nm: at rest the rolling speed is noise about zero, either sign)

@@ -18,6 +18,9 @@ from wmigraph.frames import R_B_W, rotation_between
 WHEEL_NAMES = ("front_left", "front_right", "rear_left", "rear_right")
 CHASSIS_NAME = "chassis"
 LOCATIONS = WHEEL_NAMES + (CHASSIS_NAME,)
+#: A vehicle's graph settings, as its preset, meta.json or a bag's rig file carry them (free
+#: metadata, fields of GraphConfig): for every graph, and for the GNSS graphs only.
+GRAPH_SETTINGS = ("graph_config", "gnss_graph_config")
 
 
 @dataclass(frozen=True)

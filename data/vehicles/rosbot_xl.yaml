@@ -32,13 +32,14 @@ simulation:
   rtk_noise_vertical_m: 0.02
   rtk_noise_correlation_s: 1.0
   gt_yaw_noise_deg: 0.2
-# The graph's over-spin model for this vehicle, from its GNSS training runs (the outages preset's six
-# training runs with RTK fixes, every fix given, the prior uninformative; python
-# evaluation/vehicle_prior.py, evaluation/README.md "Over-spin"): the regressor's smoothing c with
-# the smallest radius-scale error against the truth (0.043 % mean abs; 0.088 % with |yaw rate|),
-# and the over-spin prior as the runs' mean and spread (0.090 +- 0.020 per rad/s; the default 0 +-
-# 0.01 sat 4 sigma from every run).
-graph_config:
+# The GNSS graphs' over-spin model for this vehicle, from its GNSS training runs (the outages
+# preset's six training runs with RTK fixes, every fix given, the prior uninformative; python
+# evaluation/vehicle_prior.py, evaluation/README.md "The ROSbot's over-spin"): the regressor's
+# smoothing c with the smallest radius-scale error against the truth (0.043 % mean abs; 0.088 % with
+# |yaw rate|), and the over-spin prior as the runs' mean and spread (0.090 +- 0.020 per rad/s; the
+# default 0 +- 0.01 sat 4 sigma from every run). The GNSS graphs only (as gnss_rho_sigma): without
+# GNSS the graph keeps 0 +- 0.01 and |yaw rate| (the README says why).
+gnss_graph_config:
   over_spin_smoothing_radps: 0.025
   slip_prior: 0.090
   slip_sigma: 0.020

@@ -20,7 +20,8 @@ Rig file (YAML)::
       origin_llh: [52.1, 5.2, 10.0]   # optional: the ENU origin [deg, deg, m]; default: the first fix
       sigma_h_m: 1.0                  # optional: used when a fix's covariance is unknown (else
       sigma_v_m: 2.0                  #   left unknown, and a graph estimates it from the track)
-    graph_config: {slip_prior: 0.09}  # optional: the vehicle's graph settings (GraphConfig fields), as meta.json's
+    graph_config: {gyro_noise_inflate: 100.0}   # optional: the vehicle's graph settings (GraphConfig
+    gnss_graph_config: {slip_prior: 0.09}       #   fields), as in meta.json: every graph's / the GNSS graphs'
 
 A mounting is exactly a ``meta.json`` IMU entry (README, "On-disk recording format"). Times are the
 messages' header stamps, not the bag's arrival times; samples are sorted by stamp (their count in
@@ -51,7 +52,7 @@ from wmigraph.bags import (
     yaw_of_quaternion,
 )
 from wmigraph.errors import DataError
-from wmigraph.recording import Recording
+from wmigraph.recording import GRAPH_SETTINGS, Recording
 from wmigraph.recording_io import GNSS_COLUMNS, GNSS_LEVER_FIELD, GT_COLUMNS, IMU_COLUMNS, _write_csv, read_recording
 
 
@@ -79,8 +80,9 @@ def read_rig(path: str | Path) -> dict:
             raise DataError(p, f"{key}.topic", "missing")
     if "gnss" in rig and not isinstance(rig["gnss"].get("lever_arm_m"), list):
         raise DataError(p, "gnss.lever_arm_m", "missing (the antenna's body-frame lever arm [m])")
-    if "graph_config" in rig and not isinstance(rig["graph_config"], dict):
-        raise DataError(p, "graph_config", "must be a mapping of GraphConfig fields")
+    for key in GRAPH_SETTINGS:
+        if key in rig and not isinstance(rig[key], dict):
+            raise DataError(p, key, "must be a mapping of GraphConfig fields")
     return rig
 
 
@@ -132,8 +134,7 @@ def convert_bag(bag: str | Path, rig_path: str | Path, folder: Path) -> dict:
     }
     if rig.get("split") is not None:
         meta["split"] = rig["split"]
-    if rig.get("graph_config"):
-        meta["graph_config"] = dict(rig["graph_config"])
+    meta.update({k: dict(rig[k]) for k in GRAPH_SETTINGS if rig.get(k)})
     if "ground_truth" in rig:
         gt = msgs[rig["ground_truth"]["topic"]]
         poses = [(stamp_s(m.header.stamp), m.pose.pose if hasattr(m.pose, "pose") else m.pose) for m in gt]
@@ -228,8 +229,7 @@ def rig_recording_of(rig_path: str | Path) -> Recording:
     rig = read_rig(rig_path)
     meta = {"name": rig.get("name") or rig_path.stem, "geometry": rig["geometry"]}
     meta["imus"] = {name: entry["mounting"] for name, entry in rig["imus"].items()}
-    if rig.get("graph_config"):
-        meta["graph_config"] = dict(rig["graph_config"])
+    meta.update({k: dict(rig[k]) for k in GRAPH_SETTINGS if rig.get(k)})
     return rig_recording(meta, rig_path)
 
 
@@ -319,8 +319,7 @@ def rig_of_recording(rec: Recording, gnss_origin_llh=None, **extra) -> dict:
             for name, s in rec.imus.items()
         },
     }
-    if rec.meta.get("graph_config"):
-        rig["graph_config"] = dict(rec.meta["graph_config"])
+    rig.update({k: dict(rec.meta[k]) for k in GRAPH_SETTINGS if rec.meta.get(k)})
     if rec.ground_truth is not None:
         rig["ground_truth"] = {"topic": GT_TOPIC}
     if gnss_origin_llh is not None:

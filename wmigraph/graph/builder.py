@@ -175,8 +175,9 @@ class GraphConfig:
     rho_rw: float = 1e-4  # per sqrt(s)
     slip_rw: float = 1e-3  # per sqrt(s)
     # The over-spin grows with |yaw rate| smoothed at zero, sqrt(w^2 + c^2) - c: scrub builds up
-    # gradually as a turn tightens. 0: |yaw rate| itself. A vehicle's preset sets it (and the
-    # over-spin prior above) from its training runs (evaluation/vehicle_prior.py).
+    # gradually as a turn tightens. 0: |yaw rate| itself. A vehicle's preset may set it (and the
+    # over-spin prior above) for its GNSS graphs, measured on its GNSS training runs
+    # (gnss_graph_config; evaluation/vehicle_prior.py).
     over_spin_smoothing_radps: float = 0.0
     lateral_sigma_mps: float = 0.02
     # A front-steered car (its vehicle preset says so): the rear axle does not slide sideways, the
@@ -244,13 +245,23 @@ class GraphConfig:
         """The defaults, then what the recording's vehicle preset sets for its sensors
         (``meta["graph_config"]``, e.g. the WID car's hub-gyro weight), then ``overrides``. Raises
         ``WmigraphError`` naming a field of the recording's that the configuration does not have."""
-        vehicle = rec.meta.get("graph_config") or {}
-        unknown = sorted(set(vehicle) - set(cls.__dataclass_fields__))
-        if unknown:
-            raise WmigraphError(
-                f"{rec.name}: graph_config.{unknown[0]} (meta.json or rig file): not a GraphConfig field"
-            )
+        return cls(**{**cls._vehicle_section(rec, "graph_config"), **overrides})
+
+    @classmethod
+    def for_gnss_recording(cls, rec: Recording, **overrides) -> "GraphConfig":
+        """:meth:`for_recording`, then the vehicle's settings for the GNSS graphs only
+        (``meta["gnss_graph_config"]``: what GNSS makes observable, as the ROSbot's over-spin
+        model measured on its GNSS runs), then ``overrides``."""
+        vehicle = {**cls._vehicle_section(rec, "graph_config"), **cls._vehicle_section(rec, "gnss_graph_config")}
         return cls(**{**vehicle, **overrides})
+
+    @classmethod
+    def _vehicle_section(cls, rec: Recording, section: str) -> dict:
+        values = rec.meta.get(section) or {}
+        unknown = sorted(set(values) - set(cls.__dataclass_fields__))
+        if unknown:
+            raise WmigraphError(f"{rec.name}: {section}.{unknown[0]} (meta.json or rig file): not a GraphConfig field")
+        return dict(values)
 
     @classmethod
     def override(cls, text: str) -> dict:

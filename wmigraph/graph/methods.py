@@ -121,8 +121,8 @@ def _gnss_config(rec: Recording, **overrides) -> GraphConfig:
     evaluation/gnss_settings.py).
     QR: Cholesky called the first epochs' wheel poses indeterminate (with the chains). Diagonal
     damping: the heading state's bias and scale trade off in a long, narrow valley that plain LM
-    left 18 % above its minimum."""
-    return GraphConfig.for_recording(
+    left 18 % above its minimum. The vehicle's GNSS-graph settings (``gnss_graph_config``) apply."""
+    return GraphConfig.for_gnss_recording(
         rec, **{"gnss": True, "nn": False, "imu": False, "isam2_qr": True, "lm_diagonal_damping": True, **overrides}
     )
 
