@@ -68,16 +68,10 @@ def main() -> None:
     except WmigraphError as exc:
         raise SystemExit(f"gnss_calibration: --set {exc}") from None
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    import json
 
-    from wmigraph.recording_io import list_recordings
+    from wmigraph.recording_io import list_recordings, peek_split
 
-    paths = [
-        str(p)
-        for folder in args.data
-        for p in list_recordings(folder)
-        if json.loads((p / "meta.json").read_text()).get("split") == args.split
-    ]
+    paths = [str(p) for folder in args.data for p in list_recordings(folder) if peek_split(p) == args.split]
     with ProcessPoolExecutor(args.jobs) as pool:
         results = list(pool.map(_one, [(p, args.outages, extra) for p in paths]))
     print(f"{', '.join(args.data)} ({args.split}), outages {args.outages}; {extra or ''}")

@@ -92,16 +92,10 @@ def main() -> None:
     except WmigraphError as exc:
         raise SystemExit(f"gnss_settings: --set {exc}") from None
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    import json
 
-    from wmigraph.recording_io import list_recordings
+    from wmigraph.recording_io import list_recordings, peek_split
 
-    paths = [
-        str(p)
-        for folder in args.data
-        for p in list_recordings(folder)
-        if json.loads((p / "meta.json").read_text()).get("split") == "train"
-    ]
+    paths = [str(p) for folder in args.data for p in list_recordings(folder) if peek_split(p) == "train"]
     cands = [
         tuple(float(x) for x in (c.split("/") + ["0", "1"][len(c.split("/")) - 1 :])[:3])
         for c in args.candidates.split(",")

@@ -18,7 +18,6 @@ deviation (over runs) of its over-spin estimates. They go into the vehicle prese
 from __future__ import annotations
 
 import argparse
-import json
 import os
 from concurrent.futures import ProcessPoolExecutor
 
@@ -54,14 +53,9 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=2)
     args = ap.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    from wmigraph.recording_io import list_recordings
+    from wmigraph.recording_io import list_recordings, peek_split
 
-    paths = [
-        str(p)
-        for folder in args.data
-        for p in list_recordings(folder)
-        if json.loads((p / "meta.json").read_text()).get("split") == "train"
-    ]
+    paths = [str(p) for folder in args.data for p in list_recordings(folder) if peek_split(p) == "train"]
     if not paths:
         raise SystemExit(f"vehicle_prior: no 'train' recordings in {', '.join(args.data)}")
     cands = [float(c) for c in args.candidates.split(",")]
