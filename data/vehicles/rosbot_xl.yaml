@@ -37,7 +37,7 @@ simulation:
 # evaluation/vehicle_prior.py, evaluation/README.md "The ROSbot's over-spin"): the regressor's
 # smoothing c with the smallest radius-scale error against the truth (0.043 % mean abs; 0.088 % with
 # |yaw rate|), and the over-spin prior as the runs' mean and spread (0.090 +- 0.020 per rad/s; the
-# default 0 +- 0.01 sat 4 sigma from every run). The GNSS graphs only (as gnss_rho_sigma): without
+# default 0 +- 0.01 sat 5-11 sigma below the runs). The GNSS graphs only (as gnss_rho_sigma): without
 # GNSS the graph keeps 0 +- 0.01 and |yaw rate| (the README says why).
 gnss_graph_config:
   over_spin_smoothing_radps: 0.025
