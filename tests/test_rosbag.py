@@ -74,6 +74,8 @@ def test_a_bag_reads_back_as_the_same_recording(bag, csv_rec):
     np.testing.assert_allclose(rec.gnss.pos_n_m, c.pos_n_m[::5], rtol=0, atol=1e-6)  # through geodetic and back
     np.testing.assert_allclose(rec.gnss.sigma_h_m, 0.02)
     assert rec.meta["source"]["format"] == {".bag": "ros1"}.get(path.suffix, rec.meta["source"]["format"])
+    # The vehicle's graph settings travel through the rig file (the sample's: its GNSS graphs').
+    assert rec.meta["gnss_graph_config"] == csv_rec.meta["gnss_graph_config"] != {}
 
 
 def test_graph_batch_on_the_bag_is_graph_batch_on_the_csv(bag, csv_rec, tiny_models):
@@ -133,6 +135,11 @@ def test_a_missing_or_mistyped_topic_is_one_line(csv_rec, tmp_path):
     rate = tmp_path / "rate.yaml"
     rate.write_text(yaml.safe_dump(rig))
     _refused(f"rosbag:{bag}?rig={rate}", "/front_left/imu", "declared 50 Hz", "rate.yaml")
+    rig["imus"]["front_left"]["mounting"]["rate_hz"] = 120
+    rig["gnss_graph_config"] = 0.09  # a number where the vehicle's GNSS-graph settings belong
+    (tmp_path / "settings.yaml").write_text(yaml.safe_dump(rig))
+    _refused(f"rosbag:{bag}?rig={tmp_path / 'settings.yaml'}", "settings.yaml", "gnss_graph_config", "mapping")
+    del rig["gnss_graph_config"]
     del rig["geometry"]
     (tmp_path / "nogeo.yaml").write_text(yaml.safe_dump(rig))
     _refused(f"rosbag:{bag}?rig={tmp_path / 'nogeo.yaml'}", "nogeo.yaml", "geometry")
