@@ -30,13 +30,14 @@ UNINFORMATIVE = {"slip_prior": 0.0, "slip_sigma": 1.0}
 def _one(args):
     path, c = args
     from wmigraph.graph import methods
+    from wmigraph.graph.smoother import BatchSmoother
     from wmigraph.protocol import Protocol
     from wmigraph.recording_io import read_recording
     from wmigraph.sim import truth
 
     rec = read_recording(path)
     cfg = methods._gnss_config(rec, over_spin_smoothing_radps=c, **UNINFORMATIVE)
-    res = methods.BatchSmoother(rec, Protocol.from_recording(rec), {}, cfg, covariance=False).solve()
+    res = BatchSmoother(rec, Protocol.from_recording(rec), {}, cfg, covariance=False).solve()
     rho, slip = (float(v) for v in res.vehicle[:2])
     simulated = "simulation" in rec.meta
     true_rho = truth.radius_scale(rec) if simulated else float("nan")
