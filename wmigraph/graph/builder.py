@@ -974,7 +974,8 @@ class GraphInputs:
         cfg = self.cfg
         lever = self._roll_lever(ch)
         b = np.array([-inp.yaw_rate_radps * lever[1], inp.yaw_rate_radps * lever[0], 0.0]) + F.T @ lever_v
-        A_w = -np.array([[inp.speed_mps, -inp.speed_mps * abs(inp.yaw_rate_radps)], [0.0, 0.0], [0.0, 0.0]])
+        turn = float(turn_rate_radps(inp.yaw_rate_radps, cfg.over_spin_smoothing_radps))  # as slip_dist_m's
+        A_w = -np.array([[inp.speed_mps, -inp.speed_mps * turn], [0.0, 0.0], [0.0, 0.0]])
         if self.heading_state:
             # F(yaw + d)^T v = F^T v - d Jz F^T v (first order at the rolling guess, F at the gyro
             # heading + ref, d = dpsi - ref): the left-hand side gains -Jz v_b (dpsi - ref).
