@@ -368,6 +368,9 @@ class EvaluationPipeline:
                         "graph_config_from_vehicle": {
                             r.name: r.meta["graph_config"] for r in recs if r.meta.get("graph_config")
                         },
+                        "gnss_graph_config_from_vehicle": {
+                            r.name: r.meta["gnss_graph_config"] for r in recs if r.meta.get("gnss_graph_config")
+                        },
                         "protocol": "initial position and yaw from the ground truth's first epoch; metrics on the reference point "
                         "(against the simulator's noise-free truth where a recording has one; prmse_rtk_m: gt.csv)",
                     },

@@ -23,6 +23,12 @@ LOCATIONS = WHEEL_NAMES + (CHASSIS_NAME,)
 GRAPH_SETTINGS = ("graph_config", "gnss_graph_config")
 
 
+def graph_settings(mapping: dict) -> dict:
+    """The :data:`GRAPH_SETTINGS` sections a preset, rig file or ``meta.json`` mapping gives, copied
+    (empty ones left out)."""
+    return {k: dict(mapping[k]) for k in GRAPH_SETTINGS if mapping.get(k)}
+
+
 @dataclass(frozen=True)
 class VehicleGeometry:
     """Nominal vehicle geometry [m]. The body-frame hub lever arms follow from it."""

@@ -52,7 +52,7 @@ from wmigraph.bags import (
     yaw_of_quaternion,
 )
 from wmigraph.errors import DataError
-from wmigraph.recording import GRAPH_SETTINGS, Recording
+from wmigraph.recording import GRAPH_SETTINGS, Recording, graph_settings
 from wmigraph.recording_io import GNSS_COLUMNS, GNSS_LEVER_FIELD, GT_COLUMNS, IMU_COLUMNS, _write_csv, read_recording
 
 
@@ -134,7 +134,7 @@ def convert_bag(bag: str | Path, rig_path: str | Path, folder: Path) -> dict:
     }
     if rig.get("split") is not None:
         meta["split"] = rig["split"]
-    meta.update({k: dict(rig[k]) for k in GRAPH_SETTINGS if rig.get(k)})
+    meta.update(graph_settings(rig))
     if "ground_truth" in rig:
         gt = msgs[rig["ground_truth"]["topic"]]
         poses = [(stamp_s(m.header.stamp), m.pose.pose if hasattr(m.pose, "pose") else m.pose) for m in gt]
@@ -229,7 +229,7 @@ def rig_recording_of(rig_path: str | Path) -> Recording:
     rig = read_rig(rig_path)
     meta = {"name": rig.get("name") or rig_path.stem, "geometry": rig["geometry"]}
     meta["imus"] = {name: entry["mounting"] for name, entry in rig["imus"].items()}
-    meta.update({k: dict(rig[k]) for k in GRAPH_SETTINGS if rig.get(k)})
+    meta.update(graph_settings(rig))
     return rig_recording(meta, rig_path)
 
 
@@ -319,7 +319,7 @@ def rig_of_recording(rec: Recording, gnss_origin_llh=None, **extra) -> dict:
             for name, s in rec.imus.items()
         },
     }
-    rig.update({k: dict(rec.meta[k]) for k in GRAPH_SETTINGS if rec.meta.get(k)})
+    rig.update(graph_settings(rec.meta))
     if rec.ground_truth is not None:
         rig["ground_truth"] = {"topic": GT_TOPIC}
     if gnss_origin_llh is not None:

@@ -48,7 +48,7 @@ from wmigraph.errors import DataError
 from wmigraph.gaps import MAX_INTERPOLATED_SAMPLES, fill_short_holes, gap_intervals
 from wmigraph.inertial import cumulative_trapezoid
 from wmigraph.presets import load_preset
-from wmigraph.recording import GRAPH_SETTINGS, GnssFixes, GroundTruth, ImuStream, Mounting, Recording, VehicleGeometry
+from wmigraph.recording import GnssFixes, GroundTruth, ImuStream, Mounting, Recording, VehicleGeometry, graph_settings
 from wmigraph.trajectory import heading_from_track
 
 DOT_RATE_HZ = 120.0
@@ -441,7 +441,7 @@ def load_trial(
             "dropped_imus": dropped,
             "gnss_fixes": int(len(t_fix)),
             "antenna_x_m": float(antenna_x_m),
-            **{k: dict(vehicle.get(k, {})) for k in GRAPH_SETTINGS},
+            **graph_settings(vehicle),
         },
         gnss=gnss,
     )

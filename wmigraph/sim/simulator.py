@@ -21,13 +21,13 @@ from wmigraph.frames import rot_x, rot_y, rot_z
 from wmigraph.presets import load_preset
 from wmigraph.recording import (
     CHASSIS_NAME,
-    GRAPH_SETTINGS,
     WHEEL_NAMES,
     GroundTruth,
     ImuStream,
     Mounting,
     Recording,
     VehicleGeometry,
+    graph_settings,
 )
 from wmigraph.recording_io import write_recording_into
 from wmigraph.rest import Rests
@@ -260,7 +260,7 @@ def simulate_run(cfg: SimConfig, spec: RunSpec, seed_seq: np.random.SeedSequence
         "rtk_lever_arm_m": mount.get("rtk_lever_arm_m", [0.0, 0.0, 0.0]),
         "vehicle": cfg.vehicle.get("name"),
         # The vehicle preset's graph settings travel with its recordings (as the WID adapter's do).
-        **{k: dict(cfg.vehicle[k]) for k in GRAPH_SETTINGS if cfg.vehicle.get(k)},
+        **graph_settings(cfg.vehicle),
         "simulation": {
             "preset": cfg.name,
             "seed": cfg.seed,
