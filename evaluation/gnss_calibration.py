@@ -12,7 +12,8 @@ error after the first two minutes.
     python evaluation/gnss_calibration.py --data /tmp/outages_rtk --outages 60:180 --jobs 2 [--split train --set rho_rw=1e-5]
 
 ``--set FIELD=VALUE`` (repeatable) runs both graphs with that ``GraphConfig`` field, as a vehicle
-preset's ``graph_config`` would set it: for choosing a setting on training runs (``--split train``).
+preset's ``gnss_graph_config`` would set it (over the preset's own): for choosing a setting on
+training runs (``--split train``).
 """
 
 from __future__ import annotations
@@ -35,8 +36,9 @@ def _one(args):
     from wmigraph.sim.truth import radius_scale
 
     rec = read_recording(path)
-    if extra:  # as the vehicle preset's graph_config would
-        rec = dataclasses.replace(rec, meta={**rec.meta, "graph_config": {**rec.meta.get("graph_config", {}), **extra}})
+    if extra:  # as the vehicle preset's gnss_graph_config would (it is read last by the GNSS graphs)
+        settings = {**rec.meta.get("gnss_graph_config", {}), **extra}
+        rec = dataclasses.replace(rec, meta={**rec.meta, "gnss_graph_config": settings})
     gt = rec.ground_truth
     iv = OutageSchedule.parse(outages).intervals(gt.t_s[0], gt.t_s[-1])
     given, proto = withhold(rec, iv), Protocol.from_recording(rec)
