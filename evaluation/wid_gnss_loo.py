@@ -1,6 +1,6 @@
 """WID car under GNSS outages, leave one trial out with nested choice of the GNSS graph's settings.
 
-    python evaluation/wid_gnss_loo.py [--trials 02,04,06,08] [--outages 30:45:30] [--jobs 2]
+    python evaluation/wid_gnss_loo.py [--trials 02,04,06,08] [--outages 30:45:30] [--jobs 2] [--set heading_bias_rw=5e-6]
 
 Every trial is loaded with the GNSS antenna's place along the car fitted on the fold's training
 trials (``wid_antenna.py``). The trials' files give no accuracy for their fixes (the graph estimates each fix's from the track,
@@ -41,7 +41,7 @@ def _sibling(name: str):
 
 
 def _one(args):
-    trial, outages, cand, train, antenna_x_m = args
+    trial, outages, cand, train, antenna_x_m, extra = args
     from wmigraph.datasets.wid import load_trial
 
     # The antenna's place along the car from the fold's training trials ``train``.
@@ -50,7 +50,7 @@ def _one(args):
     if cand is None:
         out = {name: maxima(rec, outages, name) for name in ("gnss_odometry", "gnss_odometry_closed")}
     else:
-        config = {"gnss_sigma_inflate": cand[0], "gnss_correlation_s": cand[1]}
+        config = {"gnss_sigma_inflate": cand[0], "gnss_correlation_s": cand[1], **extra}
         out = {name: maxima(rec, outages, name, **config) for name in ("graph_gnss", "graph_gnss_isam2")}
     return trial, cand, tuple(train), out
 
@@ -61,7 +61,21 @@ def main() -> None:
     ap.add_argument("--outages", default="30:45:30")
     ap.add_argument("--candidates", default=CANDIDATES, help="INFLATE/TAU, comma-separated")
     ap.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1))
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="a GraphConfig field for every candidate (as gnss_settings.py --set); repeatable",
+    )
     args = ap.parse_args()
+    from wmigraph.errors import WmigraphError
+    from wmigraph.graph.builder import GraphConfig
+
+    try:
+        extra = {k: v for item in args.set for k, v in GraphConfig.override(item).items()}
+    except WmigraphError as exc:
+        raise SystemExit(f"wid_gnss_loo: --set {exc}") from None
     trials = args.trials.split(",")
     cands = [tuple(float(v) for v in c.split("/")) for c in args.candidates.split(",")]
     os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -75,7 +89,7 @@ def main() -> None:
     fits = antenna.trial_fits(trials)  # each trial fitted once; a fold pools its training trials'
 
     def unit(trial, cand, train):
-        return trial, args.outages, cand, train, antenna.fold_antenna_x_m(fits, list(train))
+        return trial, args.outages, cand, train, antenna.fold_antenna_x_m(fits, list(train)), extra
 
     units = [unit(t, c, others(t)) for t in trials for c in [None, *cands]]
     units += [unit(v, c, others(v, t)) for t in trials for v in others(t) for c in cands]

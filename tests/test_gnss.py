@@ -259,7 +259,8 @@ def test_heading_bias_prior_is_what_the_rests_leave(rtk_run):
     assert len(rests_of(rtk_run).intervals_s) and 0.0 < sigma < 0.02 * cfg.heading_bias_sigma_radps
     bare = dataclasses.replace(rtk_run, derived={"rests": Rests(np.zeros((0, 2)), "none", "detector off")})
     assert GraphInputs(bare, proto, {}, cfg).heading_bias_sigma_radps == cfg.heading_bias_sigma_radps
-    imu, q = chassis_imu(rtk_run), cfg.heading_bias_rw**2
+    # A random walk of 2e-5 rad/s/sqrt(s) (the default is 8x smaller): an hour widens it clearly.
+    imu, q = chassis_imu(rtk_run), 2e-5**2
     a, b = rests_of(rtk_run).intervals_s[0]
     near = gyro_bias_std_radps(rtk_run, imu, 0.5 * (a + b), q)
     far = gyro_bias_std_radps(rtk_run, imu, b + 3600.0, q)

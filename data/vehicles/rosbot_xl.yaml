@@ -43,3 +43,11 @@ gnss_graph_config:
   over_spin_smoothing_radps: 0.025
   slip_prior: 0.090
   slip_sigma: 0.020
+# Their random walks (per sqrt(s)), chosen on the same preset's training runs with GNSS (the radius
+# scale online after two minutes against the truth, python evaluation/gnss_calibration.py --split
+# train on the six RTK runs; the outage errors, gnss_settings.py on the six standard ones): the
+# defaults 1e-4 / 1e-3 let the estimates wander 0.1 % and 0.01 per rad/s in 100 s, where
+# a run's tyres and terrain hold them; 1e-5 / 1e-4: largest online radius error 0.176 -> 0.141 %
+# mean, outages smoothed 0.880 -> 0.872 m, online 1.424 -> 1.395 m (evaluation/README.md).
+  rho_rw: 1.0e-5
+  slip_rw: 1.0e-4

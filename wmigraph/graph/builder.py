@@ -140,7 +140,13 @@ class GraphConfig:
     heading0_sigma_rad: float = 0.02  # the protocol's initial heading
     heading_bias_sigma_radps: float = 0.003  # residual chassis z bias where no rest gives it (else the rests' own)
     heading_arw_radps: float = 3e-4  # chassis gyro angle random walk [rad/sqrt(s)] (DOT: 1.2e-4, x2.5)
-    heading_bias_rw: float = 2e-5  # [rad/s/sqrt(s)]
+    # The residual bias's random walk [rad/s/sqrt(s)]. Chosen on the outages preset's training runs
+    # (evaluation/gnss_settings.py, six runs; gnss_calibration.py, six with RTK fixes): 2e-5 / 1e-5 /
+    # 5e-6 / 2.5e-6 / 1.25e-6 gave smoothed 0.948 / 0.944 / 0.926 / 0.880 / 0.879 m, online 1.797 /
+    # 1.538 / 1.447 / 1.424 / 1.417 m; 2.5e-6 is within 0.5 % of the smallest and is what the DOT's
+    # datasheet wander (10 deg/h, 100 s) amounts to over a 10-minute run (sigma sqrt(2 / T)); a
+    # smaller one would call the bias steadier than the datasheet does. WID trials: neutral.
+    heading_bias_rw: float = 2.5e-6
     heading_scale_sigma: float = 0.01  # chassis gyro z scale-factor error (DOT: up to 1 %)
     heading_scale_rw: float = 1e-6  # [1/sqrt(s)]
     gnss_rho_sigma: float = 0.03  # radius scale prior with GNSS: the tyres' spread, not a calibration
