@@ -64,6 +64,33 @@ def test_gnss_without_lever_arm_is_refused_naming_the_field(tmp_path, rtk_run):
         read_recording(folder)
 
 
+def test_receiver_error_correlation_is_read_and_taken_by_the_gnss_graphs(tmp_path, rtk_run):
+    """The receiver's stated error correlation time travels with its fixes (file, outages) and
+    sets the GNSS graphs' fix model; an explicit setting still wins; without one, the graph's own."""
+    import json
+
+    from wmigraph.graph.builder import GraphConfig
+
+    assert rtk_run.gnss.error_correlation_s == 1.0  # the simulated RTK receiver states its 1 s
+    folder = write_recording(rtk_run, tmp_path / "rec")
+    back = read_recording(folder)
+    assert back.gnss.error_correlation_s == 1.0
+    given = withhold(back, np.array([[20.0, 40.0]]))
+    assert given.gnss.error_correlation_s == 1.0
+    assert GraphConfig.for_gnss_recording(given).gnss_correlation_s == 1.0
+    assert GraphConfig.for_gnss_recording(given, gnss_correlation_s=60.0).gnss_correlation_s == 60.0
+    silent = dataclasses.replace(back, gnss=dataclasses.replace(back.gnss, error_correlation_s=None))
+    assert GraphConfig.for_gnss_recording(silent).gnss_correlation_s == GraphConfig().gnss_correlation_s
+    assert "gnss_error_correlation_s" not in json.loads(
+        (write_recording(silent, tmp_path / "silent") / "meta.json").read_text()
+    )
+    meta = json.loads((folder / "meta.json").read_text())
+    for bad in (-1.0, "soon", [1.0, 2.0]):
+        (folder / "meta.json").write_text(json.dumps({**meta, "gnss_error_correlation_s": bad}))
+        with pytest.raises(DataError, match="meta.json.*gnss_error_correlation_s"):
+            read_recording(folder)
+
+
 def test_receivers_draw_their_errors_and_leave_the_imus_alone():
     rtk, std = _gnss_run("rtk"), _gnss_run("standard")
     assert np.array_equal(rtk.imus["chassis"].gyr_radps, std.imus["chassis"].gyr_radps)

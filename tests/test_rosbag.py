@@ -140,6 +140,14 @@ def test_a_missing_or_mistyped_topic_is_one_line(csv_rec, tmp_path):
     (tmp_path / "settings.yaml").write_text(yaml.safe_dump(rig))
     _refused(f"rosbag:{bag}?rig={tmp_path / 'settings.yaml'}", "settings.yaml", "gnss_graph_config", "mapping")
     del rig["gnss_graph_config"]
+    rig["gnss"]["error_correlation_s"] = -1.0  # the receiver's error correlation time, negative
+    (tmp_path / "tau.yaml").write_text(yaml.safe_dump(rig))
+    _refused(f"rosbag:{bag}?rig={tmp_path / 'tau.yaml'}", "tau.yaml", "gnss.error_correlation_s", ">= 0")
+    rig["gnss"]["error_correlation_s"] = 1.0  # stated: the fixes carry it
+    (tmp_path / "tau.yaml").write_text(yaml.safe_dump(rig))
+    (rec,) = load_recordings(f"rosbag:{bag}?rig={tmp_path / 'tau.yaml'}")
+    assert rec.gnss.error_correlation_s == 1.0
+    del rig["gnss"]["error_correlation_s"]
     del rig["geometry"]
     (tmp_path / "nogeo.yaml").write_text(yaml.safe_dump(rig))
     _refused(f"rosbag:{bag}?rig={tmp_path / 'nogeo.yaml'}", "nogeo.yaml", "geometry")

@@ -178,7 +178,10 @@ class GnssFixes:
     position in the navigation frame [m]. sigma_h_m / sigma_v_m: (N,) the receiver's horizontal
     (per axis) and vertical standard deviation [m], NaN where the receiver gives none (a graph
     then estimates it from the track: :mod:`wmigraph.gnss_noise`). lever_arm_b_m: (3,) the antenna in the body
-    frame (FLU) from the vehicle reference point [m].
+    frame (FLU) from the vehicle reference point [m]. error_correlation_s: the correlation time [s] of
+    the receiver's position error as its maker or user states it (an RTK fix's is about a second, a
+    single-frequency receiver's a minute or more; 0: independent fixes), None where nobody says (the
+    GNSS graphs then take their own setting, ``GraphConfig.gnss_correlation_s``).
     """
 
     t_s: np.ndarray
@@ -186,6 +189,7 @@ class GnssFixes:
     sigma_h_m: np.ndarray
     sigma_v_m: np.ndarray
     lever_arm_b_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    error_correlation_s: float | None = None
 
     def __len__(self) -> int:
         return int(self.t_s.shape[0])
@@ -194,7 +198,12 @@ class GnssFixes:
         """The fixes where ``keep`` (bool, (N,)) is true."""
         keep = np.asarray(keep, bool)
         return GnssFixes(
-            self.t_s[keep], self.pos_n_m[keep], self.sigma_h_m[keep], self.sigma_v_m[keep], self.lever_arm_b_m.copy()
+            self.t_s[keep],
+            self.pos_n_m[keep],
+            self.sigma_h_m[keep],
+            self.sigma_v_m[keep],
+            self.lever_arm_b_m.copy(),
+            self.error_correlation_s,
         )
 
     def between(self, t0_s: float, t1_s: float) -> "GnssFixes":

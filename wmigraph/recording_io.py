@@ -7,7 +7,8 @@ One folder per recording::
     gt.csv              t_s,x_m,y_m,z_m,yaw_rad[,<wheel>_x_m,<wheel>_y_m ...]   (optional)
     truth.csv           t_s,x_m,y_m,yaw_rad  noise-free reference track at gt.csv's epochs (simulator only)
     gnss.csv            t_s,x_m,y_m,z_m,sigma_h_m,sigma_v_m  GNSS antenna fixes (optional; the antenna's
-                        body-frame lever arm from the reference point in meta.json "gnss_lever_arm_m")
+                        body-frame lever arm from the reference point in meta.json "gnss_lever_arm_m",
+                        optionally the receiver's error correlation time [s] in "gnss_error_correlation_s")
 
 Positions are in the ENU navigation frame of :mod:`wmigraph.frames`.
 """
@@ -40,6 +41,7 @@ GT_COLUMNS = ("t_s", "x_m", "y_m", "z_m", "yaw_rad")
 TRUTH_COLUMNS = ("t_s", "x_m", "y_m", "yaw_rad")
 GNSS_COLUMNS = ("t_s", "x_m", "y_m", "z_m", "sigma_h_m", "sigma_v_m")
 GNSS_LEVER_FIELD = "gnss_lever_arm_m"
+GNSS_CORRELATION_FIELD = "gnss_error_correlation_s"
 GEOMETRY_FIELDS = ("wheel_radius_m", "wheelbase_m", "track_m")
 
 #: Relative deviation of the median sample interval from the declared rate that is refused.
@@ -291,6 +293,11 @@ def _read_gnss(path: Path, meta: dict, meta_path: Path) -> tuple[GnssFixes | Non
     time not after the previous good fix's, is dropped and counted (the others stay usable). An
     empty (NaN) sigma is a receiver that gives none: kept (``data_quality`` counts them)."""
     lever = _vector(_require(meta, GNSS_LEVER_FIELD, meta_path, ""), 3, meta_path, GNSS_LEVER_FIELD)
+    tau = meta.get(GNSS_CORRELATION_FIELD)
+    if tau is not None:
+        (tau,) = _vector(tau, 1, meta_path, GNSS_CORRELATION_FIELD)
+        if tau < 0:
+            raise DataError(meta_path, GNSS_CORRELATION_FIELD, f"a correlation time must be >= 0 s, got {tau}")
     df = _read_numeric_csv(path, GNSS_COLUMNS, strict=False)
     data = df[list(GNSS_COLUMNS)].to_numpy(float)
     sig = data[:, 4:6]
@@ -306,7 +313,7 @@ def _read_gnss(path: Path, meta: dict, meta_path: Path) -> tuple[GnssFixes | Non
     if good.sum() < 1:
         return None, {"bad_fixes": int(len(good)), "dropped": "no usable fix"}
     d = data[good]
-    return GnssFixes(d[:, 0], d[:, 1:4], d[:, 4], d[:, 5], np.array(lever)), report
+    return GnssFixes(d[:, 0], d[:, 1:4], d[:, 4], d[:, 5], np.array(lever), tau), report
 
 
 #: meta.json fields a Recording holds as attributes; the others go to ``Recording.meta``.
@@ -422,6 +429,10 @@ def write_recording_into(rec: Recording, folder: Path) -> None:
         meta["split"] = rec.split
     if rec.gnss is not None:
         meta[GNSS_LEVER_FIELD] = [float(v) for v in rec.gnss.lever_arm_b_m]
+        if rec.gnss.error_correlation_s is not None:
+            meta[GNSS_CORRELATION_FIELD] = float(rec.gnss.error_correlation_s)
+        else:
+            meta.pop(GNSS_CORRELATION_FIELD, None)
     (folder / "meta.json").write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
     imu_fmt = ["%.6f"] + ["%.6f"] * 3 + ["%.7f"] * 3
     for name, s in rec.imus.items():

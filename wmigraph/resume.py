@@ -61,6 +61,7 @@ def recording_fingerprint(rec) -> str:
     if rec.gnss is not None:
         g = rec.gnss
         _update_arrays(h, g.t_s, g.pos_n_m, g.sigma_h_m, g.sigma_v_m, g.lever_arm_b_m)
+        h.update(f"{g.error_correlation_s}".encode())
     return h.hexdigest()
 
 

@@ -20,6 +20,7 @@ Rig file (YAML)::
       origin_llh: [52.1, 5.2, 10.0]   # optional: the ENU origin [deg, deg, m]; default: the first fix
       sigma_h_m: 1.0                  # optional: used when a fix's covariance is unknown (else
       sigma_v_m: 2.0                  #   left unknown, and a graph estimates it from the track)
+      error_correlation_s: 1.0        # optional: the receiver's error correlation time [s] (RTK ~1, 0: independent)
     graph_config: {gyro_noise_inflate: 100.0}   # optional: the vehicle's graph settings (GraphConfig
     gnss_graph_config: {slip_prior: 0.09}       #   fields), as in meta.json: every graph's / the GNSS graphs'
 
@@ -53,7 +54,15 @@ from wmigraph.bags import (
 )
 from wmigraph.errors import DataError
 from wmigraph.recording import GRAPH_SETTINGS, Recording, graph_settings
-from wmigraph.recording_io import GNSS_COLUMNS, GNSS_LEVER_FIELD, GT_COLUMNS, IMU_COLUMNS, _write_csv, read_recording
+from wmigraph.recording_io import (
+    GNSS_COLUMNS,
+    GNSS_CORRELATION_FIELD,
+    GNSS_LEVER_FIELD,
+    GT_COLUMNS,
+    IMU_COLUMNS,
+    _write_csv,
+    read_recording,
+)
 
 
 def read_rig(path: str | Path) -> dict:
@@ -163,6 +172,8 @@ def convert_bag(bag: str | Path, rig_path: str | Path, folder: Path) -> dict:
             rows = np.array(rows, float)
             _save(folder / "gnss.csv", GNSS_COLUMNS, rows[np.argsort(rows[:, 0], kind="stable")])
             meta[GNSS_LEVER_FIELD] = [float(v) for v in g["lever_arm_m"]]
+            if "error_correlation_s" in g:  # checked where the folder is read, as meta.json's
+                meta[GNSS_CORRELATION_FIELD] = g["error_correlation_s"]
     (folder / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
     return rig
 
@@ -179,7 +190,8 @@ def _relabel(exc: DataError, folder: Path, bag: Path, rig_path: Path, rig: dict)
     if name == "gnss.csv" and "gnss" in rig:
         return DataError(f"{bag}: {rig['gnss']['topic']}", exc.field, problem)
     if name == "meta.json" or Path(exc.path) == folder:
-        return DataError(rig_path, exc.field, problem)
+        field = "gnss.error_correlation_s" if exc.field == GNSS_CORRELATION_FIELD else exc.field
+        return DataError(rig_path, field, problem)
     return exc
 
 

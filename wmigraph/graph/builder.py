@@ -257,8 +257,11 @@ class GraphConfig:
     def for_gnss_recording(cls, rec: Recording, **overrides) -> "GraphConfig":
         """:meth:`for_recording`, then the vehicle's settings for the GNSS graphs only
         (``meta["gnss_graph_config"]``: what GNSS makes observable, as the ROSbot's over-spin
-        model measured on its GNSS runs), then ``overrides``."""
+        model measured on its GNSS runs), then the receiver's error correlation time where the
+        recording states it (``GnssFixes.error_correlation_s``), then ``overrides``."""
         vehicle = {**cls._vehicle_section(rec, "graph_config"), **cls._vehicle_section(rec, "gnss_graph_config")}
+        if rec.gnss is not None and rec.gnss.error_correlation_s is not None:
+            vehicle["gnss_correlation_s"] = float(rec.gnss.error_correlation_s)
         return cls(**{**vehicle, **overrides})
 
     @classmethod

@@ -23,6 +23,7 @@ Fixes whose file gives no accuracy (``sigma_h_m`` NaN) take the track's own whit
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import gtsam
@@ -92,12 +93,10 @@ def with_track_sigmas(fixes: GnssFixes, white_frac: float, causal: bool, name: s
     if not (unknown_h.any() or unknown_v.any()):
         return fixes
     white_h, white_v = white_sigma_m(fixes.t_s, fixes.pos_n_m, causal)
-    out = GnssFixes(
-        fixes.t_s,
-        fixes.pos_n_m,
-        np.where(unknown_h, white_h / white_frac, fixes.sigma_h_m),
-        np.where(unknown_v, white_v / white_frac, fixes.sigma_v_m),
-        fixes.lever_arm_b_m,
+    out = dataclasses.replace(
+        fixes,
+        sigma_h_m=np.where(unknown_h, white_h / white_frac, fixes.sigma_h_m),
+        sigma_v_m=np.where(unknown_v, white_v / white_frac, fixes.sigma_v_m),
     )
     if not (np.isfinite(out.sigma_h_m).all() and np.isfinite(out.sigma_v_m).all()):
         raise DataError(name, "gnss.csv sigma_h_m", f"unknown, and {len(fixes)} fixes are too few to estimate it")

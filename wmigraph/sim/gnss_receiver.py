@@ -96,7 +96,8 @@ def simulate_fixes(cfg: dict, t_end_s: float, state, lever_arm_b_m, rng) -> tupl
     for a, b in dropouts:
         keep &= ~((t >= a) & (t < b))
     n = int(keep.sum())
-    fixes = GnssFixes(t[keep], (antenna + err)[keep], np.full(n, sigma_h), np.full(n, sigma_v), lever.copy())
+    # The receiver's error correlation time is stated with its fixes, as a receiver's datasheet states it.
+    fixes = GnssFixes(t[keep], (antenna + err)[keep], np.full(n, sigma_h), np.full(n, sigma_v), lever.copy(), tau)
     truth = {
         "receiver": cfg["receiver"],
         "sigma_h_m": sigma_h,
