@@ -249,6 +249,23 @@ def test_evaluate_under_the_outage_protocol_writes_outages_and_calibration(tmp_p
         and "--gnss-outages 20:40:25" in config["command"]
     )
     assert (out / "figures" / f"{rtk_run.name}_envelope.png").is_file()
+    # What the graphs calibrated, and how the online estimate converged (table and figure).
+    section = report.split("## What the GNSS graphs estimated of the vehicle")[1]
+
+    def cells(prefix):  # the cells of the one row that starts so: [(value, std) or None]
+        (row,) = [line for line in section.splitlines() if line.startswith(prefix)]
+        return [tuple(map(float, c.split("+-"))) if c.strip() else None for c in row.split("|")[3:-1]]
+
+    def shown(cell, value, std):  # the value to 5 digits, its std to 2
+        return abs(cell[0] - value) <= 1e-4 * abs(value) and abs(cell[1] - std) <= 0.05 * std
+
+    final = cal[(cal.method == "graph_gnss_isam2") & (cal.quantity == "radius_scale")].sort_values("t_s").iloc[-1]
+    smoothed, online = cells(f"| {rtk_run.name} | radius_scale [r_eff/r_nominal] |")
+    assert shown(smoothed, rho.value.iloc[0], rho["std"].iloc[0]) and shown(online, final.value, final["std"])
+    converged = cells(f"| {rtk_run.name} | radius_scale |")  # 1, 2, 5, 10 minutes and the end
+    assert converged[0] is not None and converged[1:4] == [None] * 3  # 70 s long: no 2-minute estimate
+    assert converged[4] == online
+    assert (out / "figures" / f"{rtk_run.name}_calibration.png").is_file()
 
 
 def test_morpinet_restarted_restarts_at_the_gap(rtk_run, tiny_models):

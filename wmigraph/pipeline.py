@@ -308,15 +308,14 @@ class EvaluationPipeline:
         calibration = [c for res in ordered for c in res.calibration]
         table = pd.DataFrame(rows, columns=METRIC_COLUMNS)
         outages = pd.DataFrame(outage_rows, columns=OUTAGE_COLUMNS) if self.schedule else None
+        cal = pd.DataFrame(calibration, columns=CALIBRATION_COLUMNS) if calibration else None
         self.failed = [(r["recording"], r["method"], r["reason"]) for r in rows if r["status"] == "failed"]
         with atomic_dir(self.out, overwrite=self.overwrite) as tmp:
             table.to_csv(tmp / "metrics.csv", index=False, float_format="%.6g")
             if outages is not None:
                 outages.to_csv(tmp / "outages.csv", index=False, float_format="%.6g")
-            if calibration:
-                pd.DataFrame(calibration, columns=CALIBRATION_COLUMNS).to_csv(
-                    tmp / "calibration.csv", index=False, float_format="%.6g"
-                )
+            if cal is not None:
+                cal.to_csv(tmp / "calibration.csv", index=False, float_format="%.6g")
             for rec in recs:
                 folder = tmp / "trajectories" / rec.name
                 folder.mkdir(parents=True)
@@ -338,10 +337,11 @@ class EvaluationPipeline:
                     self.methods,
                     outage_s if self.schedule else None,
                     executor,
+                    cal,
                 )
             for problem in problems:
                 tqdm.write(problem, file=sys.stderr)
-            write_report(tmp / "report.md", table, self.methods, self.refused, outages, figures)
+            write_report(tmp / "report.md", table, self.methods, self.refused, outages, figures, cal)
             (tmp / "config.yaml").write_text(
                 yaml.safe_dump(
                     {

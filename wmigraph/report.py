@@ -56,11 +56,18 @@ def _figure_links(figures, suffix: str, recs, caption: str) -> list[str]:
 
 
 def write_report(
-    path: Path, table: pd.DataFrame, methods: list[str], refused=(), outages: pd.DataFrame | None = None, figures=()
+    path: Path,
+    table: pd.DataFrame,
+    methods: list[str],
+    refused=(),
+    outages: pd.DataFrame | None = None,
+    figures=(),
+    calibration: pd.DataFrame | None = None,
 ) -> None:
     """``report.md``: the paper's table layouts, every method's means, the ablations, consistency,
-    outages and failures, each with the figures (``figures``: file names under ``figures/``) that
-    belong to it linked under its table."""
+    outages, what the GNSS graphs calibrated (``calibration``: ``calibration.csv``'s rows) and
+    failures, each with the figures (``figures``: file names under ``figures/``) that belong to it
+    linked under its table."""
     recs = list(dict.fromkeys(table["recording"]))
     by = table.set_index(["method", "recording"])
     lines = [
@@ -153,6 +160,15 @@ def write_report(
         )
     if outages is not None:
         lines += _outage_lines(outages, methods)
+    if calibration is not None and len(calibration):
+        lines += _calibration_lines(calibration, methods)
+        lines += _figure_links(
+            figures,
+            "_calibration",
+            recs,
+            "How each online estimate converged (value and 2-sigma band every minute; the smoothed "
+            "estimate at the end as a line):",
+        )
     failed = table[table.status == "failed"] if "status" in table else table.iloc[:0]
     if len(failed) or len(refused):
         lines += [
@@ -287,6 +303,79 @@ def _outage_lines(outages: pd.DataFrame, methods) -> list[str]:
                 f"{_fmt(o.final_err_m.mean(), 3)} | {_fmt(o.max_err_pct.mean(), 2)} |"
             )
     return lines
+
+
+#: Minutes after which report.md shows an online calibration (and at the end).
+CONVERGENCE_MIN = (1, 2, 5, 10)
+
+
+def _calibration_lines(cal: pd.DataFrame, methods) -> list[str]:
+    """What the GNSS graphs estimated of the vehicle: each method's last estimate +- its standard
+    deviation per recording, and how the online ones converged (the estimate every minute, a few
+    of them shown)."""
+    order = [m for m in methods if m in set(cal.method)]
+    last = cal.sort_values("t_s", kind="stable").groupby(["recording", "quantity", "method"], sort=False).tail(1)
+    cell = {(r.recording, r.quantity, r.method): f"{r.value:.5g} +- {r.std:.2g}" for r in last.itertuples()}
+    units = dict(zip(cal.quantity, cal.unit, strict=False))
+    lines = [
+        "",
+        "## What the GNSS graphs estimated of the vehicle",
+        "",
+        "The last estimate of each method +- its standard deviation (`calibration.csv`; the online ones every minute).",
+        "",
+        "| recording | quantity [unit] | " + " | ".join(order) + " |",
+        "|---|---|" + "---|" * len(order),
+    ]
+    for rec, quantity in dict.fromkeys(zip(cal.recording, cal.quantity, strict=False)):
+        cells = " | ".join(cell.get((rec, quantity, m), "") for m in order)
+        lines.append(f"| {rec} | {quantity} [{units[quantity]}] | {cells} |")
+    online = [m for m in order if cal[cal.method == m].groupby(["recording", "quantity"]).size().max() > 1]
+    for m in online:
+        sub = cal[cal.method == m]
+        lines += [
+            "",
+            f"How `{m}` converged (the estimate +- its std as it stood then):",
+            "",
+            "| recording | quantity | " + " | ".join(f"{n} min" for n in CONVERGENCE_MIN) + " | end |",
+            "|---|---|" + "---|" * (len(CONVERGENCE_MIN) + 1),
+        ]
+        for (rec, quantity), g in sub.groupby(["recording", "quantity"], sort=False):
+            g = g.sort_values("t_s", kind="stable")
+            t0 = g.t_s.iloc[0]
+            # A minute the recording did not reach stays empty (its last estimate is the end column).
+            at = [g[g.t_s <= t0 + 60.0 * n] if g.t_s.iloc[-1] >= t0 + 60.0 * n else g.iloc[:0] for n in CONVERGENCE_MIN]
+            cells = [f"{x.value.iloc[-1]:.5g} +- {x['std'].iloc[-1]:.2g}" if len(x) else "" for x in at]
+            lines.append(
+                f"| {rec} | {quantity} | {' | '.join(cells)} | {g.value.iloc[-1]:.5g} +- {g['std'].iloc[-1]:.2g} |"
+            )
+    return lines
+
+
+def _calibration_figure(rec_name: str, cal: pd.DataFrame) -> bytes | None:
+    """Every online estimate of one recording over time with its 2-sigma band, one panel per
+    quantity, the smoothed (single) estimates at the end as lines; None without an online one."""
+    sub = cal[cal.recording == rec_name]
+    counts = sub.groupby(["method", "quantity"]).size()
+    if not len(counts) or counts.max() < 2:
+        return None
+    quantities = list(dict.fromkeys(sub.quantity))
+    fig, axes = plt.subplots(len(quantities), 1, figsize=(8, 1.9 * len(quantities)), sharex=True, squeeze=False)
+    for ax, q in zip(axes[:, 0], quantities, strict=True):
+        for i, (method, g) in enumerate(sub[sub.quantity == q].groupby("method", sort=False)):
+            g = g.sort_values("t_s", kind="stable")
+            color = f"C{i}"
+            if len(g) > 1:
+                ax.plot(g.t_s, g.value, "o-", ms=3, color=color, label=method)
+                ax.fill_between(g.t_s, g.value - 2 * g["std"], g.value + 2 * g["std"], color=color, alpha=0.2)
+            else:
+                ax.axhline(g.value.iloc[0], color=color, ls="--", label=f"{method} (end)")
+        ax.set_ylabel(f"{q}\n[{sub[sub.quantity == q].unit.iloc[0]}]", fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=7, loc="best")
+    axes[0, 0].set_title(f"{rec_name}: calibration as it converged (2-sigma band)")
+    axes[-1, 0].set_xlabel("t [s]")
+    fig.tight_layout()
+    return _png(fig)
 
 
 #: Graph ablations: method -> the factor family it leaves out.
@@ -461,13 +550,14 @@ def _error_figure(rec, trajectories: dict, chosen: list[str], title: str, with_t
 
 
 def recording_figures(
-    rec, trajectories: dict, table: pd.DataFrame, methods: list[str], outages=None
+    rec, trajectories: dict, table: pd.DataFrame, methods: list[str], outages=None, calibration=None
 ) -> dict[str, bytes]:
     """One recording's figures as PNG bytes by file name (a unit of work: drawn in any worker,
     written by the caller): ``<rec>.png`` the headline (:func:`headline_methods`),
     ``<rec>_ablations.png`` the graph against its ablations, ``<rec>_others.png`` every other
     method, ``<rec>_envelope.png`` the error of each method that reports a covariance against its
-    3-sigma envelope (``outages``: (n, 2) intervals [s], shaded)."""
+    3-sigma envelope (``outages``: (n, 2) intervals [s], shaded), ``<rec>_calibration.png`` how
+    the online calibration converged (``calibration``: ``calibration.csv``'s rows of the recording)."""
     done = [m for m in methods if (rec.name, m) in trajectories]
     out = {f"{rec.name}.png": _png(headline_figure(rec, trajectories, table, methods))}
     shown = set(headline_methods(rec.name, trajectories, table, methods).values())
@@ -483,6 +573,9 @@ def recording_figures(
     envelope = _envelope_figure(rec, trajectories, methods, outages)
     if envelope is not None:
         out[f"{rec.name}_envelope.png"] = envelope
+    converged = None if calibration is None else _calibration_figure(rec.name, calibration)
+    if converged is not None:
+        out[f"{rec.name}_calibration.png"] = converged
     return out
 
 
@@ -494,10 +587,11 @@ def write_figures(
     methods: list[str],
     outages: dict | None = None,
     executor=None,
+    calibration: pd.DataFrame | None = None,
 ) -> tuple[list[str], list[str]]:
     """Every recording's figures (:func:`recording_figures`, drawn by ``executor``'s workers;
     default in this process) and the PRMSE bars. ``outages``: recording -> (n, 2) outage
-    intervals [s]. Returns the file names written, and one line per recording whose figures could
+    intervals [s]; ``calibration``: ``calibration.csv``'s rows. Returns the file names written, and one line per recording whose figures could
     not be drawn (the other outputs do not depend on them)."""
     from wmigraph.execution import InProcess, Unit, run_units
 
@@ -513,6 +607,7 @@ def write_figures(
                 table[table.recording == rec.name],
                 methods,
                 outages.get(rec.name),
+                None if calibration is None else calibration[calibration.recording == rec.name],
             ),
         )
         for rec in recs
