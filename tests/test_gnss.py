@@ -91,6 +91,28 @@ def test_receiver_error_correlation_is_read_and_taken_by_the_gnss_graphs(tmp_pat
             read_recording(folder)
 
 
+def test_the_antenna_place_along_the_car_is_estimated_when_asked(rtk_run):
+    """A lever arm stated 0.3 m too far forward: with ``gnss_lever_x_sigma_m`` the GNSS graphs
+    find the offset (smoothed and online, reported with its std) and the track is as good as with
+    the right lever arm; as stated, the turns drag the track by decimetres."""
+    from wmigraph.graph.methods import graph_gnss, graph_gnss_isam2
+
+    wrong = dataclasses.replace(
+        rtk_run, gnss=dataclasses.replace(rtk_run.gnss, lever_arm_b_m=rtk_run.gnss.lever_arm_b_m + [0.3, 0.0, 0.0])
+    )
+    asked = dataclasses.replace(
+        wrong,
+        meta={**wrong.meta, "gnss_graph_config": {**wrong.meta["gnss_graph_config"], "gnss_lever_x_sigma_m": 0.5}},
+    )
+    proto, truth = Protocol.from_recording(rtk_run), rtk_run.ground_truth.score_xy_n_m
+    assert prmse_m(truth, graph_gnss(wrong, proto, {}).xy_n_m) > 0.15
+    for method in (graph_gnss, graph_gnss_isam2):
+        traj = method(asked, proto, {})
+        (row,) = [c for c in traj.calibration if c["quantity"] == "antenna_x_offset"][-1:]
+        assert abs(row["value"] + 0.3) < 0.03 and 0 < row["std"] < 0.03 and row["unit"] == "m"
+        assert prmse_m(truth, traj.xy_n_m) < 0.03
+
+
 def test_receivers_draw_their_errors_and_leave_the_imus_alone():
     rtk, std = _gnss_run("rtk"), _gnss_run("standard")
     assert np.array_equal(rtk.imus["chassis"].gyr_radps, std.imus["chassis"].gyr_radps)

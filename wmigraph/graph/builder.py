@@ -48,6 +48,8 @@ from wmigraph.frames import rot_z
 from wmigraph.gaps import covered, mean_where_covered
 from wmigraph.graph.gnss_factors import (
     ANTENNA,
+    HUB_ANTENNA,
+    LEVER_X,
     R_ERR,
     SEEN,
     N,
@@ -136,6 +138,9 @@ class GraphConfig:
     gnss_sigma_causal: bool = False
     gnss_huber_k: float = 1.345
     gnss_tie_sigma_m: float = 1e-3
+    # The antenna's place along the car estimated too (a constant offset along the body x axis from
+    # the recording's lever arm, with this prior sigma [m]; 0: the lever arm as stated).
+    gnss_lever_x_sigma_m: float = 0.0
     gnss_heading_state: bool = True  # False: GNSS fixes only, the heading left to the chassis gyro
     heading0_sigma_rad: float = 0.02  # the protocol's initial heading
     heading_bias_sigma_radps: float = 0.003  # residual chassis z bias where no rest gives it (else the rests' own)
@@ -423,6 +428,7 @@ class GraphInputs:
         self.heading_bias_sigma_radps = self._heading_bias_sigma() if self.heading_state else None
         #: (K,) yaw corrections [rad] the factors' directions use (a batch's previous pass), else None.
         self.dpsi_ref: np.ndarray | None = None
+        self._yaw_ref: dict[int, float] = {}  # epoch -> the heading its factors use [rad]
         self._epochs: dict[int, EpochInputs] = {}
         self._fixes = {}
         if cfg.gnss:
@@ -680,6 +686,8 @@ class GraphInputs:
         # estimate (a batch's previous pass, dpsi_ref, else the running one; 0 without GNSS), about
         # which the rolling factors' yaw-correction columns are the first-order rest.
         yaw_ref = inp.yaw_rad + ref
+        if cfg.gnss:  # the antenna's offset is tied along it (_antenna_key)
+            self._yaw_ref[k] = yaw_ref
         F = rot_z(yaw_ref)
         for ch, ce in zip(self.chains, inp.chains):
             kx, kv, kb, kp, kh = ch.keys
@@ -872,8 +880,27 @@ class GraphInputs:
             hub = guess[ch.role][0] if kk == k else prev[ch.role][0]
             terms.append((ch.keys[3](kk), -W @ E2))
             ant += W @ np.asarray(hub)[:2]
-        vals.insert(key, ant)
-        _add_linear(g, terms, np.zeros(2), np.eye(2) * self.cfg.gnss_tie_sigma_m**2)
+        tie = np.eye(2) * self.cfg.gnss_tie_sigma_m**2
+        if self.cfg.gnss_lever_x_sigma_m > 0:
+            # antenna = the hubs' antenna + x offset along the heading the epoch's factors use (a
+            # linear tie of three keys; first order in the heading, as the rolling factors are).
+            terms[0] = (HUB_ANTENNA(kk), np.eye(2))
+            vals.insert(HUB_ANTENNA(kk), ant)
+            _add_linear(g, terms, np.zeros(2), tie)
+            if not self._antennas:
+                vals.insert(LEVER_X, np.zeros(1))
+                g.add(
+                    gtsam.PriorFactorVector(
+                        LEVER_X, np.zeros(1), gtsam.noiseModel.Isotropic.Sigma(1, self.cfg.gnss_lever_x_sigma_m)
+                    )
+                )
+            yaw = self._yaw_ref[kk]
+            d = np.array([[np.cos(yaw)], [np.sin(yaw)]])
+            vals.insert(key, ant)
+            _add_linear(g, [(key, np.eye(2)), (HUB_ANTENNA(kk), -np.eye(2)), (LEVER_X, -d)], np.zeros(2), tie)
+        else:
+            vals.insert(key, ant)
+            _add_linear(g, terms, np.zeros(2), tie)
         self._antennas[kk] = ant
         return key
 

@@ -9,7 +9,9 @@
   is exact in the plane. The antenna at an epoch is a ``Point2`` key (a) tied to the hubs by that
   map (an exact ``LinearContainerFactor``), a fix between two epochs a key (n) interpolating the two;
   the fix is a robust ``PriorFactorPoint2`` on it: C++ factors only, and outliers meet a Huber
-  kernel.
+  kernel. Asked to (``gnss_lever_x_sigma_m`` > 0, the antenna's place along the car uncertain),
+  the hubs' map gives a key (d) and the antenna is d + u x, x one constant key (k) with that prior
+  sigma, u the forward axis from the heading the epoch's other factors use (first order, as they).
 - Chassis graph: ``GPSFactorArm`` on the chassis IMU pose with the antenna's lever arm from the IMU.
 
 A receiver's errors are correlated over tens of seconds: a graph that takes 1 Hz fixes as
@@ -37,6 +39,8 @@ ANTENNA = gtsam.symbol_shorthand.A  # the antenna's horizontal position at epoch
 N = gtsam.symbol_shorthand.N  # ... at fix i, when it lies between epochs
 R_ERR = gtsam.symbol_shorthand.R  # the receiver's correlated error at fix i (Point2), when modelled
 SEEN = gtsam.symbol_shorthand.M  # antenna + that error: what the receiver reports at fix i
+HUB_ANTENNA = gtsam.symbol_shorthand.D  # where the hubs put the antenna at epoch k with the stated lever arm
+LEVER_X = gtsam.symbol("K", 0)  # the antenna's offset along the body x axis from its stated place [m] (Vector1)
 _J = np.array([[0.0, -1.0], [1.0, 0.0]])
 
 

@@ -18,6 +18,7 @@ import numpy as np
 
 from wmigraph.graph.builder import VEHICLE, GraphConfig, GraphInputs
 from wmigraph.graph.chassis import ChassisGraphConfig, ChassisSmoother
+from wmigraph.graph.gnss_factors import LEVER_X
 from wmigraph.graph.smoother import (
     BatchSmoother,
     SmootherResult,
@@ -155,6 +156,11 @@ def _calibration_rows(inputs: GraphInputs, k: int, vec: np.ndarray, cov: np.ndar
     return rows
 
 
+def _lever_row(t_s: float, value: float, var: float) -> dict:
+    """The antenna's estimated offset along the body x axis from its stated place, as a calibration row."""
+    return {"t_s": float(t_s), "quantity": "antenna_x_offset", "value": value, "std": float(np.sqrt(var)), "unit": "m"}
+
+
 def graph_gnss(rec: Recording, proto: Protocol, models: dict) -> Trajectory:
     """The two-chain graph with GNSS fixes and the heading state, LM (smoothed); its calibration at
     the last epoch with the marginal standard deviation."""
@@ -164,8 +170,11 @@ def graph_gnss(rec: Recording, proto: Protocol, models: dict) -> Trajectory:
     K = sm.inputs.K
     cal = None
     if res.vehicle_series is not None:
-        (cov,) = marginal_covariances(sm.graph, sm.estimate, [VEHICLE(K - 1)])
+        lever = sm.estimate.exists(LEVER_X)
+        cov, *var = marginal_covariances(sm.graph, sm.estimate, [VEHICLE(K - 1)] + [LEVER_X] * lever)
         cal = _calibration_rows(sm.inputs, K - 1, res.vehicle_series[-1], cov)
+        if lever:
+            cal.append(_lever_row(sm.inputs.t[K - 1], float(sm.estimate.atVector(LEVER_X)[0]), float(var[0][0, 0])))
     traj = _trajectory(res, time.perf_counter() - t0)
     traj.calibration = cal
     return traj
@@ -180,6 +189,9 @@ def _gnss_isam2(rec, proto, models):
         last = [(sm.k, np.asarray(sm.isam.marginalCovariance(VEHICLE(sm.k))))]
         for k, cov in sorted(sm.vehicle_cov_running.items()) + last:
             cal += _calibration_rows(sm.inputs, k, sm.vehicle_running[k], cov)
+            lever = sm.lever_running.get(k) or (sm.lever_x() if k == sm.k and sm.has_lever_x() else None)
+            if lever is not None:
+                cal.append(_lever_row(sm.inputs.t[k], *lever))
     return sm.running_result(), cal, time.perf_counter() - t0
 
 

@@ -18,6 +18,7 @@ import numpy as np
 
 from wmigraph.errors import WmigraphError
 from wmigraph.graph.builder import KEYS, VEHICLE, EpochInputs, GraphConfig, GraphInputs
+from wmigraph.graph.gnss_factors import LEVER_X
 from wmigraph.protocol import Protocol
 from wmigraph.recording import Recording
 from wmigraph.trajectory import pair_to_reference
@@ -349,6 +350,8 @@ def _threshold_map(rotation_rad: float, vehicle_dim: int = 2):
         "n": np.full(2, 1.0),
         "r": np.full(2, 1.0),
         "a": np.full(2, 1.0),
+        "d": np.full(2, 1.0),  # the hubs' antenna (with the antenna's offset estimated)
+        "k": np.full(1, 1e9),  # that offset: all-linear factors
         "m": np.full(2, 1.0),
     }
     m = gtsam.ISAM2ThresholdMap()
@@ -411,6 +414,7 @@ class IncrementalSmoother:
         #: VEHICLE_COV_EVERY epochs.
         self.vehicle_running: list[np.ndarray] = []
         self.vehicle_cov_running: dict[int, np.ndarray] = {}
+        self.lever_running: dict[int, tuple[float, float]] = {}  # epoch -> antenna x offset [m], its variance
         # Fixed lag: each epoch's last estimate before it is marginalised, {k: {role: hub (3,)}}.
         self.lagged: dict[int, dict] = {}
         self._oldest = 0
@@ -447,6 +451,8 @@ class IncrementalSmoother:
             self.vehicle_running.append(self.prev["vehicle"])
             if inp.k % VEHICLE_COV_EVERY == 0:
                 self.vehicle_cov_running[inp.k] = np.asarray(self.isam.marginalCovariance(VEHICLE(inp.k)))
+                if self.has_lever_x():
+                    self.lever_running[inp.k] = self.lever_x()
         self.k = inp.k
         xy, yaw = _reference(self.inputs, hubs["front"][None], hubs["rear"][None])
         cov = np.full((2, 2), np.nan)
@@ -456,6 +462,15 @@ class IncrementalSmoother:
         est = Estimate(inp.k, inp.t_s, xy[0], float(yaw[0]), cov)
         self.running.append(est)
         return est
+
+    def has_lever_x(self) -> bool:
+        """Whether the graph estimates the antenna's x offset (``gnss_lever_x_sigma_m``; no lag)."""
+        return self.lag is None and self.isam.valueExists(LEVER_X)
+
+    def lever_x(self) -> tuple[float, float]:
+        """The antenna's estimated x offset [m] and its variance [m^2], as they stand now."""
+        value = float(self.isam.calculateEstimateVector(LEVER_X)[0])
+        return value, float(np.asarray(self.isam.marginalCovariance(LEVER_X))[0, 0])
 
     def _remember_window(self, k: int) -> None:
         """Record the window's estimates (small: the lag's epochs) so that epochs the fixed-lag
