@@ -39,6 +39,10 @@ def _one(args):
     if extra:  # as the vehicle preset's gnss_graph_config would (it is read last by the GNSS graphs)
         settings = {**rec.meta.get("gnss_graph_config", {}), **extra}
         rec = dataclasses.replace(rec, meta={**rec.meta, "gnss_graph_config": settings})
+        if "gnss_correlation_s" in extra and rec.gnss is not None:  # the receiver's stated one is read after it
+            rec = dataclasses.replace(
+                rec, gnss=dataclasses.replace(rec.gnss, error_correlation_s=extra["gnss_correlation_s"])
+            )
     gt = rec.ground_truth
     iv = OutageSchedule.parse(outages).intervals(gt.t_s[0], gt.t_s[-1])
     given, proto = withhold(rec, iv), Protocol.from_recording(rec)
