@@ -57,9 +57,9 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=2)
     args = ap.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    from wmigraph.recording_io import list_recordings, peek_split
+    from wmigraph.recording_io import split_recordings
 
-    paths = [str(p) for folder in args.data for p in list_recordings(folder) if peek_split(p) == args.split]
+    paths = split_recordings(args.data, args.split)
     jobs = [(p, args.outages, m, v) for v in VARIANTS for m in METHODS for p in paths]
     with ProcessPoolExecutor(args.jobs) as pool:
         results = list(pool.map(_one, jobs))

@@ -75,9 +75,9 @@ def main() -> None:
         raise SystemExit(f"gnss_calibration: --set {exc}") from None
     os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-    from wmigraph.recording_io import list_recordings, peek_split
+    from wmigraph.recording_io import split_recordings
 
-    paths = [str(p) for folder in args.data for p in list_recordings(folder) if peek_split(p) == args.split]
+    paths = split_recordings(args.data, args.split)
     with ProcessPoolExecutor(args.jobs) as pool:
         results = list(pool.map(_one, [(p, args.outages, extra) for p in paths]))
     print(f"{', '.join(args.data)} ({args.split}), outages {args.outages}; {extra or ''}")

@@ -93,9 +93,9 @@ def main() -> None:
         raise SystemExit(f"gnss_settings: --set {exc}") from None
     os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-    from wmigraph.recording_io import list_recordings, peek_split
+    from wmigraph.recording_io import split_recordings
 
-    paths = [str(p) for folder in args.data for p in list_recordings(folder) if peek_split(p) == "train"]
+    paths = split_recordings(args.data, "train")
     cands = [
         tuple(float(x) for x in (c.split("/") + ["0", "1"][len(c.split("/")) - 1 :])[:3])
         for c in args.candidates.split(",")

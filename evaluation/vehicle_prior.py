@@ -54,9 +54,9 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=2)
     args = ap.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    from wmigraph.recording_io import list_recordings, peek_split
+    from wmigraph.recording_io import split_recordings
 
-    paths = [str(p) for folder in args.data for p in list_recordings(folder) if peek_split(p) == "train"]
+    paths = split_recordings(args.data, "train")
     if not paths:
         raise SystemExit(f"vehicle_prior: no 'train' recordings in {', '.join(args.data)}")
     cands = [float(c) for c in args.candidates.split(",")]

@@ -6,7 +6,7 @@ All arrays are float64 numpy arrays; times are seconds on the recording's common
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from typing import Any
 
@@ -197,13 +197,14 @@ class GnssFixes:
     def select(self, keep: np.ndarray) -> "GnssFixes":
         """The fixes where ``keep`` (bool, (N,)) is true."""
         keep = np.asarray(keep, bool)
-        return GnssFixes(
-            self.t_s[keep],
-            self.pos_n_m[keep],
-            self.sigma_h_m[keep],
-            self.sigma_v_m[keep],
-            self.lever_arm_b_m.copy(),
-            self.error_correlation_s,
+        # Every field but the per-fix ones as they are (the lever arm, the receiver's correlation).
+        return replace(
+            self,
+            t_s=self.t_s[keep],
+            pos_n_m=self.pos_n_m[keep],
+            sigma_h_m=self.sigma_h_m[keep],
+            sigma_v_m=self.sigma_v_m[keep],
+            lever_arm_b_m=self.lever_arm_b_m.copy(),
         )
 
     def between(self, t0_s: float, t1_s: float) -> "GnssFixes":

@@ -81,6 +81,12 @@ def peek_split(folder: str | Path) -> str | None:
         return None
 
 
+def split_recordings(folders, split: str) -> list[str]:
+    """The recording folders under each of ``folders`` whose meta.json says ``split`` (paths as
+    strings, in order): the training or test runs an evaluation script works on."""
+    return [str(p) for folder in folders for p in list_recordings(folder) if peek_split(p) == split]
+
+
 def _require(mapping: dict, key: str, path: Path, where: str):
     if key not in mapping:
         raise DataError(path, f"{where}{key}", "missing")

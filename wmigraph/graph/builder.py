@@ -686,7 +686,7 @@ class GraphInputs:
         # estimate (a batch's previous pass, dpsi_ref, else the running one; 0 without GNSS), about
         # which the rolling factors' yaw-correction columns are the first-order rest.
         yaw_ref = inp.yaw_rad + ref
-        if cfg.gnss:  # the antenna's offset is tied along it (_antenna_key)
+        if cfg.gnss and cfg.gnss_lever_x_sigma_m > 0:  # the antenna's offset is tied along it (_antenna_key)
             self._yaw_ref[k] = yaw_ref
         F = rot_z(yaw_ref)
         for ch, ce in zip(self.chains, inp.chains):
@@ -881,26 +881,21 @@ class GraphInputs:
             terms.append((ch.keys[3](kk), -W @ E2))
             ant += W @ np.asarray(hub)[:2]
         tie = np.eye(2) * self.cfg.gnss_tie_sigma_m**2
-        if self.cfg.gnss_lever_x_sigma_m > 0:
-            # antenna = the hubs' antenna + x offset along the heading the epoch's factors use (a
-            # linear tie of three keys; first order in the heading, as the rolling factors are).
+        lever_sigma = self.cfg.gnss_lever_x_sigma_m
+        if lever_sigma > 0:  # the hubs' map gives the hubs' antenna, the antenna is offset from it
             terms[0] = (HUB_ANTENNA(kk), np.eye(2))
             vals.insert(HUB_ANTENNA(kk), ant)
-            _add_linear(g, terms, np.zeros(2), tie)
-            if not self._antennas:
+        _add_linear(g, terms, np.zeros(2), tie)
+        vals.insert(key, ant)
+        if lever_sigma > 0:
+            if not self._antennas:  # the offset, one key for the whole run
                 vals.insert(LEVER_X, np.zeros(1))
-                g.add(
-                    gtsam.PriorFactorVector(
-                        LEVER_X, np.zeros(1), gtsam.noiseModel.Isotropic.Sigma(1, self.cfg.gnss_lever_x_sigma_m)
-                    )
-                )
+                g.add(gtsam.PriorFactorVector(LEVER_X, np.zeros(1), gtsam.noiseModel.Isotropic.Sigma(1, lever_sigma)))
+            # antenna = the hubs' antenna + x offset along the heading the epoch's factors use (a
+            # linear tie of three keys; first order in the heading, as the rolling factors are).
             yaw = self._yaw_ref[kk]
             d = np.array([[np.cos(yaw)], [np.sin(yaw)]])
-            vals.insert(key, ant)
             _add_linear(g, [(key, np.eye(2)), (HUB_ANTENNA(kk), -np.eye(2)), (LEVER_X, -d)], np.zeros(2), tie)
-        else:
-            vals.insert(key, ant)
-            _add_linear(g, terms, np.zeros(2), tie)
         self._antennas[kk] = ant
         return key
 

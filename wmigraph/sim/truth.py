@@ -5,9 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from wmigraph.recording import Recording
-
-WHEELS = ("front_left", "front_right", "rear_left", "rear_right")
+from wmigraph.recording import WHEEL_NAMES, Recording
 
 
 def spin_gyro_factor(rec: Recording, wheel: str) -> float:
@@ -26,7 +24,7 @@ def radius_scale(rec: Recording, through_gyro: bool = True) -> float:
     scale sees it, the distance per radian the wheel gyro reports (r_eff / the gyro's spin factor):
     with the spin measured by that gyro alone, its scale error and the tyre's are one number."""
     truth = rec.meta["simulation"]["truth"]["imus"]
-    wheels = [w for w in WHEELS if w in truth and w in rec.imus]
+    wheels = [w for w in WHEEL_NAMES if w in truth and w in rec.imus]
     r = np.array([truth[w]["effective_radius_m"] for w in wheels]) / rec.geometry.wheel_radius_m
     if through_gyro:
         r = r / np.array([spin_gyro_factor(rec, w) for w in wheels])
