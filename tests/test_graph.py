@@ -184,7 +184,10 @@ def test_ablation_flags_remove_their_factors(sample, models):
     assert (
         full["ImuFactor"] == 2 * full["substeps"] and full["RangeFactor3"] == K and full["AttitudeFactorPose3"] == 2 * K
     )
-    assert full["BetweenFactorPoint3"] > K and full["LinearContainerFactor"] == 2 * (K - 1) + 2 * K
+    # Linear factors: the rolling hub step (K - 1 per chain), the rolling velocity (K per chain), the
+    # hubs' level tie (K, the wheelbase family's).
+    assert full["BetweenFactorPoint3"] > K and full["LinearContainerFactor"] == 2 * (K - 1) + 2 * K + K
+    linear_left = {"wc": full["LinearContainerFactor"] - K, "physics": K}
     gone = {
         "wc": {"RangeFactor3"},
         "nn": {"BetweenFactorPoint3"},
@@ -196,7 +199,7 @@ def test_ablation_flags_remove_their_factors(sample, models):
             "AttitudeFactorPose3",
             "BetweenFactorPose3",
         },
-        "physics": {"LinearContainerFactor", "BetweenFactorVector", "BetweenFactorPose3"},
+        "physics": {"BetweenFactorVector", "BetweenFactorPose3"},
         "gnss": set(),
     }  # off by default (tests/test_gnss.py counts its factors)
     # No rotation between consecutive epochs of one detected rest, on both chains.
@@ -223,6 +226,8 @@ def test_ablation_flags_remove_their_factors(sample, models):
         )
         for name in untouched:
             assert kinds[name] == full[name], (family, name)
+        if family in linear_left:
+            assert kinds["LinearContainerFactor"] == linear_left[family], family
         if family == "imu":
             assert set(keys) == {"p", "q", "w"}  # hubs and the vehicle scale/slip only
         if family == "physics":

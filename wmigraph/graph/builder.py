@@ -17,7 +17,9 @@ Factor families (each a :class:`GraphConfig` flag, so an ablation is one flag):
 - ``nn``: the network's displacement per 0.2 s as ``BetweenFactorPoint3`` on the hubs with a Huber
   kernel, unless it fails the gate against the rolling prediction (``nn_gate_chi2``). The heading-invariant net's wheel-frame displacement is rotated into the nav frame by the
   chassis-gyro heading at the interval's start (as it was trained), its predicted variance alike;
-- ``wc``: ``RangeFactor3`` between the two hubs at every epoch (the wheelbase);
+- ``wc``: ``RangeFactor3`` between the two hubs at every epoch (the wheelbase), and a linear tie of
+  their heights (the chassis rides within ``level_sigma_rad`` of level: the range alone holds their
+  height difference only to second order, which left it two-fold ambiguous);
 - ``physics``: the hub rolls: its displacement per interval is the vehicle centre's rolled distance
   (all wheel IMUs' spin x nominal radius, rigid-body corrected), scaled by ``rho`` and reduced by
   ``slip`` x |yaw rate|, along the chassis heading, plus the lever arm's turn about the point that
@@ -173,6 +175,12 @@ class GraphConfig:
     nn_gate_chi2: float = 13.8
     nn_gate_scale_rel: float = 0.03
     wheelbase_sigma_m: float = 0.005
+    # The front hub's height above the rear's, over the wheelbase, at 1 sigma (the chassis's pitch:
+    # a grade of about 10 %, what the rolling velocity's vertical sigma already allows at 0.5 m/s).
+    # The wheelbase's range holds that height difference to second order only: without this tie a
+    # 60-minute simulated run's two batch solutions had it at +13 and -13 cm over a 17 cm wheelbase
+    # (mirror images; their tracks 2 cm apart). 0: no tie.
+    level_sigma_rad: float = 0.1
     heading_sigma_rad: float = 0.02
     rolling_sigma_m: float = 0.001  # per interval, plus rolling_sigma_rel x distance
     rolling_sigma_rel: float = 0.01
@@ -772,6 +780,10 @@ class GraphInputs:
                     self._noise["wheelbase"],
                 )
             )
+            if cfg.level_sigma_rad > 0:
+                Ez = np.eye(3)[2:]
+                sig = self.geometry.wheelbase_m * cfg.level_sigma_rad
+                _add_linear(g, [(f.keys[3](k), Ez), (r.keys[3](k), -Ez)], np.zeros(1), sqrt_info=np.eye(1) / sig)
         if cfg.gnss:
             if k == 0:  # each build starts the antenna keys and the fixes' Gauss-Markov chain again
                 self._last_fix, self._antennas = None, {}
