@@ -295,6 +295,35 @@ def test_windowed_smoother_matches_the_whole_batch(sample, models):
     assert one.stats["windows"] == 1 and np.abs(one.xy_n_m - batch.xy_n_m).max() < 1e-9
 
 
+def test_the_hubs_heights_are_tied_to_first_order(sample, models):
+    """The wheelbase's range holds the front hub's height above the rear's to second order only
+    (mirror-image solutions on a long run); the level tie gives it first-order information: with it
+    the smoothed height difference's marginal std is at most wheelbase x level_sigma_rad, without
+    it (level_sigma_rad 0) several times that, and the tie is a linear factor, its error exactly
+    0.5 (dz / sigma)^2."""
+    rec, proto = sample
+    K = len(proto.t_s)
+    stds = {}
+    for level in (0.1, 0.0):
+        cfg = GraphConfig.for_recording(rec, level_sigma_rad=level)
+        sm = BatchSmoother(rec, proto, models, cfg, covariance=False)
+        sm.solve()
+        cov = gtsam.Marginals(sm.graph, sm.estimate).jointMarginalCovariance([P(K - 1), Q(K - 1)]).fullMatrix()
+        a = np.array([0, 0, 1, 0, 0, -1.0])  # z of the front hub - z of the rear hub
+        stds[level] = float(np.sqrt(a @ cov @ a))
+    sigma = rec.geometry.wheelbase_m * 0.1
+    assert stds[0.1] <= sigma and stds[0.0] > 3 * stds[0.1], stds
+    inputs = GraphInputs(rec, proto, models, GraphConfig.for_recording(rec))
+    g, v, _ = inputs.factors(inputs.epoch(0), None)
+    ties = [g.at(i) for i in range(g.size()) if isinstance(g.at(i), gtsam.LinearContainerFactor)]
+    ties = [f for f in ties if set(f.keys()) == {P(0), Q(0)}]
+    assert len(ties) == 1
+    x = gtsam.Values()
+    x.insert(P(0), np.array([0.3, -0.2, 0.012]))
+    x.insert(Q(0), np.array([0.1, -0.2, 0.002]))
+    assert ties[0].error(x) == pytest.approx(0.5 * (0.010 / sigma) ** 2, rel=1e-9)
+
+
 def test_window_prior_is_the_marginal_without_its_constant(sample, models):
     """The prior a window hands the next is the marginal of what it eliminated: the information
     matrix and vector of the factors that elimination leaves on the separator, without their constant

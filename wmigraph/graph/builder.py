@@ -226,10 +226,9 @@ class GraphConfig:
     causal_biases: bool = False
     # Batch: a recording longer than batch_max_s is smoothed in windows of window_s sharing
     # window_overlap_s (wmigraph.graph.windowed: memory bounded by one window, forward then
-    # backward by back-substitution). Measured on a simulated 20-minute run (evaluation/bench_graph.py):
-    # 10-minute windows, 30 s shared, end 2.1 mm at most from the whole batch; 120 minutes in 1.6 GB,
-    # but up to 7.6 cm from the whole graph's optimum there, where the whole batch's own LM stops
-    # 7.2 cm from it (evaluation/window_accuracy.py; evaluation/README.md, "Scale").
+    # backward by back-substitution). Measured on simulated runs (evaluation/bench_graph.py):
+    # 10-minute windows, 30 s shared, end 1.8 mm at most from the whole batch at 20 minutes, 0.43 cm
+    # at 60; 120 minutes in 1.6 GB, 4.1 cm from the whole batch there (evaluation/README.md, "Scale").
     batch_max_s: float = 1800.0
     window_s: float = 600.0
     window_overlap_s: float = 30.0
