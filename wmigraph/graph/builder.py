@@ -175,11 +175,12 @@ class GraphConfig:
     nn_gate_chi2: float = 13.8
     nn_gate_scale_rel: float = 0.03
     wheelbase_sigma_m: float = 0.005
-    # The front hub's height above the rear's, over the wheelbase, at 1 sigma (the chassis's pitch:
-    # a grade of about 10 %, what the rolling velocity's vertical sigma already allows at 0.5 m/s).
-    # The wheelbase's range holds that height difference to second order only: without this tie a
-    # 60-minute simulated run's two batch solutions had it at +13 and -13 cm over a 17 cm wheelbase
-    # (mirror images; their tracks 2 cm apart). 0: no tie.
+    # The front hub's height above the rear's, over the wheelbase, at 1 sigma (the chassis's pitch,
+    # both wheels of the one radius: a grade of about 10 %, what the rolling velocity's vertical sigma
+    # already allows at 0.5 m/s; chosen on the varied and wide training runs, 0.03 and 0.3 alike:
+    # evaluation/graph_setting.py). The wheelbase's range holds that height difference to second
+    # order only: without this tie a 60-minute simulated run's two batch solutions had it at +13 and
+    # -13 cm over a 17 cm wheelbase (mirror images; their tracks 2 cm apart). 0: no tie.
     level_sigma_rad: float = 0.1
     heading_sigma_rad: float = 0.02
     rolling_sigma_m: float = 0.001  # per interval, plus rolling_sigma_rel x distance
