@@ -314,7 +314,7 @@ def test_the_hubs_heights_are_tied_to_first_order(sample, models):
     sigma = rec.geometry.wheelbase_m * 0.1
     assert stds[0.1] <= sigma and stds[0.0] > 3 * stds[0.1], stds
     inputs = GraphInputs(rec, proto, models, GraphConfig.for_recording(rec))
-    g, v, _ = inputs.factors(inputs.epoch(0), None)
+    g, _, _ = inputs.factors(inputs.epoch(0), None)
     ties = [g.at(i) for i in range(g.size()) if isinstance(g.at(i), gtsam.LinearContainerFactor)]
     ties = [f for f in ties if set(f.keys()) == {P(0), Q(0)}]
     assert len(ties) == 1
