@@ -12,7 +12,10 @@ continued from the shipped windowed estimate until an iteration gains less than 
 run instead crept).
 Prints, for each, its time, its cost in the whole graph and the reference point's largest, mean and
 95th-percentile distance from the optimum. A comparison at the shipped tolerance alone measures the
-two solvers' stopping points as much as the windows.
+two solvers' stopping points as much as the windows. "The optimum" is the one LM finds from the
+windowed estimate: before the hubs' level tie (``GraphConfig.level_sigma_rad``) the whole batch,
+continued, found a lower one on a 60-minute run, the hubs' height difference mirrored
+(evaluation/README.md, "The hubs' level tie").
 """
 
 from __future__ import annotations
