@@ -98,6 +98,11 @@ BLOCK_EPOCHS = INTERVALS_PER_CALL
 HUB_TIE_SIGMA_M = 1e-3
 #: Without the IMU family: the hub's height change per interval (flat ground; horizontal unaffected).
 HUB_HEIGHT_STEP_SIGMA_M = 0.01
+#: Rows that pick a hub Point3's horizontal (x, y) and vertical (z) parts in a linear factor.
+E_XY = np.eye(3)[:2]
+E_Z = np.eye(3)[2:]
+E_XY.setflags(write=False)
+E_Z.setflags(write=False)
 #: A wheel IMU state in a gap of its stream: a loose prior at the guess instead of the ImuFactor.
 GAP_ROTATION_SIGMA_RAD = 3.0
 GAP_POSITION_SIGMA_M = 10.0
@@ -781,9 +786,8 @@ class GraphInputs:
                 )
             )
             if cfg.level_sigma_rad > 0:
-                Ez = np.eye(3)[2:]
                 sig = self.geometry.wheelbase_m * cfg.level_sigma_rad
-                _add_linear(g, [(f.keys[3](k), Ez), (r.keys[3](k), -Ez)], np.zeros(1), sqrt_info=np.eye(1) / sig)
+                _add_linear(g, [(f.keys[3](k), E_Z), (r.keys[3](k), -E_Z)], np.zeros(1), sqrt_info=np.eye(1) / sig)
         if cfg.gnss:
             if k == 0:  # each build starts the antenna keys and the fixes' Gauss-Markov chain again
                 self._last_fix, self._antennas = None, {}
@@ -886,11 +890,10 @@ class GraphInputs:
         key = ANTENNA(kk)
         if kk in self._antennas:
             return key
-        E2 = np.eye(3)[:2]
         terms, ant = [(key, np.eye(2))], np.zeros(2)
         for ch, W in zip(self.chains, self._antenna_w):
             hub = guess[ch.role][0] if kk == k else prev[ch.role][0]
-            terms.append((ch.keys[3](kk), -W @ E2))
+            terms.append((ch.keys[3](kk), -W @ E_XY))
             ant += W @ np.asarray(hub)[:2]
         tie = np.eye(2) * self.cfg.gnss_tie_sigma_m**2
         lever_sigma = self.cfg.gnss_lever_x_sigma_m
@@ -993,7 +996,6 @@ class GraphInputs:
         with the heading state, + J step (dpsi - ref): the headings are the gyro's + ref."""
         cfg, k = self.cfg, inp.k
         fwd, rigid, Fm = _rolling_chord(self._roll_lever(ch), yaw_prev, yaw)
-        E2 = np.eye(3)[:2]
         sig_along = cfg.rolling_sigma_m + cfg.rolling_sigma_rel * abs(inp.dist_m)
         sig_cross = cfg.rolling_sigma_m + cfg.rolling_cross_rel * abs(inp.dist_m)
         A_w = -np.column_stack([fwd * inp.dist_m, -fwd * inp.slip_dist_m])
@@ -1006,10 +1008,11 @@ class GraphInputs:
         kp = ch.keys[3]
         # cov = Fm diag(sig^2) Fm^T with Fm orthonormal: diag(1 / sig) Fm^T whitens it.
         W = Fm.T / np.array([[sig_along], [sig_cross]])
-        _add_linear(g, [(kp(k), E2), (kp(k - 1), -E2), (VEHICLE(k), A_w)], b, sqrt_info=W)
+        _add_linear(g, [(kp(k), E_XY), (kp(k - 1), -E_XY), (VEHICLE(k), A_w)], b, sqrt_info=W)
         if not cfg.imu:  # hub points only: nothing else holds their height (iSAM2 would call it indeterminate)
-            Ez = np.eye(3)[2:]
-            _add_linear(g, [(kp(k), Ez), (kp(k - 1), -Ez)], np.zeros(1), sqrt_info=np.eye(1) / HUB_HEIGHT_STEP_SIGMA_M)
+            _add_linear(
+                g, [(kp(k), E_Z), (kp(k - 1), -E_Z)], np.zeros(1), sqrt_info=np.eye(1) / HUB_HEIGHT_STEP_SIGMA_M
+            )
 
     def _rolling_velocity(self, g, ch: Chain, inp: EpochInputs, F, lever_v, spin_radps: float, ref: float = 0.0):
         """The wheel IMU's velocity: rolling forward, nothing along the axle, vertical from rolling
