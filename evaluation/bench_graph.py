@@ -56,6 +56,9 @@ FINAL_UP_TO_MIN = 20.0
 
 
 def _recording(minutes: float):
+    """The bench's recording as ``load_recordings`` would hand it over (its wheel IMU clocks aligned
+    to the chassis IMU's: the simulator's drift, 20 ppm per IMU, is 0.2 s at 120 minutes)."""
+    from wmigraph.clocks import align_clocks
     from wmigraph.sim.simulator import SimConfig, simulate_run
 
     cfg = SimConfig.load("varied")
@@ -69,7 +72,7 @@ def _recording(minutes: float):
         )
     ]
     ((spec, ss),) = cfg.runs()
-    return simulate_run(cfg, spec, ss).recording
+    return align_clocks(simulate_run(cfg, spec, ss).recording)
 
 
 def _peak_mb() -> float:
@@ -87,18 +90,23 @@ def part(name: str, rec_file: Path, work: Path) -> dict:
     models = load_models(REPO / "data" / "checkpoints" / "paper", {"wminet_hi"})
     minutes = (proto.t_s[-1] - proto.t_s[0]) / 60.0
     if name == "batch":
+        cpu0 = time.process_time()
         t0 = time.perf_counter()
         sm = BatchSmoother(rec, proto, models, covariance=False)
         inputs_s = time.perf_counter() - t0
         t0 = time.perf_counter()
         res = sm.solve()
         total_s = time.perf_counter() - t0
+        cpu_s = time.process_time() - cpu0
         np.save(work / "batch_xy.npy", res.xy_n_m)
         build_s = inputs_s + res.stats["build_s"]
         return {
             "epochs": len(proto.t_s),
             "build_s": build_s,
             "batch_solve_s": inputs_s + total_s - build_s,
+            # CPU time of build and solve (every thread): steadier than the wall clock where the
+            # machine's speed drifts (other tenants) between the runs of a side-by-side comparison.
+            "cpu_s": cpu_s,
             "windows": res.stats.get("windows", 1),
             "lm_iterations": res.stats["iterations"],
             "peak_rss_mb": _peak_mb(),

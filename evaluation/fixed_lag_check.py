@@ -21,13 +21,13 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from wmigraph.datasets import load_recording  # noqa: E402
 from wmigraph.errors import WmigraphError  # noqa: E402
 from wmigraph.graph.builder import GraphConfig, GraphInputs  # noqa: E402
 from wmigraph.graph.smoother import IncrementalSmoother, latency_percentiles_ms  # noqa: E402
 from wmigraph.metrics import prmse_m  # noqa: E402
 from wmigraph.pipeline import load_models  # noqa: E402
 from wmigraph.protocol import Protocol  # noqa: E402
-from wmigraph.recording_io import read_recording  # noqa: E402
 
 
 def main() -> None:
@@ -35,7 +35,7 @@ def main() -> None:
     ap.add_argument("--data", type=Path, required=True, help="one recording folder")
     ap.add_argument("--lag", type=float, default=4.0)
     args = ap.parse_args()
-    rec = read_recording(args.data)
+    rec = load_recording(args.data)
     proto = Protocol.from_recording(rec)
     models = load_models(REPO / "data" / "checkpoints" / "paper", {"wminet_hi"})
     finals = {}

@@ -39,10 +39,10 @@ METHODS = ("graph_gnss", "graph_gnss_isam2")
 
 def _one(args):
     path, outages, method, variant = args
+    from wmigraph.datasets import load_recording
     from wmigraph.errors import reason_of
-    from wmigraph.recording_io import read_recording
 
-    rec = read_recording(path)
+    rec = load_recording(path)
     try:
         return path, method, variant, outage_maxima(rec, outages, method, **VARIANTS[variant])[0], None
     except Exception as exc:  # a variant that cannot be solved is a result, reported as such

@@ -29,13 +29,13 @@ def _one(args):
     path, outages, extra = args
     import dataclasses
 
+    from wmigraph.datasets import load_recording
     from wmigraph.graph.methods import graph_gnss, graph_gnss_isam2
     from wmigraph.outages import OutageSchedule, withhold
     from wmigraph.protocol import Protocol
-    from wmigraph.recording_io import read_recording
     from wmigraph.sim.truth import radius_scale
 
-    rec = read_recording(path)
+    rec = load_recording(path)
     if extra:  # as the vehicle preset's gnss_graph_config would (it is read last by the GNSS graphs)
         settings = {**rec.meta.get("gnss_graph_config", {}), **extra}
         rec = dataclasses.replace(rec, meta={**rec.meta, "gnss_graph_config": settings})

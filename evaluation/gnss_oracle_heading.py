@@ -18,12 +18,12 @@ import argparse
 import numpy as np
 
 from wmigraph.baselines.gnss_odometry import gnss_odometry
+from wmigraph.datasets import load_recording
 from wmigraph.graph.methods import _gnss_config
 from wmigraph.graph.smoother import BatchSmoother
 from wmigraph.heading import chassis_yaw_at
 from wmigraph.outages import OutageSchedule, outage_errors, withhold
 from wmigraph.protocol import Protocol
-from wmigraph.recording_io import read_recording
 
 
 def main() -> None:
@@ -31,7 +31,7 @@ def main() -> None:
     ap.add_argument("--data", required=True, help="one simulated recording folder (with truth.csv and gnss.csv)")
     ap.add_argument("--outages", default="60:180")
     args = ap.parse_args()
-    rec = read_recording(args.data)
+    rec = load_recording(args.data)
     gt, proto = rec.ground_truth, Protocol.from_recording(rec)
     iv = OutageSchedule.parse(args.outages).intervals(gt.t_s[0], gt.t_s[-1])
     given = withhold(rec, iv)

@@ -45,12 +45,12 @@ def outage_maxima(rec, outages: str, method: str, **config) -> tuple[list[float]
 
 def _one(args):
     path, outages, (inflate, tau, imu), method, extra = args
-    from wmigraph.recording_io import read_recording
+    from wmigraph.datasets import load_recording
 
     config = {} if method == "gnss_odometry" else {"gnss_sigma_inflate": inflate, "gnss_correlation_s": tau}
     if config:
         config.update(imu=bool(imu), **extra)
-    errs, _ = outage_maxima(read_recording(path), outages, method, **config)
+    errs, _ = outage_maxima(load_recording(path), outages, method, **config)
     return path, (inflate, tau, imu), method, errs
 
 

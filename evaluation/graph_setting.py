@@ -25,14 +25,14 @@ REPO = Path(__file__).resolve().parents[1]
 
 def _one(args):
     path, field, value, method = args
+    from wmigraph.datasets import load_recording
     from wmigraph.graph.builder import GraphConfig
     from wmigraph.graph.smoother import BatchSmoother
     from wmigraph.metrics import prmse_m
     from wmigraph.pipeline import load_models
     from wmigraph.protocol import Protocol
-    from wmigraph.recording_io import read_recording
 
-    rec = read_recording(path)
+    rec = load_recording(path)
     nn = method == "graph_batch"
     models = load_models(REPO / "data" / "checkpoints" / "paper", {"wminet_hi"}) if nn else {}
     cfg = GraphConfig.for_recording(rec, nn=nn, **{field: value})

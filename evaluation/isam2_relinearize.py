@@ -33,13 +33,12 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from wmigraph.cache import cached_simulation  # noqa: E402
-from wmigraph.datasets import load_recordings  # noqa: E402
+from wmigraph.datasets import load_recording, load_recordings  # noqa: E402
 from wmigraph.graph.builder import GraphConfig, GraphInputs  # noqa: E402
 from wmigraph.graph.smoother import IncrementalSmoother  # noqa: E402
 from wmigraph.metrics import prmse_m  # noqa: E402
 from wmigraph.pipeline import load_models  # noqa: E402
 from wmigraph.protocol import Protocol  # noqa: E402
-from wmigraph.recording_io import read_recording  # noqa: E402
 
 
 class _Counting:
@@ -112,7 +111,7 @@ def main() -> None:
     for s, v in test.items():
         print(f"| {s} | {' / '.join(f'{r:.4f}' for r, _ in v)} | {' / '.join(f'{f:.4f}' for _, f in v)} |")
     if args.long is not None:
-        rec = read_recording(args.long)
+        rec = load_recording(args.long)
         inputs = GraphInputs(rec, Protocol.from_recording(rec), models, GraphConfig.for_recording(rec))
         print(f"latency on {rec.name} ({inputs.K} epochs):")
         print("| skip | relinearising updates | p50 / p99 / p99.9 / max [ms] | mean [ms] | relinearising p50 [ms] |")

@@ -30,13 +30,14 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "evaluation"))
 
+from wmigraph.datasets import load_recording  # noqa: E402
 from wmigraph.graph.builder import GraphConfig  # noqa: E402
 from wmigraph.graph.smoother import run_incremental  # noqa: E402
 from wmigraph.graph.streaming import StreamingSmoother, samples_in_time_order  # noqa: E402
 from wmigraph.metrics import prmse_m  # noqa: E402
 from wmigraph.pipeline import load_models  # noqa: E402
 from wmigraph.protocol import Protocol  # noqa: E402
-from wmigraph.recording_io import list_recordings, read_recording, write_recording  # noqa: E402
+from wmigraph.recording_io import list_recordings, write_recording  # noqa: E402
 
 MODELS = REPO / "data" / "checkpoints" / "paper"
 
@@ -124,7 +125,7 @@ def main() -> None:
             "recording        lag   epochs  running diff  final diff  add p50/p99 [us]  epoch p50/p99 [ms]  PRMSE causal/whole [m]"
         )
         for folder in [] if args.replay_only else list_recordings(data):
-            rec = read_recording(folder)
+            rec = load_recording(folder)
             for lag in (None, args.lag):
                 r = compare(rec, models, lag)
                 out["equality"].append(r)
@@ -138,7 +139,7 @@ def main() -> None:
     if args.replay_minutes > 0:
         from bench_graph import _recording
 
-        rec = read_recording(args.replay) if args.replay else _recording(args.replay_minutes)
+        rec = load_recording(args.replay) if args.replay else _recording(args.replay_minutes)
         proto = Protocol.from_recording(rec)
         cfg = GraphConfig.for_recording(rec, causal_biases=True, fixed_lag_s=args.lag)
         t0 = time.perf_counter()

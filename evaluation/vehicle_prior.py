@@ -29,13 +29,13 @@ UNINFORMATIVE = {"slip_prior": 0.0, "slip_sigma": 1.0}
 
 def _one(args):
     path, c = args
+    from wmigraph.datasets import load_recording
     from wmigraph.graph import methods
     from wmigraph.graph.smoother import BatchSmoother
     from wmigraph.protocol import Protocol
-    from wmigraph.recording_io import read_recording
     from wmigraph.sim import truth
 
-    rec = read_recording(path)
+    rec = load_recording(path)
     cfg = methods._gnss_config(rec, over_spin_smoothing_radps=c, **UNINFORMATIVE)
     res = BatchSmoother(rec, Protocol.from_recording(rec), {}, cfg, covariance=False).solve()
     rho, slip = (float(v) for v in res.vehicle[:2])

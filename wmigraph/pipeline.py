@@ -134,10 +134,11 @@ def load_models(models_dir: str | Path | None, kinds: set[str]) -> dict:
 
 
 def data_quality(recs) -> dict:
-    """What is known of each recording's data: the adapter's time synchronisation, repaired defects
-    and gaps, missing files and dropped IMUs, and the rests detected in it (recorded in config.yaml;
-    defects, missing and dropped IMUs are also printed)."""
-    keys = ("sync", "defects", "missing_files", "dropped_imus")
+    """What is known of each recording's data: the adapter's time synchronisation, the wheel IMU
+    clocks' fit against the chassis IMU's, repaired defects and gaps, missing files and dropped
+    IMUs, and the rests detected in it (recorded in config.yaml; defects, missing and dropped IMUs
+    and re-stamped clocks are also printed)."""
+    keys = ("sync", "clock_alignment", "defects", "missing_files", "dropped_imus")
     out = {}
     for r in recs:
         q = {k: r.meta[k] for k in keys if r.meta.get(k)}
@@ -167,6 +168,12 @@ def _quality_line(q: dict) -> str:
         parts.append(f"missing {', '.join(q['missing_files'])}")
     for name, why in (q.get("dropped_imus") or {}).items():
         parts.append(f"dropped {name} ({why})")
+    for name, fit in (q.get("clock_alignment") or {}).items():
+        if fit.get("applied"):
+            parts.append(
+                f"{name}: clock re-stamped onto the chassis IMU's ({fit['drift_ppm']:+.0f} ppm, "
+                f"up to {1e3 * fit['largest_offset_s']:.0f} ms)"
+            )
     for name, d in (q.get("defects") or {}).items():
         if name == "gnss":  # fixes, not samples
             parts.append(
@@ -249,7 +256,8 @@ class EvaluationPipeline:
             tqdm.write(f"refused {name}: {reason}", file=sys.stderr)
         quality = data_quality(recs)
         for name, q in quality.items():
-            if any(q.get(k) for k in ("defects", "missing_files", "dropped_imus", "gnss_unknown_sigmas")):
+            restamped = any(f.get("applied") for f in (q.get("clock_alignment") or {}).values())
+            if restamped or any(q.get(k) for k in ("defects", "missing_files", "dropped_imus", "gnss_unknown_sigmas")):
                 tqdm.write(f"{name}: {_quality_line(q)}", file=sys.stderr)
         models = load_models(self.models_dir, {k for m in self.methods for k in METHODS[m][1]})
         outage_s = {r.name: self._outages(r) for r in recs}  # recording -> (n, 2) intervals, or None

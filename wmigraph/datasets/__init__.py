@@ -16,6 +16,7 @@ from functools import partial
 from pathlib import Path
 from typing import Callable
 
+from wmigraph.clocks import align_clocks
 from wmigraph.errors import DataError, WmigraphError
 from wmigraph.recording import Recording
 from wmigraph.recording_io import list_recordings, peek_split, read_recording
@@ -23,10 +24,24 @@ from wmigraph.recording_io import list_recordings, peek_split, read_recording
 
 def recording_loaders(spec: str | Path, tests_only: bool = False) -> list[tuple[str, Callable[[], Recording]]]:
     """(name, loader) for every recording named by ``spec`` (see module docstring); a loader
-    raises :class:`wmigraph.errors.DataError` for a recording it must refuse. ``tests_only``: of
-    a folder of recordings in the wmigraph format, when any meta.json says ``"split": "test"``,
-    leave out those that say another split (adapters load every recording: their split is known
-    after)."""
+    raises :class:`wmigraph.errors.DataError` for a recording it must refuse, and hands over the
+    recording with its wheel IMU clocks aligned to the chassis IMU's (:mod:`wmigraph.clocks`).
+    ``tests_only``: of a folder of recordings in the wmigraph format, when any meta.json says
+    ``"split": "test"``, leave out those that say another split (adapters load every recording:
+    their split is known after)."""
+    return [(name, partial(_aligned, load)) for name, load in _adapter_loaders(spec, tests_only)]
+
+
+def _aligned(load: Callable[[], Recording]) -> Recording:
+    return align_clocks(load())
+
+
+def load_recording(folder: str | Path) -> Recording:
+    """One recording folder in the wmigraph format, as ``load_recordings`` hands it over."""
+    return align_clocks(read_recording(folder))
+
+
+def _adapter_loaders(spec: str | Path, tests_only: bool) -> list[tuple[str, Callable[[], Recording]]]:
     text = str(spec)
     if ":" in text and not Path(text).exists():
         kind, path = text.split(":", 1)

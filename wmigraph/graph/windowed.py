@@ -250,40 +250,41 @@ def split_keys(prior_graph, epoch_graphs: list, kept: int) -> tuple[set, list]:
 def _store_conditionals(bayes_net, path: Path) -> None:
     """A sequentially eliminated Bayes net (one frontal variable per conditional, R x + S y = d)
     in ``path`` as a few flat arrays, solved for x ahead: x = u - W y with u = R^-1 d, W = R^-1 S
-    (R inverted in batches by size: per-call overhead, not arithmetic, is what a million small
-    conditionals cost)."""
+    (u and W of all conditionals of one shape at once: per-call overhead, not arithmetic, is what
+    36,000 small conditionals per window cost; one at a time it was 0.5 s a window)."""
     keys, parents, R, S, d = [], [], [], [], []
     for i in range(bayes_net.size()):
         c = bayes_net.at(i)
-        ks = list(c.keys())
+        ks = c.keys()
         keys.append(ks[0])
         parents.append(ks[1:])
-        R.append(np.asarray(c.R()))
-        S.append(np.asarray(c.S()) if len(ks) > 1 else None)
-        d.append(np.asarray(c.d()))
-    inverse = [None] * len(R)
-    for n in {r.shape[0] for r in R}:
-        idx = [i for i, r in enumerate(R) if r.shape[0] == n]
-        for i, inv in zip(idx, np.linalg.inv(np.stack([R[i] for i in idx])), strict=True):
-            inverse[i] = inv
-    blocks, offsets, dims, parent_keys, parent_offsets = [], [0], [], [], [0]
-    for inv, s_, d_, ps in zip(inverse, S, d, parents, strict=True):
-        blocks.append(inv @ d_)
-        if s_ is not None:
-            blocks.append((inv @ s_).ravel())
-        n, m = len(d_), 0 if s_ is None else s_.shape[1]
-        offsets.append(offsets[-1] + n * (1 + m))  # u (n), then W (n x m)
-        dims.append((n, m))
-        parent_keys.extend(ps)
-        parent_offsets.append(len(parent_keys))
+        R.append(c.R())
+        S.append(c.S())
+        d.append(c.d())
+    dims = np.array([(len(d_), len(ps) and s_.shape[1]) for d_, s_, ps in zip(d, S, parents, strict=True)], np.int64)
+    dims = dims.reshape(-1, 2)
+    size = dims[:, 0] * (1 + dims[:, 1])  # u (n), then W (n x m)
+    offsets = np.concatenate([[0], np.cumsum(size)])
+    values = np.empty(int(offsets[-1]))
+    shape_of = dims[:, 0] * 100_000 + dims[:, 1]
+    for shape in np.unique(shape_of):
+        idx = np.flatnonzero(shape_of == shape)
+        n, m = (int(v) for v in dims[idx[0]])
+        inv = np.linalg.inv(np.stack([R[i] for i in idx]))
+        block = np.matmul(inv, np.stack([d[i] for i in idx])[:, :, None]).reshape(len(idx), n)
+        if m:
+            W = np.matmul(inv, np.stack([S[i] for i in idx])).reshape(len(idx), n * m)
+            block = np.concatenate([block, W], axis=1)
+        values[offsets[idx][:, None] + np.arange(n * (1 + m))] = block
+    parent_offsets = np.concatenate([[0], np.cumsum([len(ps) for ps in parents])])
     np.savez(
         path,
         keys=np.array(keys, dtype=np.uint64),
-        values=np.concatenate(blocks) if blocks else np.zeros(0),
-        offsets=np.array(offsets, dtype=np.int64),
-        dims=np.array(dims, dtype=np.int64).reshape(-1, 2),
-        parent_keys=np.array(parent_keys, dtype=np.uint64),
-        parent_offsets=np.array(parent_offsets, dtype=np.int64),
+        values=values,
+        offsets=offsets,
+        dims=dims,
+        parent_keys=np.array([p for ps in parents for p in ps], dtype=np.uint64),
+        parent_offsets=parent_offsets.astype(np.int64),
     )
 
 
