@@ -46,7 +46,8 @@ MIN_CORRECTED_OFFSET_S = 0.02
 
 @dataclasses.dataclass(frozen=True)
 class ClockFit:
-    """A wheel IMU's stamps t map to the chassis clock as t + offset_s + drift * (t - t0_s)."""
+    """A wheel IMU's stamps t [s] map to the chassis clock as t + offset_s + 1e-6 drift_ppm (t - t0_s);
+    ``segments``: how many 120 s segments the line rests on, ``residual_ms``: their RMS about it."""
 
     offset_s: float
     drift_ppm: float
@@ -154,7 +155,11 @@ def align_clocks(rec: Recording) -> Recording:
         return rec
     report, imus = {}, dict(rec.imus)
     for name, s in rec.wheel_imus.items():
-        fit = fit_clock(rec, s)
+        try:
+            fit = fit_clock(rec, s)
+        except (ValueError, np.linalg.LinAlgError) as exc:  # a stream the fit cannot read: kept as it is
+            report[name] = {"applied": False, "reason": f"no fit: {exc}"}
+            continue
         if fit is None:
             report[name] = {"applied": False, "reason": "too few segments with turns agree"}
             continue

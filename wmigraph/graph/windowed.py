@@ -251,7 +251,8 @@ def _store_conditionals(bayes_net, path: Path) -> None:
     """A sequentially eliminated Bayes net (one frontal variable per conditional, R x + S y = d)
     in ``path`` as a few flat arrays, solved for x ahead: x = u - W y with u = R^-1 d, W = R^-1 S
     (u and W of all conditionals of one shape at once: per-call overhead, not arithmetic, is what
-    36,000 small conditionals per window cost; one at a time it was 0.5 s a window)."""
+    36,000 small conditionals per window cost; a 10-minute window's store took 0.98 s one at a
+    time, 0.72 s so, the same arrays)."""
     keys, parents, R, S, d = [], [], [], [], []
     for i in range(bayes_net.size()):
         c = bayes_net.at(i)
