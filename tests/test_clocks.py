@@ -59,14 +59,17 @@ def test_a_drifting_wheel_clock_is_found_and_undone(six_minutes):
 
 
 def test_clocks_that_agree_are_left_alone(six_minutes):
-    from wmigraph.sim.simulator import simulate_run
-
-    cfg = sim_config(count=1, split="test", duration_s=[360.0, 360.0], error_scale=0.0)
-    ((spec, ss),) = cfg.runs()
-    rec = simulate_run(cfg, spec, ss).recording
+    # The same run with every IMU put back on the true clock (the simulator's own offsets and
+    # drifts undone; its jitter and every other sensor error kept).
+    truth = six_minutes.meta["simulation"]["truth"]["imus"]
+    imus = {}
+    for name, s in six_minutes.imus.items():
+        t = s.t_s * (1.0 + 1e-6 * truth[name]["clock_drift_ppm"]) + truth[name]["clock_offset_s"]
+        imus[name] = ImuStream(s.name, t, s.acc_mps2, s.gyr_radps, s.mounting, s.rate_hz)
+    rec = dataclasses.replace(six_minutes, imus=imus, derived={})
     out = align_clocks(rec)
+    assert set(out.meta["clock_alignment"]) == set(rec.wheel_imus)
     for name, report in out.meta["clock_alignment"].items():
         assert not report["applied"], (name, report)
-        if "largest_offset_s" in report:
-            assert report["largest_offset_s"] < MIN_CORRECTED_OFFSET_S / 4
+        assert report["largest_offset_s"] < MIN_CORRECTED_OFFSET_S / 2, (name, report)
         assert out.imus[name] is rec.imus[name]
