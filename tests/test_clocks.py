@@ -73,3 +73,16 @@ def test_clocks_that_agree_are_left_alone(six_minutes):
         assert not report["applied"], (name, report)
         assert report["largest_offset_s"] < MIN_CORRECTED_OFFSET_S / 2, (name, report)
         assert out.imus[name] is rec.imus[name]
+
+
+def test_without_a_chassis_imu_nothing_is_aligned_and_a_restamp_is_reported(six_minutes):
+    from wmigraph.pipeline import _quality_line
+
+    no_chassis = dataclasses.replace(
+        six_minutes, imus={k: v for k, v in six_minutes.imus.items() if k != "chassis"}, derived={}
+    )
+    assert align_clocks(no_chassis) is no_chassis
+    fit = {"applied": True, "drift_ppm": -59.5, "largest_offset_s": 0.43}
+    line = _quality_line({"clock_alignment": {"front_left": fit, "rear_left": {"applied": False}}})
+    assert "front_left: clock re-stamped" in line and "-60 ppm" in line and "430 ms" in line
+    assert "rear_left" not in line
