@@ -27,6 +27,7 @@ from wmigraph.errors import DataError
 from wmigraph.heading import chassis_imu
 from wmigraph.inertial import R_b_s
 from wmigraph.recording import ImuStream, Recording
+from wmigraph.signals import centred_moving_average, pearson_lag
 
 #: Signals resampled at this rate [Hz] for the correlation.
 RATE_HZ = 50.0
@@ -62,11 +63,6 @@ class ClockFit:
         return {k: float(v) if k != "segments" else int(v) for k, v in dataclasses.asdict(self).items()}
 
 
-def _smooth(x: np.ndarray) -> np.ndarray:
-    n = max(1, int(round(SMOOTH_S * RATE_HZ)))
-    return np.convolve(x, np.ones(n) / n, mode="same")
-
-
 def _yaw_rate_signals(rec: Recording, wheel: ImuStream):
     """(grid times [s], chassis |yaw rate|, wheel |rate across its spin axis|), both low-passed."""
     ref = chassis_imu(rec)
@@ -77,26 +73,12 @@ def _yaw_rate_signals(rec: Recording, wheel: ImuStream):
     yaw = np.abs((ref.gyr_radps @ R_b_s(ref).T)[:, 2])
     axis = np.asarray(wheel.mounting.spin_axis_sensor, float)
     across = np.linalg.norm(wheel.gyr_radps - np.outer(wheel.gyr_radps @ axis, axis), axis=1)
-    return grid, _smooth(np.interp(grid, ref.t_s, yaw)), _smooth(np.interp(grid, wheel.t_s, across))
-
-
-def _segment_lag(c: np.ndarray, w: np.ndarray, max_lag: int) -> tuple[float, float]:
-    """(lag [samples] with w(t) = c(t + lag), normalised peak) of one segment; sub-sample by a parabola."""
-    n = len(w) - 2 * max_lag
-    wm = w[max_lag : max_lag + n] - w[max_lag : max_lag + n].mean()
-    scores = np.empty(2 * max_lag + 1)
-    for j, lag in enumerate(range(-max_lag, max_lag + 1)):
-        cs = c[max_lag + lag : max_lag + lag + n]
-        cs = cs - cs.mean()
-        denom = np.sqrt((wm @ wm) * (cs @ cs))
-        scores[j] = (wm @ cs) / denom if denom > 0 else 0.0
-    j = int(np.argmax(scores))
-    frac = 0.0
-    if 0 < j < len(scores) - 1:
-        a, b, d = scores[j - 1], scores[j], scores[j + 1]
-        den = a - 2 * b + d
-        frac = 0.5 * (a - d) / den if den < 0 else 0.0
-    return j - max_lag + frac, float(scores[j])
+    n = int(round(SMOOTH_S * RATE_HZ))
+    return (
+        grid,
+        centred_moving_average(np.interp(grid, ref.t_s, yaw), n),
+        centred_moving_average(np.interp(grid, wheel.t_s, across), n),
+    )
 
 
 def fit_clock(rec: Recording, wheel: ImuStream) -> ClockFit | None:
@@ -105,17 +87,19 @@ def fit_clock(rec: Recording, wheel: ImuStream) -> ClockFit | None:
     if sig is None:
         return None
     grid, c, w = sig
-    max_lag = int(np.ceil((MAX_LAG_S + 1e-4 * (grid[-1] - grid[0])) * RATE_HZ))
+    dt = 1.0 / RATE_HZ
+    half_width_s = np.ceil((MAX_LAG_S + 1e-4 * (grid[-1] - grid[0])) * RATE_HZ) * dt
     seg, step = int(SEGMENT_S * RATE_HZ), int(STEP_S * RATE_HZ)
     ts, lags = [], []
     for a in range(0, len(grid) - seg + 1, step):
-        cc, ww = c[a : a + seg], w[a : a + seg]
-        if not (np.all(np.isfinite(cc)) and np.all(np.isfinite(ww))) or cc.std() < MIN_TURN_RADPS:
+        sl = slice(a, a + seg)
+        if not (np.all(np.isfinite(c[sl])) and np.all(np.isfinite(w[sl]))) or c[sl].std() < MIN_TURN_RADPS:
             continue
-        lag, peak = _segment_lag(cc, ww, max_lag)
-        if peak >= MIN_PEAK and abs(lag) < max_lag:
+        # pearson_lag's L: c(t - L) matches w(t), so the wheel's stamps are -L behind the chassis's.
+        L, peak = pearson_lag(grid[sl], c[sl], grid[sl], w[sl], 0.0, half_width_s=half_width_s, step_s=dt)
+        if peak >= MIN_PEAK and abs(L) < half_width_s - 0.25 * dt:  # a peak at the search's edge is no peak
             ts.append(grid[a + seg // 2])
-            lags.append(lag / RATE_HZ)
+            lags.append(-L)
     if len(ts) < MIN_SEGMENTS:
         return None
     ts, lags = np.array(ts), np.array(lags)

@@ -45,10 +45,11 @@ import pandas as pd
 import pymap3d
 
 from wmigraph.errors import DataError
-from wmigraph.gaps import MAX_INTERPOLATED_SAMPLES, fill_short_holes, gap_intervals
+from wmigraph.gaps import MAX_INTERPOLATED_SAMPLES, fill_short_holes
 from wmigraph.inertial import cumulative_trapezoid
 from wmigraph.presets import load_preset
 from wmigraph.recording import GnssFixes, GroundTruth, ImuStream, Mounting, Recording, VehicleGeometry, graph_settings
+from wmigraph.signals import centred_moving_average, pearson_lag
 from wmigraph.trajectory import heading_from_track
 
 DOT_RATE_HZ = 120.0
@@ -190,13 +191,6 @@ def _xcorr_lag(a: np.ndarray, b: np.ndarray, dt: float, max_lag_s: float) -> tup
     return lag * dt, float(vals[k])
 
 
-def _smooth(x, n):
-    """Centred moving average over ``n`` samples, made odd (an even window would delay the signal by
-    half a sample: 4 ms at 120 Hz, a bias in every offset estimated from it)."""
-    n = int(n) | 1
-    return np.convolve(x, np.ones(n) / n, mode="same")
-
-
 def _overlap_corr(t_a, a, t_b, b) -> float:
     """Pearson correlation of two signals where both exist, ``a`` resampled at ``b``'s times."""
     inside = (t_b >= t_a[0]) & (t_b <= t_a[-1])
@@ -207,37 +201,12 @@ def _on_grid(t, x, grid):
     return np.interp(grid, t, x, left=0.0, right=0.0)
 
 
-def _refine_lag_pearson(t_a, a, t_b, b, lag0_s: float, half_width_s: float = 0.1, step_s: float = 0.001):
-    """Lag L [s] near ``lag0_s`` maximising the Pearson correlation of a(t - L) with b(t) over their
-    overlap (``a`` interpolated at b's times); sub-step by parabola. Returns (L, correlation).
-
-    Why not the FFT correlation alone: for a slowly varying signal (a car's rolling rate) its peak
-    is so broad that the shrinking overlap of the zero-padded (biased) estimate pulls it towards
-    zero lag by tens of ms; Pearson on the overlap has no such pull.
-    """
-    lags = lag0_s + np.arange(-half_width_s, half_width_s + step_s / 2, step_s)
-    inside = (t_b >= t_a[0] + lags[-1]) & (t_b <= t_a[-1] + lags[0])
-    # Not where either stream has a gap (a dropout): interpolating across one is no data.
-    for t, shift in ((t_a, lags), (t_b, np.zeros(1))):
-        for g0, g1 in gap_intervals(t, float(np.median(np.diff(t)))):
-            inside &= (t_b < g0 + shift.min()) | (t_b > g1 + shift.max())
-    tb, bb = t_b[inside], b[inside]
-    corr = np.array([np.corrcoef(np.interp(tb - lag, t_a, a), bb)[0, 1] for lag in lags])
-    k = int(np.argmax(corr))
-    lag = float(lags[k])
-    if 0 < k < len(lags) - 1:
-        denom = corr[k - 1] - 2 * corr[k] + corr[k + 1]
-        if denom < 0:
-            lag += 0.5 * step_s * (corr[k - 1] - corr[k + 1]) / denom
-    return lag, float(corr[k])
-
-
 def estimate_clock_b(t_car, yaw_rate_car, t_gnss, gyro_z):
     """OFFSET_B [s] with t_gnss = t_dot + OFFSET_B; correlation; disagreement of the two halves."""
     dt = 1.0 / GNSS_ROW_HZ
     # Both low-passed to 4 Hz (0.25 s centred average): the yaw-rate content, not the sensor noise.
-    yaw_rate_car = _smooth(yaw_rate_car, int(0.25 * DOT_RATE_HZ))
-    gyro_z = _smooth(gyro_z, int(0.25 * GNSS_ROW_HZ))
+    yaw_rate_car = centred_moving_average(yaw_rate_car, int(0.25 * DOT_RATE_HZ))
+    gyro_z = centred_moving_average(gyro_z, int(0.25 * GNSS_ROW_HZ))
     coarse = t_gnss[0] - t_car[0]  # start both at their first sample, then search +-SEARCH_S
     grid = t_gnss
     car = _on_grid(t_car + coarse, yaw_rate_car, grid)
@@ -268,11 +237,14 @@ def estimate_group_difference(streams_a: dict, streams_b: dict, offset_b: float)
         if a_name not in streams_a or b_name not in streams_b:
             continue
         (ta, raw_a), (tb, raw_b) = streams_a[a_name], streams_b[b_name]
-        fast_a, fast_b = _smooth(raw_a, int(0.1 * DOT_RATE_HZ)), _smooth(raw_b, int(0.1 * DOT_RATE_HZ))
+        fast_a, fast_b = (
+            centred_moving_average(raw_a, int(0.1 * DOT_RATE_HZ)),
+            centred_moving_average(raw_b, int(0.1 * DOT_RATE_HZ)),
+        )
         # Coarse: band-passed rolling rates (0.1 s average minus 2 s average), the speed changes,
         # whose FFT correlation has a sharp peak to find within +-SEARCH_S.
-        ra = fast_a - _smooth(raw_a, int(2.0 * DOT_RATE_HZ))
-        rb = fast_b - _smooth(raw_b, int(2.0 * DOT_RATE_HZ))
+        ra = fast_a - centred_moving_average(raw_a, int(2.0 * DOT_RATE_HZ))
+        rb = fast_b - centred_moving_average(raw_b, int(2.0 * DOT_RATE_HZ))
         tb_g = tb + offset_b
         coarse = tb_g[0] - ta[0]
         grid = np.arange(tb_g[0], tb_g[-1], dt)
@@ -280,7 +252,7 @@ def estimate_group_difference(streams_a: dict, streams_b: dict, offset_b: float)
         sig_b = _on_grid(tb_g, rb, grid)
         lag, _ = _xcorr_lag(sig_a, sig_b, dt, SEARCH_S)
         # Fine: the rolling rates themselves (0.1 s average), Pearson-correlated near the coarse lag.
-        estimates.append(_refine_lag_pearson(ta, fast_a, tb_g, fast_b, coarse + lag, half_width_s=FINE_SEARCH_S))
+        estimates.append(pearson_lag(ta, fast_a, tb_g, fast_b, coarse + lag, half_width_s=FINE_SEARCH_S))
     if not estimates:
         raise DataError("wid", "imus", "no wheel pair across the two clocks to synchronise clock A")
     offsets = np.array([e[0] for e in estimates])
@@ -298,14 +270,14 @@ def estimate_clock_a_from_speed(hubs_a: dict, t_fix, enu_m, radius_m: float):
     speed = np.linalg.norm(np.gradient(enu_m[:, :2], t_fix, axis=0), axis=1)
     grid = np.arange(t_fix[0], t_fix[-1], dt)
     v = np.interp(grid, t_fix, speed)
-    band_v = v - _smooth(v, int(4.0 * DOT_RATE_HZ))
+    band_v = v - centred_moving_average(v, int(4.0 * DOT_RATE_HZ))
     estimates = {}
     for stem, (t, gyr) in hubs_a.items():
-        roll = _smooth(np.abs(gyr[:, 2]) * radius_m, int(0.2 * DOT_RATE_HZ))
-        band = roll - _smooth(roll, int(4.0 * DOT_RATE_HZ))
+        roll = centred_moving_average(np.abs(gyr[:, 2]) * radius_m, int(0.2 * DOT_RATE_HZ))
+        band = roll - centred_moving_average(roll, int(4.0 * DOT_RATE_HZ))
         coarse = grid[0] - t[0]
         lag, _ = _xcorr_lag(_on_grid(t + coarse, band, grid), band_v, dt, SEARCH_S)
-        estimates[stem] = _refine_lag_pearson(t, roll, t_fix, speed, coarse + lag, half_width_s=FINE_SEARCH_S)
+        estimates[stem] = pearson_lag(t, roll, t_fix, speed, coarse + lag, half_width_s=FINE_SEARCH_S)
     use = "IMU2" if "IMU2" in estimates else next(iter(estimates))
     offsets = np.array([e[0] for e in estimates.values()])
     return estimates[use][0], float(np.ptp(offsets)), estimates[use][1], offsets.tolist()
