@@ -267,10 +267,9 @@ def _store_conditionals(bayes_net, path: Path) -> None:
     size = dims[:, 0] * (1 + dims[:, 1])  # u (n), then W (n x m)
     offsets = np.concatenate([[0], np.cumsum(size)])
     values = np.empty(int(offsets[-1]))
-    shape_of = dims[:, 0] * 100_000 + dims[:, 1]
-    for shape in np.unique(shape_of):
-        idx = np.flatnonzero(shape_of == shape)
-        n, m = (int(v) for v in dims[idx[0]])
+    shapes, shape_of = np.unique(dims, axis=0, return_inverse=True)
+    for g, (n, m) in enumerate(shapes.tolist()):
+        idx = np.flatnonzero(shape_of.ravel() == g)
         inv = np.linalg.inv(np.stack([R[i] for i in idx]))
         block = np.matmul(inv, np.stack([d[i] for i in idx])[:, :, None]).reshape(len(idx), n)
         if m:
