@@ -21,21 +21,17 @@ out of the fixes before the outage (or different data) can. About 3 minutes for 
 from __future__ import annotations
 
 import argparse
-import importlib.util
+import sys
 from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import wid_antenna  # noqa: E402  (the antenna's fit per trial and its pooling per fold)
+
 REPO = Path(__file__).resolve().parents[1]
 ROOT = REPO / ".." / "shared" / "data" / "wid-car"
 SETTING = {"gnss_sigma_inflate": 1.0, "gnss_correlation_s": 60.0}
-
-
-def _sibling(name: str):
-    spec = importlib.util.spec_from_file_location(name, REPO / "evaluation" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def main() -> None:
@@ -51,15 +47,14 @@ def main() -> None:
     from wmigraph.recording import slice_recording
 
     trials = args.trials.split(",")
-    antenna = _sibling("wid_antenna")
-    fits = antenna.trial_fits(trials)
+    fits = wid_antenna.trial_fits(trials)
 
     def scored(rec, xy, iv):
         rows = outage_errors(rec.ground_truth.t_s, rec.ground_truth.score_xy_n_m, xy, iv)
         return [f"{r['max_err_m']:.2f} m {r['max_err_pct']:.2f} %" for r in rows]
 
     for trial in trials:
-        x = antenna.fold_antenna_x_m(fits, [t for t in trials if t != trial])
+        x = wid_antenna.fold_antenna_x_m(fits, [t for t in trials if t != trial])
         rec = load_trial(ROOT / f"trial{trial}", test=True, antenna_x_m=x)
         gt = rec.ground_truth
         iv = OutageSchedule.parse(args.outages).intervals(gt.t_s[0], gt.t_s[-1])
