@@ -1,6 +1,7 @@
 """The two-chain factor graph: factor algebra, exact toy recovery, ablation flags, solvers, CLI."""
 
 import collections
+import dataclasses
 
 import gtsam
 import numpy as np
@@ -277,7 +278,9 @@ def test_windowed_smoother_matches_the_whole_batch(sample, models):
     rec, proto = sample
     batch = BatchSmoother(rec, proto, models, covariance_every=10).solve()
     span = float(proto.t_s[-1] - proto.t_s[0])
-    cfg = GraphConfig.for_recording(rec, batch_max_s=0.0, window_s=span / 3, window_overlap_s=2.0)
+    cfg = GraphConfig.for_recording(
+        rec, batch_max_s=0.0, window_s=span / 3, window_overlap_s=2.0, window_hold_below_mb=np.inf
+    )
     res = BatchSmoother(rec, proto, models, cfg, covariance_every=10).solve()
     assert res.stats["windows"] >= 3 and res.stats["back_substitute_s"] > 0  # 3+ windows, then backward
     d = np.linalg.norm(res.xy_n_m - batch.xy_n_m, axis=1)
@@ -290,6 +293,12 @@ def test_windowed_smoother_matches_the_whole_batch(sample, models):
         assert np.abs(ratio - 1).max() < 0.01, ratio
     bare = BatchSmoother(rec, proto, models, cfg, covariance=False).solve()
     assert np.array_equal(bare.xy_n_m, res.xy_n_m)
+    # The Bayes nets on disk as arrays (past the memory budget: here at once), back-substituted by
+    # the smoother's own loop: the same track as GTSAM's back-substitution of the held ones.
+    spilled = BatchSmoother(rec, proto, models, dataclasses.replace(cfg, window_hold_below_mb=0.0), covariance=False)
+    spilled = spilled.solve()
+    assert bare.stats["windows_spilled"] == 0 and spilled.stats["windows_spilled"] == spilled.stats["windows"] - 1
+    assert np.abs(spilled.xy_n_m - bare.xy_n_m).max() < 1e-9
     whole = GraphConfig.for_recording(rec, batch_max_s=0.0, window_s=2 * span)
     one = BatchSmoother(rec, proto, models, whole, covariance=False).solve()
     assert one.stats["windows"] == 1 and np.abs(one.xy_n_m - batch.xy_n_m).max() < 1e-9
@@ -542,3 +551,21 @@ def test_ackermann_rolling_is_the_bicycle_model_and_skid_steer_is_not(sample, mo
     # centre's side-slide, omega (L / 2) dt.
     assert misses[True] < 1e-3
     assert misses[False] > 0.5 * omega_radps * 0.5 * L * dt_s
+
+
+def test_piecewise_spline_is_the_whole_streams_spline():
+    """The preintegration's spline through pieces of a stream gives the values of scipy's spline
+    through all of it (to rounding), inside, across pieces and at both ends, in any query order."""
+    from scipy.interpolate import CubicSpline
+
+    from wmigraph.graph.preintegration import PiecewiseSpline
+
+    rng = np.random.default_rng(3)
+    t = np.cumsum(rng.uniform(0.007, 0.009, 20000))  # 120 Hz with jitter
+    y = np.column_stack([np.sin(3 * t), np.cos(0.7 * t)]) + 0.01 * rng.normal(size=(len(t), 2))
+    whole, pieces = CubicSpline(t, y, axis=0), PiecewiseSpline(t, y)
+    queries = [np.sort(rng.uniform(t[i], t[min(len(t) - 1, i + 300)], 200)) for i in range(0, len(t), 2500)]
+    queries += [np.array([t[0], t[1] - 1e-4]), np.array([t[-1]]), np.linspace(t[0], t[-1], 999), np.array([t[9000]])]
+    for q in queries + queries[::-1]:
+        assert np.abs(pieces(q) - whole(q)).max() <= 1e-12 * np.abs(y).max()
+    assert pieces(np.array([])).shape == (0, 2)

@@ -238,6 +238,12 @@ class GraphConfig:
     batch_max_s: float = 1800.0
     window_s: float = 600.0
     window_overlap_s: float = 30.0
+    # Each window's Bayes net is held for the backward pass (about 45 MB a 10-minute window; GTSAM
+    # back-substitutes it) while this process's resident memory stays under this [MB], else it
+    # goes to disk as arrays (about 1 s a window more to write them and to back-substitute them).
+    # Checked with the window's graph still in memory, whose solve peaked about 0.25 GB above: so
+    # that a long run stays near 2 GB (the 120-minute bench holds all twelve, peak 1.65 GB).
+    window_hold_below_mb: float = 1750.0
     # iSAM2: relinearise every 150 updates (30 s of epochs), rotations past 0.03 rad (positions, velocities: see
     # smoother._threshold_map), checking only the cliques an update touches, and back-substitute only
     # where the change exceeds 0.1 (each update needs the newest states; final() does a full one).

@@ -2,7 +2,8 @@
 
 GTSAM's ``PreintegratedImuMeasurements`` loses accuracy on a spinning sensor fed at 120 Hz (see
 ``../shared/notes/gtsam-facts.md``): the per-step rotation is large. Here the samples are first
-upsampled ``UPSAMPLE`` times by cubic interpolation (scipy's ``CubicSpline``, per axis), and each
+upsampled ``UPSAMPLE`` times by cubic interpolation (scipy's ``CubicSpline``, per axis, through
+the pieces of the stream that a query needs: ``PiecewiseSpline``), and each
 sub-step is fed its mid-point values, the specific force rotated back by half the step's rotation:
 GTSAM applies a step's acceleration in the frame at the start of the step, and a spinning frame has
 turned by w dt / 2 by the middle (without this the error is first order in dt). Epoch boundaries
@@ -50,8 +51,8 @@ class Preintegrator:
         self.imu = imu
         self.params = params or imu_params()
         self.substep_s = 1.0 / (imu.rate_hz * upsample)
-        self._acc = CubicSpline(imu.t_s, imu.acc_mps2, axis=0)
-        self._gyr = CubicSpline(imu.t_s, imu.gyr_radps, axis=0)
+        self._acc = PiecewiseSpline(imu.t_s, imu.acc_mps2)
+        self._gyr = PiecewiseSpline(imu.t_s, imu.gyr_radps)
 
     def intervals(self, edges_s: np.ndarray, biases: list | None = None) -> list:
         """Preintegrated measurements of the M intervals ``edges_s`` (M, 2) [s], each on its bias
@@ -85,6 +86,38 @@ class Preintegrator:
     def gyr_at(self, t) -> np.ndarray:
         """Interpolated rate at ``t`` (a time or an array of them) [rad/s, sensor frame]."""
         return self._gyr(t)
+
+
+class PiecewiseSpline:
+    """scipy's cubic spline (not-a-knot, along the first axis) through a whole stream, evaluated
+    from splines through pieces of it: a two-hour stream's coefficients are 83 MB an array, and a
+    piece reaching ``MARGIN`` samples past the queried span on each side gives the same values
+    (a spline's dependence on a sample decays by 2 - sqrt(3), about 0.27, per knot: at 64 knots
+    by 1e-36, far below rounding; at the stream's ends the piece ends where the stream does, with
+    the same end conditions). The last piece is kept: the graph's blocks query in time order."""
+
+    MARGIN = 64
+    #: Samples a new piece covers at least: one spline per 30 s or so of a 120 Hz stream.
+    PIECE = 4096
+
+    def __init__(self, t_s: np.ndarray, y: np.ndarray):
+        self.t_s, self.y = np.asarray(t_s, float), np.asarray(y, float)
+        self._piece = (0, 0, None)  # samples [a, b) and their spline
+
+    def __call__(self, tq):
+        tq = np.asarray(tq, float)
+        if tq.size == 0:
+            return np.empty(tq.shape + self.y.shape[1:])
+        n = len(self.t_s)
+        lo = int(np.searchsorted(self.t_s, tq.min(), side="right")) - 1
+        hi = int(np.searchsorted(self.t_s, tq.max(), side="left"))
+        a, b = max(0, lo - self.MARGIN), min(n, hi + 1 + self.MARGIN)
+        a0, b0, spline = self._piece
+        if spline is None or a < a0 or b > b0 or (a0 > 0 and a == 0) or (b0 < n and b == n):
+            b = min(n, max(b, a + self.PIECE))
+            spline = CubicSpline(self.t_s[a:b], self.y[a:b], axis=0)
+            self._piece = (a, b, spline)
+        return spline(tq)
 
 
 def rotate_by_rotation_vector(phi: np.ndarray, v: np.ndarray) -> np.ndarray:

@@ -136,15 +136,30 @@ def lm_params(
     return params
 
 
-def optimise_lm(graph, initial, cfg: GraphConfig, where: str):
+def optimise_lm(graph, initial, cfg: GraphConfig, where: str, unverified: bool = False):
     """Levenberg-Marquardt with ``cfg``'s settings on the two-chain graph, after refusing a variable
     no factor touches: (estimate, iterations); a failed solve is a :class:`GraphSolveError` naming
-    ``where``."""
+    ``where``.
+
+    ``unverified``: stop as soon as an iteration lowers the cost by less than the square root of
+    the relative tolerance, instead of iterating once more to see the gain fall under it. Near the
+    minimum Gauss-Newton converges quadratically, so the next gain would be about the square of
+    this one, under the tolerance: that last iteration (a whole linearisation and solve) moves
+    nothing. For an estimate a Gauss-Newton step corrects afterwards anyway (a window the windowed
+    smoother back-substitutes)."""
     _check_constrained(graph, initial, where)
     params = lm_params(cfg.lm_max_iterations, cfg.lm_relative_error_tol, cfg.lm_diagonal_damping)
     try:
         opt = gtsam.LevenbergMarquardtOptimizer(graph, initial, params)
-        return opt.optimize(), opt.iterations()
+        if not unverified:
+            return opt.optimize(), opt.iterations()
+        gain_tol, error = np.sqrt(params.getRelativeErrorTol()), opt.error()
+        while opt.iterations() < params.getMaxIterations() and opt.lambda_() < params.getlambdaUpperBound():
+            opt.iterate()
+            gain, error = (error - opt.error()) / max(error, 1e-300), opt.error()
+            if gain < gain_tol:
+                break
+        return opt.values(), opt.iterations()
     except RuntimeError as exc:
         raise _explain(exc, where) from None
 

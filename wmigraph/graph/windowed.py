@@ -15,12 +15,19 @@ the window's forward estimate; the graph is a chain (later epochs reach the wind
 separator), so given the separator's final value, back-substitution in that Bayes net is the
 window's Gauss-Newton step to the whole batch's answer, without building or solving the window
 again. With covariances the window's factors are built once more (no solve) for its marginals,
-with the marginal of everything after it. Memory: one window's graph, and per window its Bayes net
-and estimate.
+with the marginal of everything after it. Since the back-substitution completes a Gauss-Newton
+step anyway, a window before the last skips LM's verifying iteration (``optimise_lm``'s
+``unverified``).
+
+Memory: one window's graph, and per window its Bayes net (about 45 MB for 10 minutes) and the part
+of its estimate the backward pass reads. The Bayes nets are held for GTSAM to back-substitute while
+the process stays under ``GraphConfig.window_hold_below_mb``; past it they go to disk as arrays,
+back-substituted here (about 1 s a window more: 36,000 small conditionals read one by one).
 """
 
 from __future__ import annotations
 
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -80,6 +87,7 @@ class WindowedSmoother:
             "back_substitute_s": 0.0,
             "spill_s": 0.0,
             "spill_mb": 0.0,
+            "windows_spilled": 0,
         }
         self._hubs = {role: np.full((K, 3), np.nan) for role in KEYS}
         self._cov_xy = np.full((K, 2, 2), np.nan)
@@ -93,21 +101,26 @@ class WindowedSmoother:
             e = min(K, s + self.W)
             keep = e if e == K else e - self.O
             graph, values, epoch_graphs, guesses = self._window(s, e, prior, prev)
-            est = self._optimise(graph, values, f"window {s}-{e - 1}")
+            # A window before the last is corrected by back-substitution later: no verifying iteration.
+            est = self._optimise(graph, values, f"window {s}-{e - 1}", unverified=e < K)
             if e == K:
                 break
             old, separator = split_keys(prior[0], epoch_graphs, keep - s)
             where = f"window {s}-{e - 1}"
-            nxt, bayes_net = self._onto([prior[0]] + epoch_graphs[: keep - s], separator, est, where, True)
-            # On disk until the backward pass: a 10-minute window's Bayes net is about 75 MB, and twelve
-            # of them in memory took the 120-minute run from 1.6 to 2.6 GB.
-            t0 = time.perf_counter()
-            conditionals = Path(self._spill.name) / f"window_{len(windows)}.npz"
-            _store_conditionals(bayes_net, conditionals)
-            del bayes_net
-            self._stats["spill_s"] += time.perf_counter() - t0
-            self._stats["spill_mb"] += conditionals.stat().st_size / 1e6
-            windows.append((s, keep, prior, prev, est.extract(sorted(old)), separator, conditionals))
+            nxt, conditionals = self._onto([prior[0]] + epoch_graphs[: keep - s], separator, est, where, True)
+            if resident_mb() >= self.cfg.window_hold_below_mb:
+                # On disk until the backward pass, as arrays (a 10-minute window's are about 45 MB).
+                t0 = time.perf_counter()
+                path = Path(self._spill.name) / f"window_{len(windows)}.npz"
+                _store_conditionals(conditionals, path)
+                conditionals = path
+                self._stats["spill_s"] += time.perf_counter() - t0
+                self._stats["spill_mb"] += path.stat().st_size / 1e6
+                self._stats["windows_spilled"] += 1
+            # Of its estimate, what the backward pass reads (without covariances: the epochs' hubs and
+            # vehicle vectors, its separator and its prior's), not all 30,000 variables.
+            kept = old if self.covariance else _recorded(old, s, keep) | set(separator) | set(prior[1].keys())
+            windows.append((s, keep, prior, prev, est.extract(sorted(kept)), separator, conditionals))
             # The next window's guesses continue from this one's estimate at its last kept epoch.
             last = guesses[keep - s - 1]
             prev = {role: (np.asarray(est.atPoint3(KEYS[role][3](keep - 1))), last[role][1]) for role in KEYS}
@@ -133,9 +146,10 @@ class WindowedSmoother:
             # back-substitution (both about the window's forward estimate).
             keys = gtsam.KeyVector(separator)
             given = est_i.extract(keys).localCoordinates(later.extract(keys))
-            delta = gtsam.VectorValues()
-            for key, value in _back_substitute(conditionals, {k: given.at(k) for k in separator}).items():
-                delta.insert(key, value)
+            if isinstance(conditionals, Path):
+                delta = _back_substitute(conditionals, {k: given.at(k) for k in separator}, est_i.keys())
+            else:
+                delta = conditionals.optimize(given)  # GTSAM's back-substitution given the separator
             est = est_i.retract(delta)
             self._stats["back_substitute_s"] += time.perf_counter() - t0
             graph = None
@@ -173,9 +187,10 @@ class WindowedSmoother:
         self._stats["build_s"] += time.perf_counter() - t0
         return graph, values, epoch_graphs, guesses
 
-    def _optimise(self, graph, values, what: str):
+    def _optimise(self, graph, values, what: str, unverified: bool):
         t0 = time.perf_counter()
-        est, iterations = optimise_lm(graph, values, self.cfg, f"{self.inputs.rec.name}: graph_batch {what}")
+        where = f"{self.inputs.rec.name}: graph_batch {what}"
+        est, iterations = optimise_lm(graph, values, self.cfg, where, unverified)
         self._stats["solve_s"] += time.perf_counter() - t0
         self._stats["iterations"] += iterations
         self._stats["windows"] += 1
@@ -235,6 +250,22 @@ class WindowedSmoother:
         return ((out, lin_point), conditionals) if bayes_net else (out, lin_point)
 
 
+def resident_mb() -> float:
+    """This process's resident memory now [MB] (Linux's /proc); where there is none, 0: every
+    Bayes net is then held."""
+    try:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1e6
+    except (OSError, ValueError, IndexError, AttributeError):
+        return 0.0
+
+
+def _recorded(variables: set, s: int, keep: int) -> set:
+    """Of ``variables``, the hubs and vehicle vectors of epochs s .. keep - 1 (what the result holds)."""
+    keys = {KEYS[role][3](k) for role in KEYS for k in range(s, keep)} | {VEHICLE(k) for k in range(s, keep)}
+    return keys & variables
+
+
 def split_keys(prior_graph, epoch_graphs: list, kept: int) -> tuple[set, list]:
     """A window's variables to eliminate (those of its prior and of its first ``kept`` epochs'
     factors) and, among them, its separator (sorted): the ones the later epochs' factors touch too."""
@@ -253,56 +284,77 @@ def _store_conditionals(bayes_net, path: Path) -> None:
     (u and W of all conditionals of one shape at once: per-call overhead, not arithmetic, is what
     36,000 small conditionals per window cost; a 10-minute window's store took 0.98 s one at a
     time, 0.72 s so, the same arrays)."""
-    keys, parents, R, S, d = [], [], [], [], []
-    for i in range(bayes_net.size()):
-        c = bayes_net.at(i)
-        ks = c.keys()
-        keys.append(ks[0])
-        parents.append(ks[1:])
-        R.append(c.R())
-        S.append(c.S())
-        d.append(c.d())
-    dims = np.array([(len(d_), len(ps) and s_.shape[1]) for d_, s_, ps in zip(d, S, parents, strict=True)], np.int64)
-    dims = dims.reshape(-1, 2)
-    size = dims[:, 0] * (1 + dims[:, 1])  # u (n), then W (n x m)
+    conds = [bayes_net.at(i) for i in range(bayes_net.size())]
+    keys = [c.keys() for c in conds]
+    R = [c.R() for c in conds]
+    S = [c.S() for c in conds]
+    d = [c.d() for c in conds]
+    n = np.fromiter((len(x) for x in d), np.int64, len(d))
+    m = np.fromiter((s_.shape[1] for s_ in S), np.int64, len(S))
+    dims = np.stack([n, m], axis=1).reshape(-1, 2)
+    size = n * (1 + m)  # u (n), then W (n x m)
     offsets = np.concatenate([[0], np.cumsum(size)])
     values = np.empty(int(offsets[-1]))
     shapes, shape_of = np.unique(dims, axis=0, return_inverse=True)
-    for g, (n, m) in enumerate(shapes.tolist()):
+    for g, (ng, mg) in enumerate(shapes.tolist()):
         idx = np.flatnonzero(shape_of.ravel() == g)
         inv = np.linalg.inv(np.stack([R[i] for i in idx]))
-        block = np.matmul(inv, np.stack([d[i] for i in idx])[:, :, None]).reshape(len(idx), n)
-        if m:
-            W = np.matmul(inv, np.stack([S[i] for i in idx])).reshape(len(idx), n * m)
+        block = np.matmul(inv, np.stack([d[i] for i in idx])[:, :, None]).reshape(len(idx), ng)
+        if mg:
+            W = np.matmul(inv, np.stack([S[i] for i in idx])).reshape(len(idx), ng * mg)
             block = np.concatenate([block, W], axis=1)
-        values[offsets[idx][:, None] + np.arange(n * (1 + m))] = block
-    parent_offsets = np.concatenate([[0], np.cumsum([len(ps) for ps in parents])])
+        values[offsets[idx][:, None] + np.arange(ng * (1 + mg))] = block
     np.savez(
         path,
-        keys=np.array(keys, dtype=np.uint64),
+        keys=np.fromiter((k[0] for k in keys), np.uint64, len(keys)),
         values=values,
         offsets=offsets,
         dims=dims,
-        parent_keys=np.array([p for ps in parents for p in ps], dtype=np.uint64),
-        parent_offsets=parent_offsets.astype(np.int64),
+        parent_keys=np.fromiter((p for k in keys for p in k[1:]), np.uint64, int(sum(len(k) - 1 for k in keys))),
     )
 
 
-def _back_substitute(path: Path, given: dict) -> dict:
-    """The stored Bayes net solved given its missing variables ``given`` {key: vector}: each
-    variable from its conditional, parents first (the reverse of elimination order)."""
+def _ranges(starts: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """The concatenated ranges [start, start + length) (int64)."""
+    lengths = np.asarray(lengths, np.int64)
+    ends = np.cumsum(lengths)
+    shift = np.repeat(np.asarray(starts, np.int64) - (ends - lengths), lengths)
+    return shift + np.arange(len(shift))
+
+
+def _back_substitute(path: Path, given: dict, wanted) -> gtsam.VectorValues:
+    """The stored Bayes net solved given its missing variables ``given`` {key: vector}, the
+    ``wanted`` variables' solution: each variable from its conditional, parents first (the reverse
+    of elimination order), all of them in one flat vector whose parents' positions are found at
+    once (a dictionary per variable was 17 us a conditional, most of the time)."""
     with np.load(path) as z:
-        keys, values, offsets, dims = z["keys"].tolist(), z["values"], z["offsets"], z["dims"].tolist()
-        parent_keys, parent_offsets = z["parent_keys"].tolist(), z["parent_offsets"].tolist()
-    x = dict(given)
-    for i in range(len(keys) - 1, -1, -1):
-        n, m = dims[i]
-        o = offsets[i]
-        u = values[o : o + n]
+        keys, values, offsets, dims = z["keys"], z["values"], z["offsets"], z["dims"]
+        parent_keys = z["parent_keys"]
+    gkeys = np.array(sorted(given), np.uint64)
+    gdims = np.array([len(given[k]) for k in gkeys.tolist()], np.int64)
+    all_keys = np.concatenate([keys, gkeys])
+    all_dims = np.concatenate([dims[:, 0], gdims])
+    start = np.concatenate([[0], np.cumsum(all_dims)])
+    order = np.argsort(all_keys)
+    var = order[np.searchsorted(all_keys[order], parent_keys)]
+    pidx = _ranges(start[var], all_dims[var])
+    # Each conditional's parents' dimensions add up to its W's columns.
+    pstart = np.concatenate([[0], np.cumsum(dims[:, 1])]).tolist()
+    x = np.empty(int(start[-1]))
+    nf = len(keys)
+    for j, k in enumerate(gkeys.tolist()):
+        x[start[nf + j] : start[nf + j + 1]] = given[k]
+    starts, offs = start.tolist(), offsets.tolist()
+    for i, (n, m) in zip(range(nf - 1, -1, -1), dims[::-1].tolist(), strict=True):
+        o, a = offs[i], starts[i]
         if m:
             W = values[o + n : o + n + n * m].reshape(n, m)
-            y = np.concatenate([x[p] for p in parent_keys[parent_offsets[i] : parent_offsets[i + 1]]])
-            x[keys[i]] = u - W @ y
+            x[a : a + n] = values[o : o + n] - W @ x[pidx[pstart[i] : pstart[i] + m]]
         else:
-            x[keys[i]] = u.copy()
-    return x
+            x[a : a + n] = values[o : o + n]
+    where = dict(zip(all_keys.tolist(), range(len(all_keys)), strict=True))
+    out = gtsam.VectorValues()
+    for k in wanted:
+        i = where[k]
+        out.insert(k, x[starts[i] : starts[i + 1]])
+    return out
