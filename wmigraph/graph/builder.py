@@ -231,10 +231,11 @@ class GraphConfig:
     # recording (a smoother's view; it also knows, between two rests, the second one's bias).
     causal_biases: bool = False
     # Batch: a recording longer than batch_max_s is smoothed in windows of window_s sharing
-    # window_overlap_s (wmigraph.graph.windowed: memory bounded by one window, forward then
-    # backward by back-substitution). Measured on simulated runs (evaluation/bench_graph.py):
-    # 10-minute windows, 30 s shared, end 1.8 mm at most from the whole batch at 20 minutes, 0.43 cm
-    # at 60; 120 minutes in 1.6 GB, 4.1 cm from the whole batch there (evaluation/README.md, "Scale").
+    # window_overlap_s (wmigraph.graph.windowed: memory bounded by one window and the Bayes nets,
+    # forward then backward by back-substitution). Measured on simulated runs with the wheel IMUs'
+    # clocks aligned (evaluation/bench_graph.py): 10-minute windows, 30 s shared, end 3.4 mm at most
+    # from the whole batch at 20 minutes, 0.69 cm at 60; 120 minutes in 1.65 GB, 2.1 cm from the
+    # whole batch there (evaluation/README.md, "Scale").
     batch_max_s: float = 1800.0
     window_s: float = 600.0
     window_overlap_s: float = 30.0
@@ -726,9 +727,11 @@ class GraphInputs:
                     + F[:, 1] * inp.yaw_rate_radps * self._roll_lever(ch)[0]
                 )
                 lever_v = R @ _cross(ce.gyr_s_radps, -ch.hub_s)  # sensor = hub - R hub_s
-                vals.insert(kx(k), gtsam.Pose3(gtsam.Rot3(R), hub - R @ ch.hub_s))
+                # Named: pybind tries Values.insert's 46 overloads in turn, a ConstantBias is the
+                # 44th (57 us a call positional, 18 us named; a Pose3 9 and 5 us).
+                vals.insert(kx(k), pose3=gtsam.Pose3(gtsam.Rot3(R), hub - R @ ch.hub_s))
                 vals.insert(kv(k), v_roll + lever_v)
-                vals.insert(kb(k), ch.bias_guess(inp.t_s))
+                vals.insert(kb(k), constant_bias=ch.bias_guess(inp.t_s))
                 vals.insert(kh(k), ch.hub_s)
                 tight = self._noise["tie"]
                 g.add(gtsam.PriorFactorPoint3(kh(k), ch.hub_s, tight))
@@ -931,7 +934,7 @@ class GraphInputs:
             key = k * MAX_SUBSTEPS + i
             f = (ts - self.t[k - 1]) / (inp.t_s - self.t[k - 1])
             R = ch.attitude(yaw, alpha)
-            vals.insert(sx(key), gtsam.Pose3(gtsam.Rot3(R), (1 - f) * hub_prev + f * hub - R @ ch.hub_s))
+            vals.insert(sx(key), pose3=gtsam.Pose3(gtsam.Rot3(R), (1 - f) * hub_prev + f * hub - R @ ch.hub_s))
             vals.insert(sv(key), v_guess)
             chain.append((sx(key), sv(key)))
         chain.append((kx(k), kv(k)))

@@ -371,9 +371,9 @@ class ChassisSmoother:
         poses, vel = self._initial_guess()
         graph, values = self._prior_factors(poses[0], vel[0]), gtsam.Values()
         for i, (pose, v) in enumerate(zip(poses, vel)):
-            values.insert(X(i), pose)
+            values.insert(X(i), pose3=pose)
             values.insert(V(i), v)
-            values.insert(B(i), gtsam.imuBias.ConstantBias())
+            values.insert(B(i), constant_bias=gtsam.imuBias.ConstantBias())
         for g, *_ in self._interval_factors():
             graph.push_back(g)
         return graph, values
@@ -499,9 +499,9 @@ class IncrementalChassisSmoother:
         if i == 0:
             prior, pose0, vel0 = self._first
             g.push_back(prior)
-            vals.insert(X(0), pose0)
+            vals.insert(X(0), pose3=pose0)
             vals.insert(V(0), vel0)
-            vals.insert(B(0), gtsam.imuBias.ConstantBias())
+            vals.insert(B(0), constant_bias=gtsam.imuBias.ConstantBias())
         if still:
             nxt, v_next = self.pose, np.zeros(3)
         elif chord is None:  # an INS: the IMU's own prediction
@@ -510,9 +510,9 @@ class IncrementalChassisSmoother:
         else:
             nxt = self.pose.compose(chord)
             v_next = (nxt.translation() - self.pose.translation()) / (t[i + 1] - t[i])
-        vals.insert(X(i + 1), nxt)
+        vals.insert(X(i + 1), pose3=nxt)
         vals.insert(V(i + 1), v_next)
-        vals.insert(B(i + 1), self.bias)
+        vals.insert(B(i + 1), constant_bias=self.bias)
         try:
             self.isam.update(g, vals)
             self.pose = self.isam.calculateEstimatePose3(X(i + 1))

@@ -113,7 +113,7 @@ class PiecewiseSpline:
         hi = int(np.searchsorted(self.t_s, tq.max(), side="left"))
         a, b = max(0, lo - self.MARGIN), min(n, hi + 1 + self.MARGIN)
         a0, b0, spline = self._piece
-        if spline is None or a < a0 or b > b0 or (a0 > 0 and a == 0) or (b0 < n and b == n):
+        if spline is None or a < a0 or b > b0:
             b = min(n, max(b, a + self.PIECE))
             spline = CubicSpline(self.t_s[a:b], self.y[a:b], axis=0)
             self._piece = (a, b, spline)
