@@ -336,7 +336,8 @@ def _back_substitute(path: Path, given: dict, wanted) -> gtsam.VectorValues:
     all_dims = np.concatenate([dims[:, 0], gdims])
     start = np.concatenate([[0], np.cumsum(all_dims)])
     order = np.argsort(all_keys)
-    var = order[np.searchsorted(all_keys[order], parent_keys)]
+    sorted_keys = all_keys[order]
+    var = order[np.searchsorted(sorted_keys, parent_keys)]
     pidx = _ranges(start[var], all_dims[var])
     # Each conditional's parents' dimensions add up to its W's columns.
     pstart = np.concatenate([[0], np.cumsum(dims[:, 1])]).tolist()
@@ -352,9 +353,11 @@ def _back_substitute(path: Path, given: dict, wanted) -> gtsam.VectorValues:
             x[a : a + n] = values[o : o + n] - W @ x[pidx[pstart[i] : pstart[i] + m]]
         else:
             x[a : a + n] = values[o : o + n]
-    where = dict(zip(all_keys.tolist(), range(len(all_keys)), strict=True))
+    wanted = np.fromiter(wanted, np.uint64)
+    at = np.minimum(np.searchsorted(sorted_keys, wanted), len(sorted_keys) - 1)
+    if not np.array_equal(sorted_keys[at], wanted):
+        raise KeyError(f"{path.name}: a wanted variable is neither in the Bayes net nor given")
     out = gtsam.VectorValues()
-    for k in wanted:
-        i = where[k]
+    for k, i in zip(wanted.tolist(), order[at].tolist(), strict=True):
         out.insert(k, x[starts[i] : starts[i + 1]])
     return out
