@@ -513,37 +513,46 @@ class GraphInputs:
                 self.rec, ch.imu.name, model, ckpt, self.K, with_arrival=True, causal_bias=self.cfg.causal_biases
             )
             by_epoch: dict[int, list] = {}
-            gated = total = 0
             # A step whose predicted mean is not finite never becomes a factor.
-            for j in np.flatnonzero((arrival >= 0) & np.isfinite(disp).all(axis=1)):
-                total += 1
-                step = self._nn_step(ch, int(j), disp[j], None if var is None else var[j], step_inflate, graph_inflate)
-                if step is None:
-                    gated += 1
-                else:
+            js = np.flatnonzero((arrival >= 0) & np.isfinite(disp).all(axis=1))
+            steps = self._nn_steps(ch, js, disp[js], None if var is None else var[js], step_inflate, graph_inflate)
+            for j, step in zip(js, steps):
+                if step is not None:
                     by_epoch.setdefault(int(arrival[j]), []).append(step)
-            self.rec.derived.setdefault("gated_steps", {})[(ch.imu.name, kind)] = (gated, total)
+            gated = sum(step is None for step in steps)
+            self.rec.derived.setdefault("gated_steps", {})[(ch.imu.name, kind)] = (gated, len(js))
             out.append(by_epoch)
         return out
 
-    def _nn_step(self, ch: Chain, j: int, disp_m, var_m2, step_inflate: float, graph_inflate: float) -> NNStep | None:
-        """Network step j of ``ch``'s hub as a factor's measurement: the heading-invariant net's
-        wheel-frame displacement (variance ``var_m2``) turned into the nav frame by the chassis heading
-        at the step's start; the nav-frame net's (``var_m2`` None) as it is. None: the gate drops it."""
+    def _nn_steps(
+        self, ch: Chain, js: np.ndarray, disp_m: np.ndarray, var_m2: np.ndarray | None, step_inflate, graph_inflate
+    ) -> list[NNStep | None]:
+        """Network steps ``js`` (M,) of ``ch``'s hub as factors' measurements: the heading-invariant
+        net's wheel-frame displacements (M, 2) (variances ``var_m2`` (M, 2)) turned into the nav frame
+        by the chassis heading at each step's start; the nav-frame net's (``var_m2`` None) as they
+        are. None where the gate drops the step. All M at once: 12,000 steps at 20 minutes took
+        0.8 s one by one."""
         cfg = self.cfg
+        js = np.asarray(js, int)
+        disp_m = np.asarray(disp_m, float).reshape(-1, 2)
         if var_m2 is not None:
-            Rz = rot_z(self.yaw[j])[:2, :2]
-            mean = Rz @ disp_m
-            step_cov = Rz @ np.diag(var_m2 * step_inflate) @ Rz.T
-            cov = Rz @ np.diag(np.maximum(var_m2 * step_inflate * graph_inflate, cfg.nn_sigma_floor_m**2)) @ Rz.T
+            Rz = rot_z(self.yaw[js])[:, :2, :2]
+            mean = np.einsum("mij,mj->mi", Rz, disp_m)
+            var = np.asarray(var_m2, float).reshape(-1, 2) * step_inflate
+            step_cov = np.einsum("mij,mj,mkj->mik", Rz, var, Rz)
+            graph_var = np.maximum(var * graph_inflate, cfg.nn_sigma_floor_m**2)
+            cov = np.einsum("mij,mj,mkj->mik", Rz, graph_var, Rz)
         else:
-            mean = np.asarray(disp_m)
-            step_cov = cov = np.eye(2) * max(cfg.nn_sigma_m, cfg.nn_sigma_floor_m) ** 2
+            mean = disp_m
+            step_cov = cov = np.broadcast_to(
+                np.eye(2) * max(cfg.nn_sigma_m, cfg.nn_sigma_floor_m) ** 2, (len(js), 2, 2)
+            )
         # The gate tests one step: its own (calibrated) variance, not the graph's inflation for the
         # correlation between steps.
-        if cfg.nn_gate_chi2 and self._gate_d2(ch, j, mean, step_cov) > cfg.nn_gate_chi2:
-            return None
-        return NNStep(j, mean, cov)
+        keep = np.ones(len(js), bool)
+        if cfg.nn_gate_chi2 and len(js):
+            keep = self._gate_d2(ch, js, mean, step_cov) <= cfg.nn_gate_chi2
+        return [NNStep(int(j), mean[m], cov[m]) if keep[m] else None for m, j in enumerate(js)]
 
     def _nn_inflation(self, ckpt) -> tuple[float, float]:
         """(per-step factor, graph factor) on the variances step_predictions gives: calibrated ones
@@ -553,21 +562,22 @@ class GraphInputs:
             return (self.cfg.nn_var_inflate or UNCALIBRATED_VAR_INFLATE), 1.0
         return 1.0, (self.cfg.nn_var_inflate or cal.graph_inflate)
 
-    def _gate_d2(self, ch: Chain, j: int, mean_n_m: np.ndarray, cov_n_m2: np.ndarray) -> float:
-        """Squared Mahalanobis distance of a network step of ``ch``'s hub over interval j from what
-        rolling says (the wheels' centre distance along the chassis heading, plus the lever arm's
-        turn), with both uncertainties: the network's and rolling's (radius-scale doubt along,
-        heading doubt across). A step beyond ``nn_gate_chi2`` disagrees with physics: dropped."""
+    def _gate_d2(self, ch: Chain, js: np.ndarray, mean_n_m: np.ndarray, cov_n_m2: np.ndarray) -> np.ndarray:
+        """Squared Mahalanobis distances (M,) of network steps of ``ch``'s hub over intervals ``js``
+        (means (M, 2), covariances (M, 2, 2)) from what rolling says (the wheels' centre distance
+        along the chassis heading, plus the lever arm's turn), with both uncertainties: the network's
+        and rolling's (radius-scale doubt along, heading doubt across). A step beyond
+        ``nn_gate_chi2`` disagrees with physics: dropped."""
         cfg = self.cfg
-        fwd, rigid, Fm = _rolling_chord(self._roll_lever(ch), self.yaw[j], self.yaw[j + 1])
-        d = self.dist[j + 1] - self.dist[j]
-        pred = fwd * d + rigid
-        sig = np.array(
-            [cfg.rolling_sigma_m + cfg.nn_gate_scale_rel * abs(d), cfg.rolling_sigma_m + cfg.rolling_cross_rel * abs(d)]
+        fwd, rigid, Fm = _rolling_chords(self._roll_lever(ch), self.yaw[js], self.yaw[js + 1])
+        d = np.abs(self.dist[js + 1] - self.dist[js])
+        pred = fwd * (self.dist[js + 1] - self.dist[js])[:, None] + rigid
+        sig = np.stack(
+            [cfg.rolling_sigma_m + cfg.nn_gate_scale_rel * d, cfg.rolling_sigma_m + cfg.rolling_cross_rel * d], 1
         )
-        S = cov_n_m2 + Fm @ np.diag(sig**2) @ Fm.T
+        S = cov_n_m2 + np.einsum("mij,mj,mkj->mik", Fm, sig**2, Fm)
         r = mean_n_m - pred
-        return float(r @ np.linalg.solve(S, r))
+        return np.einsum("mi,mi->m", r, np.linalg.solve(S, r[:, :, None])[:, :, 0])
 
     # ------------------------------------------------------------ per epoch
 
@@ -1093,6 +1103,14 @@ def _rolling_chord(lever_b_m: np.ndarray, yaw0_rad: float, yaw1_rad: float):
     fwd = rot_z(0.5 * (yaw0_rad + yaw1_rad))[:2, 0]
     rigid = ((rot_z(yaw1_rad) - rot_z(yaw0_rad)) @ lever_b_m)[:2]
     return fwd, rigid, np.column_stack([fwd, [-fwd[1], fwd[0]]])
+
+
+def _rolling_chords(lever_b_m: np.ndarray, yaw0_rad: np.ndarray, yaw1_rad: np.ndarray):
+    """:func:`_rolling_chord` of M intervals at once: (M, 2), (M, 2), (M, 2, 2)."""
+    mid = 0.5 * (yaw0_rad + yaw1_rad)
+    fwd = np.stack([np.cos(mid), np.sin(mid)], 1)
+    rigid = ((rot_z(yaw1_rad) - rot_z(yaw0_rad)) @ lever_b_m)[:, :2]
+    return fwd, rigid, np.stack([fwd, np.stack([-fwd[:, 1], fwd[:, 0]], 1)], 2)
 
 
 def _add_linear(g, terms, b, cov=None, sqrt_info=None):

@@ -587,7 +587,7 @@ class StreamingSmoother:
 
     def _network_steps(self, k: int) -> None:
         """The network windows that end at epoch k: predicted, calibrated, checked against rolling
-        (GraphInputs._nn_step), filed under epoch k (their arrival)."""
+        (GraphInputs._nn_steps), filed under epoch k (their arrival)."""
         inp = self.inputs
         model, ckpt = inp.model
         tcfg = ckpt["train_config"]
@@ -612,15 +612,13 @@ class StreamingSmoother:
                 var = cal.apply(var, mean) if cal is not None else var
             disp = mean[0].copy()
             disp[self._rests().interval_mask(inp.t[j : k + 1])] = 0.0
-            for m in range(steps):
-                if not np.isfinite(disp[m]).all():
-                    continue
-                inp.nn_total[i] += 1
-                step = inp._nn_step(ch, j + m, disp[m], None if var is None else var[0, m], *inp.inflation)
-                if step is None:
-                    inp.nn_gated[i] += 1
-                else:
-                    inp._nn[i].setdefault(k, []).append(step)
+            ms = np.flatnonzero(np.isfinite(disp[:steps]).all(axis=1))
+            found = inp._nn_steps(ch, j + ms, disp[ms], None if var is None else var[0, ms], *inp.inflation)
+            inp.nn_total[i] += len(ms)
+            inp.nn_gated[i] += sum(step is None for step in found)
+            kept = [step for step in found if step is not None]
+            if kept:
+                inp._nn[i].setdefault(k, []).extend(kept)
 
     def _trim(self) -> None:
         """Drop the samples no later computation needs."""
