@@ -97,10 +97,11 @@ class WindowedSmoother:
         # needs of each is kept (its estimate, separator and Bayes net; its span, prior and first
         # guesses to build its factors again for covariances), not its factors.
         windows, prior, prev, s = [], (gtsam.NonlinearFactorGraph(), gtsam.Values()), None, 0
+        shared = None  # the overlap's factors, new values and guesses, from the window before
         while True:
             e = min(K, s + self.W)
             keep = e if e == K else e - self.O
-            graph, values, epoch_graphs, guesses = self._window(s, e, prior, prev)
+            graph, values, epoch_graphs, guesses = self._window(s, e, prior, prev, shared)
             # A window before the last is corrected by back-substitution later: no verifying iteration.
             est = self._optimise(graph, values, f"window {s}-{e - 1}", unverified=e < K)
             if e == K:
@@ -121,11 +122,18 @@ class WindowedSmoother:
             # vehicle vectors, its separator and its prior's), not all 30,000 variables.
             kept = old if self.covariance else _recorded(old, s, keep) | set(separator) | set(prior[1].keys())
             windows.append((s, keep, prior, prev, est.extract(sorted(kept)), separator, conditionals))
-            # The next window's guesses continue from this one's estimate at its last kept epoch.
-            last = guesses[keep - s - 1]
-            prev = {role: (np.asarray(est.atPoint3(KEYS[role][3](keep - 1))), last[role][1]) for role in KEYS}
+            # The next window starts with the overlap as this one built it (the factors of an epoch
+            # do not depend on the guesses before it), its variables at this window's estimate,
+            # and its guesses continue from that estimate at this window's last epoch.
+            shared = (
+                epoch_graphs[keep - s :],
+                est.extract(sorted(new_keys(epoch_graphs[keep - s :], separator))),
+                guesses[keep - s :],
+            )
+            last = guesses[-1]
+            prev = {role: (np.asarray(est.atPoint3(KEYS[role][3](e - 1))), last[role][1]) for role in KEYS}
             if "vehicle" in last:
-                prev["vehicle"] = np.asarray(est.atVector(VEHICLE(keep - 1)))
+                prev["vehicle"] = np.asarray(est.atVector(VEHICLE(e - 1)))
             del graph, values, epoch_graphs, est
             prior, s = nxt, keep
         # The last window has every datum its epochs depend on: final. Backward, each earlier
@@ -170,15 +178,21 @@ class WindowedSmoother:
         vehicle = None if series is None else series[-1]
         return SmootherResult(inp.t, self._hubs, xy, yaw, self._cov_xy, self._hub_cov, vehicle, self._stats, series)
 
-    def _window(self, s: int, e: int, prior, prev):
+    def _window(self, s: int, e: int, prior, prev, shared=None):
         """Epochs s .. e - 1's factors after ``prior``: (graph, initial values, each epoch's graph,
-        each epoch's guesses)."""
+        each epoch's guesses). ``shared``: the first epochs' (graphs, values, guesses) as the window
+        before built and estimated them; ``prev`` then follows them."""
         inp = self.inputs
         t0 = time.perf_counter()
         graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values(prior[1])  # guessed at its linearisation point
         graph.push_back(prior[0])
         epoch_graphs, guesses, p = [], [], prev
-        for k in range(s, e):
+        if shared is not None:
+            epoch_graphs, shared_values, guesses = list(shared[0]), shared[1], list(shared[2])
+            for g in epoch_graphs:
+                graph.push_back(g)
+            values.insert(shared_values)
+        for k in range(s + len(epoch_graphs), e):
             g, v, p = inp.factors(inp.epoch(k), p)
             graph.push_back(g)
             values.insert(v)
@@ -264,6 +278,15 @@ def _recorded(variables: set, s: int, keep: int) -> set:
     """Of ``variables``, the hubs and vehicle vectors of epochs s .. keep - 1 (what the result holds)."""
     keys = {KEYS[role][3](k) for role in KEYS for k in range(s, keep)} | {VEHICLE(k) for k in range(s, keep)}
     return keys & variables
+
+
+def new_keys(epoch_graphs: list, separator: list) -> set:
+    """The variables of a window's last epochs' factors (``epoch_graphs``) outside its separator:
+    those the epochs themselves added (every earlier variable they touch is in the separator)."""
+    keys = set()
+    for g in epoch_graphs:
+        keys.update(g.keyVector())
+    return keys - set(separator)
 
 
 def split_keys(prior_graph, epoch_graphs: list, kept: int) -> tuple[set, list]:
