@@ -270,11 +270,12 @@ def test_isam2_final_equals_batch_and_running_is_causal(sample, models):
         IncrementalSmoother(sm.inputs).push(sm.inputs.epoch(3))
 
 
-def test_windowed_smoother_matches_the_whole_batch(sample, models):
+def test_windowed_smoother_matches_the_whole_batch(sample, models, monkeypatch):
     """A recording past ``batch_max_s`` is smoothed in windows (forward on the earlier windows'
     marginal, backward by back-substitution given the later windows' answer): the same track as one
     batch solve within 1 cm (the issue's figure), with covariances, and the same track without
-    them; a window as long as the recording is the batch itself."""
+    them, each epoch's factors built once (a window starts with the overlap the one before built);
+    a window as long as the recording is the batch itself."""
     rec, proto = sample
     batch = BatchSmoother(rec, proto, models, covariance_every=10).solve()
     span = float(proto.t_s[-1] - proto.t_s[0])
@@ -291,7 +292,11 @@ def test_windowed_smoother_matches_the_whole_batch(sample, models):
     for i in (0, 1):  # the batch's covariance: the past's marginal and, backward, the future's
         ratio = np.sqrt(res.cov_xy_m2[sampled, i, i] / batch.cov_xy_m2[sampled, i, i])
         assert np.abs(ratio - 1).max() < 0.01, ratio
+    built, factors = [], GraphInputs.factors
+    monkeypatch.setattr(GraphInputs, "factors", lambda self, inp, prev: built.append(inp.k) or factors(self, inp, prev))
     bare = BatchSmoother(rec, proto, models, cfg, covariance=False).solve()
+    monkeypatch.undo()
+    assert built == list(range(len(proto.t_s)))
     assert np.array_equal(bare.xy_n_m, res.xy_n_m)
     # The Bayes nets on disk as arrays (past the memory budget: here at once), back-substituted by
     # the smoother's own loop: the same track as GTSAM's back-substitution of the held ones.
