@@ -34,6 +34,14 @@ RAY_RETRIES = 3
 PRELOAD = ["numpy", "torch", "gtsam", "wmigraph.pipeline"]
 
 
+def preload() -> None:
+    """Import :data:`PRELOAD` (a Ray worker warming up while the driver still loads its data)."""
+    import importlib
+
+    for name in PRELOAD:
+        importlib.import_module(name)
+
+
 def available_cores() -> int:
     """The cores this process may run on (the default number of workers)."""
     try:
@@ -256,6 +264,11 @@ class RayCluster(Executor):
                     raise WmigraphError(f"--ray {address or os.environ.get('RAY_ADDRESS')}: {reason_of(exc)}") from None
         self.workers = int(ray.cluster_resources().get("CPU", 1))
         self._task = ray.remote(num_cpus=1, max_retries=RAY_RETRIES)(call_unit)
+        if self._owns:
+            # One import task per CPU, not waited for: a local runtime's workers import torch,
+            # GTSAM and the pipeline (about 3 s) while the driver loads the recordings, not on
+            # their first unit. (A runtime_env setup hook instead made Ray start new workers.)
+            self._warm = [ray.remote(num_cpus=1)(preload).remote() for _ in range(self.workers)]
 
     def run(self, units):
         ray = self._ray
