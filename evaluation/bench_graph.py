@@ -1,6 +1,7 @@
 """Cost of the two-chain smoother on simulated recordings of 1, 5, 20 and 120 minutes (varied preset).
 
-    python evaluation/bench_graph.py [--minutes 1,5,20,120] [--threads 2] [--json FILE] [--window-check 20]
+    python evaluation/bench_graph.py [--minutes 1,5,20,120] [--parts batch,isam2,lag] [--threads 2] [--json FILE]
+                                     [--window-check 20] [--whole-check M]
 
 Per length, each part in its own process (so that its peak memory is its own), on the same
 recording (simulated once, handed over in a temporary file):
@@ -13,6 +14,9 @@ recording (simulated once, handed over in a temporary file):
   final estimate's RMS distance from the batch's;
 - lag: the same latencies with a 4 s fixed lag.
 
+``--parts``: which of batch, isam2 and lag to run (batch always: the others compare with it).
+A length may be listed more than once (``--minutes 20,120,20 --parts batch``: the same seeded
+recordings, their runs interleaved, for a ratio on a machine whose speed drifts).
 ``--window-check M``: at M minutes also the windowed smoother (10-minute windows, as a longer
 recording gets them) against the whole batch: the largest and mean distance of the reference
 point, and its time. ``--whole-check M``: at M minutes also the whole recording in one batch
@@ -148,6 +152,7 @@ def part(name: str, rec_file: Path, work: Path) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--minutes", default="1,5,20,120")
+    ap.add_argument("--parts", default="batch,isam2,lag", help="of batch, isam2, lag (batch is always run)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--window-check", type=float, default=20.0, help="minutes at which to compare windowed and batch")
@@ -177,7 +182,8 @@ def main() -> None:
             rec_file = work / "rec.pkl"
             rec_file.write_bytes(pickle.dumps(_recording(m)))
             r = {"minutes": m}
-            parts = ["batch", "isam2", "lag"] + (["window"] if abs(m - args.window_check) < 1e-9 else [])
+            parts = ["batch"] + [p for p in ("isam2", "lag") if p in args.parts.split(",")]
+            parts += ["window"] if abs(m - args.window_check) < 1e-9 else []
             parts += ["whole"] if args.whole_check is not None and abs(m - args.whole_check) < 1e-9 else []
             for p in parts:
                 cmd = [sys.executable, __file__, "--part", p, "--rec", str(rec_file), "--work", str(work)]
@@ -186,12 +192,13 @@ def main() -> None:
                     sys.exit(f"bench_graph: {m:g} min, {p} failed:\n{out.stderr[-2000:]}")
                 r.update(json.loads(out.stdout.strip().splitlines()[-1]))
         rows.append(r)
-        fin = r.get("isam2_final_vs_batch_rms_m", float("nan"))
+        nan = float("nan")
+        fin = r.get("isam2_final_vs_batch_rms_m", nan)
         print(
             f"{m:>4g} {r['epochs']:>6d} {r['build_s']:>8.2f} {r['batch_solve_s']:>8.2f} {r['windows']:>3d} "
-            f"{r['peak_rss_mb']:>8.0f} | {r['isam2_p50_ms']:>9.2f} {r['isam2_p99_ms']:>7.1f} "
-            f"{r['isam2_peak_rss_mb']:>6.0f} | {r['lag_p50_ms']:>7.2f} {r['lag_p99_ms']:>7.1f} "
-            f"{r['lag_peak_rss_mb']:>6.0f} | {fin:>13.4f}",
+            f"{r['peak_rss_mb']:>8.0f} | {r.get('isam2_p50_ms', nan):>9.2f} {r.get('isam2_p99_ms', nan):>7.1f} "
+            f"{r.get('isam2_peak_rss_mb', nan):>6.0f} | {r.get('lag_p50_ms', nan):>7.2f} {r.get('lag_p99_ms', nan):>7.1f} "
+            f"{r.get('lag_peak_rss_mb', nan):>6.0f} | {fin:>13.4f}",
             flush=True,
         )
         if "windowed_s" in r:

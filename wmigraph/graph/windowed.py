@@ -6,8 +6,9 @@ the separator, the variables of earlier epochs that the window's factors still t
 states of both chains, the vehicle vector, hubs that late network steps reach back to): the earlier
 factors marginalised onto it (GTSAM partial elimination, COLAMD order), linear about the previous
 window's estimate, so nothing is counted twice. The next window starts O (the overlap) before this
-one ends, so each seam is linearised where the estimate already had data on both sides. The last
-window then has all the data its epochs depend on.
+one ends, so each seam is linearised where the estimate already had data on both sides; it takes
+the overlap's factors as this window built them, their variables at this window's estimate. The
+last window then has all the data its epochs depend on.
 
 Backward, each earlier window's estimate is corrected by what came after it. The elimination that
 made the next window's prior also made p(window | separator), a Gaussian Bayes net linear about
