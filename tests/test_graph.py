@@ -282,7 +282,18 @@ def test_windowed_smoother_matches_the_whole_batch(sample, models, monkeypatch):
     cfg = GraphConfig.for_recording(
         rec, batch_max_s=0.0, window_s=span / 3, window_overlap_s=2.0, window_hold_below_mb=np.inf
     )
+    # Every epoch built (forward, and again for the covariances) after its own previous epoch: the
+    # heading it is handed is that epoch's.
+    handed, factors = [], GraphInputs.factors
+
+    def recording_factors(self, inp, prev):
+        handed.append((prev["front"][1], self.yaw[inp.k - 1]) if inp.k else (None, None))
+        return factors(self, inp, prev)
+
+    monkeypatch.setattr(GraphInputs, "factors", recording_factors)
     res = BatchSmoother(rec, proto, models, cfg, covariance_every=10).solve()
+    monkeypatch.undo()
+    assert len(handed) > len(proto.t_s) and all(a == b for a, b in handed)
     assert res.stats["windows"] >= 3 and res.stats["back_substitute_s"] > 0  # 3+ windows, then backward
     d = np.linalg.norm(res.xy_n_m - batch.xy_n_m, axis=1)
     assert d.max() < 0.01, d.max()
@@ -292,7 +303,7 @@ def test_windowed_smoother_matches_the_whole_batch(sample, models, monkeypatch):
     for i in (0, 1):  # the batch's covariance: the past's marginal and, backward, the future's
         ratio = np.sqrt(res.cov_xy_m2[sampled, i, i] / batch.cov_xy_m2[sampled, i, i])
         assert np.abs(ratio - 1).max() < 0.01, ratio
-    built, factors = [], GraphInputs.factors
+    built = []
     monkeypatch.setattr(GraphInputs, "factors", lambda self, inp, prev: built.append(inp.k) or factors(self, inp, prev))
     bare = BatchSmoother(rec, proto, models, cfg, covariance=False).solve()
     monkeypatch.undo()

@@ -99,6 +99,7 @@ class WindowedSmoother:
         # guesses to build its factors again for covariances), not its factors.
         windows, prior, prev, s = [], (gtsam.NonlinearFactorGraph(), gtsam.Values()), None, 0
         shared = None  # the overlap's factors, new values and guesses, from the window before
+        start = None  # the previous epoch's estimate before s: what building from s again needs
         while True:
             e = min(K, s + self.W)
             keep = e if e == K else e - self.O
@@ -122,19 +123,19 @@ class WindowedSmoother:
             # Of its estimate, what the backward pass reads (without covariances: the epochs' hubs and
             # vehicle vectors, its separator and its prior's), not all 30,000 variables.
             kept = old if self.covariance else _recorded(old, s, keep) | set(separator) | set(prior[1].keys())
-            windows.append((s, keep, prior, prev, est.extract(sorted(kept)), separator, conditionals))
-            # The next window starts with the overlap as this one built it (the factors of an epoch
-            # do not depend on the guesses before it), its variables at this window's estimate,
-            # and its guesses continue from that estimate at this window's last epoch.
+            windows.append((s, keep, prior, start, est.extract(sorted(kept)), separator, conditionals))
+            # The next window starts with the overlap as this one built it, its variables at this
+            # window's estimate, and its guesses continue from that estimate at this window's last
+            # epoch. (An epoch's factors depend on the epoch before it through its data, the
+            # previous heading, not through the guesses: built again from its start, as the
+            # covariances' backward pass does, the window starts from its estimate at keep - 1.)
             shared = (
                 epoch_graphs[keep - s :],
                 est.extract(sorted(new_keys(epoch_graphs[keep - s :], separator))),
                 guesses[keep - s :],
             )
-            last = guesses[-1]
-            prev = {role: (np.asarray(est.atPoint3(KEYS[role][3](e - 1))), last[role][1]) for role in KEYS}
-            if "vehicle" in last:
-                prev["vehicle"] = np.asarray(est.atVector(VEHICLE(e - 1)))
+            start = _previous(est, guesses[keep - s - 1], keep - 1)
+            prev = _previous(est, guesses[-1], e - 1)
             del graph, values, epoch_graphs, est
             prior, s = nxt, keep
         # The last window has every datum its epochs depend on: final. Backward, each earlier
@@ -279,6 +280,15 @@ def _recorded(variables: set, s: int, keep: int) -> set:
     """Of ``variables``, the hubs and vehicle vectors of epochs s .. keep - 1 (what the result holds)."""
     keys = {KEYS[role][3](k) for role in KEYS for k in range(s, keep)} | {VEHICLE(k) for k in range(s, keep)}
     return keys & variables
+
+
+def _previous(est, guess: dict, k: int) -> dict:
+    """What ``GraphInputs.factors`` takes as the epoch before k + 1: epoch k's hubs from ``est``
+    with its guessed headings, and its vehicle vector from ``est`` where the graph has one."""
+    prev = {role: (np.asarray(est.atPoint3(KEYS[role][3](k))), guess[role][1]) for role in KEYS}
+    if "vehicle" in guess:
+        prev["vehicle"] = np.asarray(est.atVector(VEHICLE(k)))
+    return prev
 
 
 def new_keys(epoch_graphs: list, separator: list) -> set:
