@@ -1,7 +1,10 @@
 """How honest the heading-invariant WMINet's variance is: per 0.2 s step, the NEES of the wheel-frame
 displacement (2 degrees of freedom: ideal mean 2) and the fraction of steps inside the 95 % ellipse
 (ideal 0.95), for the variance as the net predicts it and as calibrated (the checkpoint's
-calibration, fitted on its validation recordings; :mod:`wmigraph.calibration`).
+calibration, fitted on its validation recordings; :mod:`wmigraph.calibration`). The residuals are
+against the reference, which has noise of its own: the NEES counts it (each step's
+``ref_var_m2``, measured from the reference track), and the last column gives the calibrated NEES
+as if the reference were exact, with the reference's step noise (RMS per axis) beside it.
 
     python evaluation/nn_calibration.py --models data/checkpoints/paper --data DIR|wid:PATH@08 [--data ...]
     python evaluation/nn_calibration.py --wid-loo /tmp/wid_nested        # each trial with its leave-one-out net
@@ -9,8 +12,8 @@ calibration, fitted on its validation recordings; :mod:`wmigraph.calibration`).
 Test recordings of each ``--data`` (all when none is labelled), the checkpoint's trained wheels,
 non-overlapping windows (as the methods use them). ``--wid-loo`` reads the checkpoints
 ``evaluation/wid_loo.py`` cached (``wminet_hi_without_<trial>.pt``), calibrates each on its own
-validation trial (one of its three training trials) where it has no calibration yet, and scores it
-on its held-out trial.
+validation trial (one of its three training trials) where it has no calibration yet or one fitted
+without the reference's noise, and scores it on its held-out trial.
 """
 
 from __future__ import annotations
@@ -29,24 +32,28 @@ ROOT = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "wid-car
 
 
 def residuals(model, ckpt, recs):
-    """(residual, raw variance, predicted step), each (N, 2), over ``recs``' trained wheels."""
+    """(residual, raw variance, predicted step, the reference's noise variance), each (N, 2), over
+    ``recs``' trained wheels."""
     parts = []
     for rec in recs:
         for name in ckpt["train_config"]["imus"]:
             if name in rec.imus:
                 ws, mean, var, _ = window_predictions(model, ckpt, rec, name)
-                parts.append((ws.disp_w_m.astype(np.float64) - mean, var, mean))
-    return tuple(np.concatenate([p[k] for p in parts]).reshape(-1, 2) for k in range(3))
+                ref = ws.ref_var_m2.astype(np.float64)[..., None] * np.ones(2)
+                parts.append((ws.disp_w_m.astype(np.float64) - mean, var, mean, ref))
+    return tuple(np.concatenate([p[k] for p in parts]).reshape(-1, 2) for k in range(4))
 
 
 def line(label: str, model, ckpt, recs) -> str:
-    r, v, d = residuals(model, ckpt, recs)
-    raw = consistency(r, v)
+    r, v, d, ref = residuals(model, ckpt, recs)
+    raw = consistency(r, v, ref)
     cal = calibration_of(ckpt)
-    after = consistency(r, cal.apply(v, d)) if cal else {"mean_nees": float("nan"), "inside_95": float("nan")}
+    nan = {"mean_nees": float("nan"), "inside_95": float("nan")}
+    after = consistency(r, cal.apply(v, d), ref) if cal else nan
+    exact = consistency(r, cal.apply(v, d)) if cal else nan
     return (
         f"| {label} | {raw['steps']} | {raw['mean_nees']:.3g} | {raw['inside_95']:.2f} | "
-        f"{after['mean_nees']:.3g} | {after['inside_95']:.2f} |"
+        f"{after['mean_nees']:.3g} | {after['inside_95']:.2f} | {exact['mean_nees']:.3g} ({np.sqrt(ref.mean()):.3f} m) |"
     )
 
 
@@ -56,8 +63,11 @@ def main() -> None:
     ap.add_argument("--data", action="append", default=[])
     ap.add_argument("--wid-loo", type=Path)
     args = ap.parse_args()
-    print("| data | steps | mean NEES, predicted (ideal 2) | inside 95 % | mean NEES, calibrated | inside 95 % |")
-    print("|---|---|---|---|---|---|")
+    print(
+        "| data | steps | mean NEES, predicted (ideal 2) | inside 95 % | mean NEES, calibrated | inside 95 % "
+        "| calibrated, the reference taken as exact (its step noise, RMS) |"
+    )
+    print("|---|---|---|---|---|---|---|")
     if args.models:
         model, ckpt = load_model(args.models / "wminet_hi.pt", expected_type="wminet_hi")
         val = calibration_of(ckpt).report.get("validation") if calibration_of(ckpt) else None
@@ -65,7 +75,7 @@ def main() -> None:
             print(
                 f"| its validation recordings ({len(val['recordings'])}, overlapping windows) | {val['raw']['steps']} | "
                 f"{val['raw']['mean_nees']:.3g} | {val['raw']['inside_95']:.2f} | {val['calibrated']['mean_nees']:.3g} | "
-                f"{val['calibrated']['inside_95']:.2f} |"
+                f"{val['calibrated']['inside_95']:.2f} | |"
             )
         for spec in args.data:
             recs = load_recordings(spec)
@@ -75,7 +85,9 @@ def main() -> None:
             trial = ckpt_path.stem.rsplit("_", 1)[1]
             spec = f"wid:{ROOT}@{trial}"
             model, ckpt = load_model(ckpt_path, expected_type="wminet_hi")
-            if calibration_of(ckpt) is None:
+            cal = calibration_of(ckpt)
+            if cal is None or "reference_step_rms_m" not in cal.report.get("validation", {}):
+                # none yet, or fitted before the reference's own noise was counted: fitted again
                 calibrate_checkpoint(ckpt_path, spec)
                 model, ckpt = load_model(ckpt_path, expected_type="wminet_hi")
             recs = load_recordings(spec)
@@ -83,7 +95,7 @@ def main() -> None:
             print(
                 f"| WID {trial}: its validation trial {', '.join(val['recordings'])} | {val['raw']['steps']} | "
                 f"{val['raw']['mean_nees']:.3g} | {val['raw']['inside_95']:.2f} | {val['calibrated']['mean_nees']:.3g} | "
-                f"{val['calibrated']['inside_95']:.2f} |"
+                f"{val['calibrated']['inside_95']:.2f} | |"
             )
             print(line(f"WID {trial} (held out)", model, ckpt, [r for r in recs if r.split == "test"]))
 

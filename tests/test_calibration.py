@@ -39,6 +39,28 @@ def test_fit_finds_a_floor_and_a_relative_term():
     assert consistency(resid, cal.apply(var, step))["mean_nees"] == pytest.approx(2.0, rel=0.03)
 
 
+def test_fit_counts_the_references_noise_as_known():
+    """Residuals against a noisy reference: the reference's step noise (1 cm on half the steps,
+    10 cm on the other half, what a noisy GNSS trial holds) is known; the fit recovers the net's own
+    variance (4x its prediction) instead of a floor that holds the reference's noise, and the
+    consistency that counts that noise is ideal on both halves."""
+    rng, var, step = _synthetic(40000, seed=2)
+    ref = np.where(np.arange(len(var)) % 2 == 0, 0.01**2, 0.10**2)
+    resid = rng.normal(size=var.shape) * np.sqrt(4.0 * var + ref[:, None])
+    cal = fit_variance_calibration(resid, var, step, ref)
+    assert cal.scale == pytest.approx((4.0, 4.0), rel=0.1) and max(cal.floor_m2) < 0.002**2
+    for half in (0, 1):
+        sel = np.arange(len(var)) % 2 == half
+        c = consistency(resid[sel], cal.apply(var[sel], step[sel]), ref[sel])
+        assert c["mean_nees"] == pytest.approx(2.0, rel=0.05) and c["inside_95"] == pytest.approx(0.95, abs=0.01)
+    assert cal.report["validation"]["reference_step_rms_m"] == pytest.approx(np.sqrt(np.mean(ref)), rel=1e-6)
+    # Without it, the reference's noise goes into the floor: the net's variance 17x too large on
+    # the clean half.
+    blind = fit_variance_calibration(resid, var, step)
+    clean = np.arange(len(var)) % 2 == 0
+    assert consistency(resid[clean], blind.apply(var[clean], step[clean]), ref[clean])["mean_nees"] < 0.5
+
+
 def test_round_trip_and_too_little_data():
     cal = VarianceCalibration(
         scale=(2.0, 3.0), floor_m2=(1e-6, 2e-6), rel=(0.01, 0.0), graph_inflate=10.0, report={"x": 1}

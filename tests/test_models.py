@@ -27,6 +27,25 @@ def test_windows_shapes_and_targets():
     # Window k starts at the sample of its ground-truth epoch.
     imu = rec.imus["front_left"]
     np.testing.assert_allclose(imu.t_s[ws.epoch * 24], rec.ground_truth.t_s[ws.epoch], atol=1e-6)
+    # Each step's reference noise, from the hub track itself: the sample's 1.5 cm Gauss-Markov RTK
+    # over 1 s gives 2 (1 - exp(-0.2)) 1.5^2 cm^2 a step (0.9 cm); measured: 0.89 cm.
+    assert ws.ref_var_m2.shape == (n, 5)
+    assert 0.006 < np.sqrt(np.median(ws.ref_var_m2)) < 0.011
+
+
+def test_reference_step_noise_is_measured_from_the_track():
+    """A smooth weaving track sampled at 5 Hz, exact for 60 s, then 3 cm of white noise per axis:
+    the steps' noise variance is ~0 on the first part and 2 x 3^2 cm^2 on the second."""
+    from wmigraph.windows import reference_step_var_m2
+
+    rng = np.random.default_rng(4)
+    t = np.arange(0.0, 120.0, 0.2)
+    xy = np.column_stack([2 * t + 0.5 * np.sin(t / 2), 3 * np.sin(t / 4)])
+    noisy = xy + rng.normal(size=xy.shape) * 0.03 * (t >= 60)[:, None]
+    var = reference_step_var_m2(t, noisy)
+    assert var.shape == (len(t) - 1,)
+    assert np.sqrt(np.median(var[t[:-1] < 50])) < 0.002
+    assert np.sqrt(np.median(var[t[:-1] > 70])) == pytest.approx(np.sqrt(2) * 0.03, rel=0.1)
 
 
 def test_window_stride_must_be_whole_intervals():

@@ -7,8 +7,12 @@ fitted on validation recordings the network did not train on, per wheel-frame ax
     var_cal_m2 = scale * var_pred_m2 + floor_m2 + (rel * |step_pred_m|)^2
 
 by maximum likelihood of the validation residuals (the scale corrects the net's confidence, the
-floor what it cannot see at all, e.g. reference noise, the relative term a radius it cannot know,
-which grows with the distance rolled). ``graph_inflate`` is a separate factor for the graph only:
+floor what it cannot see at all, the relative term a radius it cannot know, which grows with the
+distance rolled). The residuals are against a reference that has noise of its own (each step's
+``ref_var_m2``, :func:`wmigraph.windows.reference_step_var_m2`): the fit adds it as known, so the
+calibration describes the network's error, not the reference's. Fitted on a validation recording
+with a noisy reference (WID trial 06: 2-77 cm a fix), a calibration without it put 0.4-0.6 m a step
+into the floor and made the net's variance 50x too large on a clean trial. ``graph_inflate`` is a separate factor for the graph only:
 consecutive steps' errors are correlated (a per-run radius, a slow slip), which a factor graph that
 treats every step as independent must be told; it is chosen by running the graph on the validation
 recordings (``wmigraph calibrate --graph``), 1 until then.
@@ -57,9 +61,18 @@ class VarianceCalibration:
         )
 
 
-def consistency(resid_m: np.ndarray, var_m2: np.ndarray) -> dict:
+def _per_axis(ref_var_m2: np.ndarray, n: int) -> np.ndarray:
+    """(n, 2) from a reference variance given per step (n,) or per step and axis (n, 2)."""
+    ref = np.asarray(ref_var_m2, float).reshape(n, -1)
+    return np.broadcast_to(ref, (n, 2))
+
+
+def consistency(resid_m: np.ndarray, var_m2: np.ndarray, ref_var_m2: np.ndarray | None = None) -> dict:
     """Mean NEES of (N, 2) residuals with diagonal (N, 2) variances (ideal: 2, the dof), the median,
-    and the fraction inside the 95 % ellipse (ideal 0.95)."""
+    and the fraction inside the 95 % ellipse (ideal 0.95). ``ref_var_m2`` ((N,) or (N, 2)): the
+    reference's own noise variance, added to ``var_m2`` (residuals against a noisy reference)."""
+    if ref_var_m2 is not None:
+        var_m2 = var_m2 + _per_axis(ref_var_m2, len(var_m2))
     ok = np.isfinite(resid_m).all(axis=1) & np.isfinite(var_m2).all(axis=1)
     nees = np.sum(resid_m[ok] ** 2 / var_m2[ok], axis=1)
     if not len(nees):
@@ -72,17 +85,18 @@ def consistency(resid_m: np.ndarray, var_m2: np.ndarray) -> dict:
     }
 
 
-def _fit_axis(r2: np.ndarray, v: np.ndarray, d2: np.ndarray) -> tuple[float, float, float]:
-    """ML (scale, floor, rel) of one axis: minimise mean(log s + r^2 / s), s = a v + b + c^2 d^2,
-    with a, b, c^2 >= 0 (bounded L-BFGS on terms scaled to O(1), from three starts: the terms trade
-    off against each other and one start can stall at a corner)."""
+def _fit_axis(r2: np.ndarray, v: np.ndarray, d2: np.ndarray, known: np.ndarray) -> tuple[float, float, float]:
+    """ML (scale, floor, rel) of one axis: minimise mean(log s + r^2 / s), s = a v + b + c^2 d^2 +
+    ``known`` (the reference's variance), with a, b, c^2 >= 0 (bounded L-BFGS on terms scaled to
+    O(1), from three starts: the terms trade off against each other and one start can stall at a
+    corner)."""
     unit = max(float(np.mean(r2)), _TINY_M2)
     T = np.column_stack([v, np.ones_like(v), d2])
     m = np.maximum(T.mean(axis=0), 1e-30)
-    X, y = T / m, r2 / unit  # model y = X theta, every column O(1)
+    X, y, k = T / m, r2 / unit, known / unit  # model y = X theta + k, every column O(1)
 
     def nll(theta):
-        s = X @ theta + 1e-12
+        s = X @ theta + k + 1e-12
         return float(np.mean(np.log(s) + y / s)), X.T @ (1.0 / s - y / s**2) / len(y)
 
     best = None
@@ -95,21 +109,31 @@ def _fit_axis(r2: np.ndarray, v: np.ndarray, d2: np.ndarray) -> tuple[float, flo
 
 
 def fit_variance_calibration(
-    resid_m: np.ndarray, var_m2: np.ndarray, step_m: np.ndarray, **report
+    resid_m: np.ndarray, var_m2: np.ndarray, step_m: np.ndarray, ref_var_m2: np.ndarray | None = None, **report
 ) -> VarianceCalibration:
-    """Fit a :class:`VarianceCalibration` to validation residuals (N, 2) [m], the predicted
+    """Fit a :class:`VarianceCalibration` to validation residuals (N, 2) [m] against a reference
+    whose own noise variance is ``ref_var_m2`` ((N,) or (N, 2) [m^2]; None: exact), the predicted
     variances (N, 2) [m^2] and the predicted steps (N, 2) [m]; ``report`` is stored with it, next
-    to the validation consistency before and after."""
+    to the validation consistency before and after (both against the noisy reference, its noise
+    counted)."""
+    n = len(resid_m)
+    ref = np.zeros((n, 2)) if ref_var_m2 is None else np.array(_per_axis(ref_var_m2, n), float)
     ok = np.isfinite(resid_m).all(axis=1) & np.isfinite(var_m2).all(axis=1) & np.isfinite(step_m).all(axis=1)
+    ok &= np.isfinite(ref).all(axis=1)
     if ok.sum() < 10:
         raise ValueError(f"need at least 10 finite validation steps to calibrate, got {int(ok.sum())}")
-    r, v, d = resid_m[ok], var_m2[ok], step_m[ok]
+    r, v, d, ref = resid_m[ok], var_m2[ok], step_m[ok], ref[ok]
     d2 = np.sum(d**2, axis=1)
-    fits = [_fit_axis(r[:, i] ** 2, v[:, i], d2) for i in range(2)]
+    fits = [_fit_axis(r[:, i] ** 2, v[:, i], d2, ref[:, i]) for i in range(2)]
     cal = VarianceCalibration(
         scale=(fits[0][0], fits[1][0]), floor_m2=(fits[0][1], fits[1][1]), rel=(fits[0][2], fits[1][2])
     )
-    summary = {"raw": consistency(r, v), "calibrated": consistency(r, cal.apply(v, d)), **report}
+    summary = {
+        "raw": consistency(r, v, ref),
+        "calibrated": consistency(r, cal.apply(v, d), ref),
+        "reference_step_rms_m": float(np.sqrt(np.mean(ref))),
+        **report,
+    }
     return VarianceCalibration(cal.scale, cal.floor_m2, cal.rel, report={"validation": summary})
 
 

@@ -129,8 +129,11 @@ def _dnet_windows(rec, imu_name, window, stride):
     return x, np.linalg.norm(ws.disp_n_m.sum(axis=1), axis=-1).astype(np.float32), ws
 
 
-def _tensors(cfg: TrainConfig, recs) -> dict:
-    """Stack the windows of ``recs`` into the tensors the model type needs."""
+def _tensors(cfg: TrainConfig, recs, reference_noise: bool = False) -> dict:
+    """Stack the windows of ``recs`` into the tensors the model type needs; ``reference_noise``:
+    with each target step's reference noise variance (``ref``, ``ref1``, ``ref2``: what the
+    heading-invariant net's calibration needs; not in the training tensors, whose fingerprint
+    stays what it was)."""
     if cfg.model == "dnet":
         parts = [_dnet_windows(r, name, cfg.window, cfg.stride) for r in recs for name in cfg.imus if name in r.imus]
         return {
@@ -162,7 +165,9 @@ def _tensors(cfg: TrainConfig, recs) -> dict:
             "yaw1": torch.from_numpy(f.yaw0_rad.astype(np.float32)),
             "yaw2": torch.from_numpy(b.yaw0_rad.astype(np.float32)),
             "d": torch.from_numpy(wheelbase.astype(np.float32)),
-        }
+        } | (
+            {"ref1": torch.from_numpy(f.ref_var_m2), "ref2": torch.from_numpy(b.ref_var_m2)} if reference_noise else {}
+        )
     ws = WindowSet.concat(
         [
             make_windows(r, n, cfg.window, cfg.stride, bias_calibration_s=cfg.bias_calibration_s)
@@ -175,7 +180,7 @@ def _tensors(cfg: TrainConfig, recs) -> dict:
         "acc": torch.from_numpy(ws.acc_mps2),
         "gyr": torch.from_numpy(ws.gyr_radps),
         "y": torch.from_numpy(getattr(ws, key)),
-    }
+    } | ({"ref": torch.from_numpy(ws.ref_var_m2)} if reference_noise else {})
 
 
 def fingerprint(tensors: dict, names: list[str]) -> str:
@@ -270,7 +275,7 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, resume: bool = Fa
     device = torch.device(cfg.device if cfg.device != "cuda" or torch.cuda.is_available() else "cpu")
     torch.manual_seed(cfg.seed)
     train_recs, val_recs = _split_recordings(load_recordings(data), cfg.val_fraction, cfg.seed)
-    train_t, val_t = _tensors(cfg, train_recs), _tensors(cfg, val_recs)
+    train_t, val_t = _tensors(cfg, train_recs), _tensors(cfg, val_recs, reference_noise=cfg.model == "wminet_hi")
     names = [r.name for r in train_recs + val_recs]
     fp = fingerprint(train_t, names)
     model = build_model(cfg.model, cfg.net).to(device)
@@ -368,27 +373,37 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, resume: bool = Fa
 
 
 def _residuals(model, tensors: dict, batch_size: int = 4096):
-    """(residual, clamped predicted variance, predicted step), each (N, 2), of the heading-invariant
-    net over every step of ``tensors``' windows (both wheels of a pair)."""
-    pairs = [("acc1", "gyr1", "y1"), ("acc2", "gyr2", "y2")] if "acc1" in tensors else [("acc", "gyr", "y")]
+    """(residual, clamped predicted variance, predicted step, the reference's noise variance), each
+    (N, 2), of the heading-invariant net over every step of ``tensors``' windows (both wheels of a
+    pair); the last zero where ``tensors`` carry no ``ref``."""
+    pairs = (
+        [("acc1", "gyr1", "y1", "ref1"), ("acc2", "gyr2", "y2", "ref2")]
+        if "acc1" in tensors
+        else [("acc", "gyr", "y", "ref")]
+    )
     out = []
     device = next(model.parameters()).device
     with torch.inference_mode():
-        for a, g, y in pairs:
+        for a, g, y, ref in pairs:
             for i in range(0, tensors[a].shape[0], batch_size):
                 mean, log_var = model(
                     tensors[a][i : i + batch_size].to(device), tensors[g][i : i + batch_size].to(device)
                 )
                 var, _ = clamp_variance_m2(np.exp(log_var.cpu().numpy().astype(np.float64)))
                 m = mean.cpu().numpy().astype(np.float64)
-                out.append((tensors[y][i : i + batch_size].cpu().numpy().astype(np.float64) - m, var, m))
-    return tuple(np.concatenate([o[k] for o in out]).reshape(-1, 2) for k in range(3))
+                noise = (
+                    tensors[ref][i : i + batch_size].cpu().numpy().astype(np.float64)[..., None] * np.ones(2)
+                    if ref in tensors
+                    else np.zeros_like(m)
+                )
+                out.append((tensors[y][i : i + batch_size].cpu().numpy().astype(np.float64) - m, var, m, noise))
+    return tuple(np.concatenate([o[k] for o in out]).reshape(-1, 2) for k in range(4))
 
 
 def fit_calibration(model, val_tensors: dict, val_names: list[str]) -> VarianceCalibration:
     """The variance calibration of a heading-invariant net, fitted on its validation windows."""
-    resid, var, step = _residuals(model, val_tensors)
-    return fit_variance_calibration(resid, var, step, recordings=list(val_names))
+    resid, var, step, ref = _residuals(model, val_tensors)
+    return fit_variance_calibration(resid, var, step, ref, recordings=list(val_names))
 
 
 def validation_recordings(ckpt: dict, data: str | Path, path: str | Path) -> list:
@@ -411,7 +426,7 @@ def calibrate_checkpoint(path: str | Path, data: str | Path, out: str | Path | N
         raise WmigraphError(f"{path}: an ensemble's members validated on different recordings; calibrate each member")
     cfg = TrainConfig(**{**ckpt["train_config"], "wc_weights": tuple(ckpt["train_config"]["wc_weights"])})
     names = ckpt["recordings"]["validation"]
-    cal = fit_calibration(model, _tensors(cfg, validation_recordings(ckpt, data, path)), names)
+    cal = fit_calibration(model, _tensors(cfg, validation_recordings(ckpt, data, path), reference_noise=True), names)
     old = ckpt.get("calibration")
     if old:
         cal = with_graph_inflate(

@@ -6,6 +6,10 @@ covers (five 0.2 s steps). Targets are given in the navigation frame (ENU, what 
 and in the wheel's own frame at the start of each interval (forward along the rolling direction,
 lateral along the axle, positive left), which is what the heading-invariant network regresses.
 Right wheels' samples are turned to read as a left wheel's (:func:`as_left_wheel`).
+
+The targets are only as good as the reference they come from: each step also carries the
+reference's own noise variance (:func:`reference_step_var_m2`), so that a calibration or a
+consistency check does not charge the network with the reference's errors.
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from wmigraph.errors import DataError
+from wmigraph.gnss_noise import white_sigma_m
 from wmigraph.recording import Recording
 from wmigraph.rest import gyro_bias_radps
 from wmigraph.trajectory import point_to_reference
@@ -27,7 +32,9 @@ class WindowSet:
     acc_mps2, gyr_radps: (N, window, 3) sensor-frame samples. disp_n_m: (N, steps, 2) nav-frame
     displacement targets. disp_w_m: (N, steps, 2) wheel-frame (forward, lateral) targets.
     start_xy_n_m: (N, 2) position at the window's first epoch. yaw0_rad: (N, steps) yaw at the start
-    of each step. epoch: (N,) index of the first epoch. recording, imu: (N,) names.
+    of each step. epoch: (N,) index of the first epoch. recording, imu: (N,) names. ref_var_m2:
+    (N, steps) the reference's own noise variance of each step's target, per horizontal axis [m^2]
+    (:func:`reference_step_var_m2`).
     """
 
     acc_mps2: np.ndarray
@@ -39,6 +46,7 @@ class WindowSet:
     epoch: np.ndarray
     recording: np.ndarray
     imu: np.ndarray
+    ref_var_m2: np.ndarray
 
     def __len__(self) -> int:
         return int(self.acc_mps2.shape[0])
@@ -70,6 +78,21 @@ def track_xy_n_m(rec: Recording, imu_name: str) -> np.ndarray:
     if mount.location in gt.hub_xy_n_m:
         return gt.hub_xy_n_m[mount.location]
     return point_to_reference(gt.pos_n_m[:, :2], gt.yaw_rad, -np.asarray(mount.lever_arm_m, float))
+
+
+def reference_step_var_m2(t_s: np.ndarray, track_xy_n_m: np.ndarray) -> np.ndarray:
+    """(M - 1,) the noise variance [m^2], per horizontal axis, of the reference's displacement over
+    each interval of the track (M, 2) at epochs ``t_s``: the sum of its two ends' white noise
+    (:func:`wmigraph.gnss_noise.white_sigma_m`, each fix's residual from the cubic through its
+    neighbours). The noise of a reference is rarely stated (WID's GNSS.csv gives none) and varies
+    along it (1-77 cm on the noisy WID trials): measured from the track itself. Time-correlated
+    noise is counted by the part that changes between fixes, which is what a step's difference
+    sees (the simulator's 1.5 cm Gauss-Markov RTK over 1 s: 6 mm a fix, 8.5 mm a step, where the
+    model gives 9 mm). 0 where the track is too short to tell (as if the reference were exact)."""
+    xy = np.asarray(track_xy_n_m, float)
+    h, _ = white_sigma_m(t_s, np.column_stack([xy, np.zeros(len(xy))]))
+    h2 = np.nan_to_num(h, nan=0.0) ** 2
+    return h2[:-1] + h2[1:]
 
 
 def epoch_window_starts(imu, t_s: np.ndarray, window: int, steps: int, epoch_stride: int):
@@ -138,6 +161,7 @@ def make_windows(
     )
     ep = j[:, None] + np.arange(steps + 1)
     pos = track[ep]  # (N, steps+1, 2)
+    ref_var = reference_step_var_m2(gt.t_s, track)[ep[:, :-1]]
     disp_n = np.diff(pos, axis=1)
     yaw0 = gt.yaw_rad[ep[:, :-1]]
     c, s = np.cos(yaw0), np.sin(yaw0)
@@ -153,4 +177,5 @@ def make_windows(
         epoch=j,
         recording=np.full(n, rec.name),
         imu=np.full(n, imu_name),
+        ref_var_m2=ref_var.astype(np.float32),
     )
