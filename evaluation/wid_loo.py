@@ -6,8 +6,9 @@ training trials only.
 For each test trial T (each of the four shared trials once):
 
 1. inner folds: for each other trial V, the heading-invariant WMINet is trained on the remaining two
-   trials (``training/wid_wminet_hi.yaml``), and ``graph_batch`` runs on V with every setting of the
-   grid below; the setting with the lowest mean final error over the three V is chosen;
+   trials (``training/wid_wminet_hi.yaml``; calibrated and its graph inflation chosen on its own
+   validation trial), and ``graph_batch`` runs on V with every setting of the grid below; the
+   setting with the lowest mean final error over the three V is chosen;
 2. outer: the network is trained on the three training trials, and every method runs on T, the
    graph with the chosen setting.
 
@@ -16,11 +17,15 @@ which every lever arm is measured) fitted on that fold's training trials (``wid_
 two inner ones for a validation trial, the three for the test trial).
 
 The grid (the settings tuned so far on the WID car, now per fold): the hub-DOT gyro noise inflation
-(``gyro_noise_inflate``, the vehicle preset's x100 was chosen on 04 and 06) and the graph's
-inflation of the network's calibrated variance (``nn_var_inflate``; each network carries the
-calibration fitted on its validation trial). Before the calibration existed the grid inflated the
-raw variance x30 / x300 / x3000 (the table in evaluation/README.md was measured so). The rest detector's and
-gap thresholds are physical constants (``wmigraph.rest``, ``wmigraph.gaps``), not tuned.
+(``gyro_noise_inflate``, the vehicle preset's x100 was chosen on 04 and 06). The graph's inflation
+of each network's calibrated variance is chosen as the shipped network's is
+(:func:`wmigraph.tuning.choose_graph_inflate`, ``wmigraph calibrate --graph``): on the network's
+own validation trial, where its calibration was fitted, and stored in its checkpoint. Until
+2026-12-22 it was in the inner grid (x1 / x10 / x100); with the calibration that counts the
+reference's noise, the inner folds chose x10 for 08's network, whose errors on 08 are biased
+over the trial, and the graph ended 1.29 % where it is 0.27 % without the network. The rest
+detector's and gap thresholds are physical constants (``wmigraph.rest``, ``wmigraph.gaps``), not
+tuned.
 
 Checkpoints are cached under ``--work`` (a rerun only evaluates). Prints the table of final errors
 [% of distance] and PRMSE [m] and, per fold, the chosen setting with its inner score.
@@ -43,21 +48,30 @@ from wmigraph.datasets.wid import load_trial
 from wmigraph.graph.builder import GraphConfig
 from wmigraph.graph.methods import batch
 from wmigraph.metrics import trajectory_metrics
+from wmigraph.predictions import calibration_of
 from wmigraph.protocol import Protocol
-from wmigraph.training import TrainConfig, load_model, train
+from wmigraph.training import TrainConfig, calibrate_checkpoint, load_model, train
+from wmigraph.tuning import choose_graph_inflate
 
 REPO = Path(__file__).resolve().parents[1]
 ROOT = REPO / ".." / "shared" / "data" / "wid-car"
-GRID = {"gyro_noise_inflate": [10.0, 30.0, 100.0, 300.0], "nn_var_inflate": [1.0, 10.0, 100.0]}
+GRID = {"gyro_noise_inflate": [10.0, 30.0, 100.0, 300.0]}
 
 
 def network(held_out: list[str], work: Path, antenna_x_m: float) -> dict:
     """wminet_hi trained on the shared trials not in ``held_out`` (cached), loaded with the antenna
     those trials give (its labels, the hubs' steps, are the antenna track's through the levers)."""
     ckpt = work / f"wminet_hi_without_{'_'.join(sorted(held_out))}.pt"
+    data = f"wid:{ROOT}@{','.join(held_out)}?antenna_x_m={antenna_x_m!r}"
     if not ckpt.is_file():
         cfg = TrainConfig.from_yaml(REPO / "training" / "wid_wminet_hi.yaml")
-        train(cfg, f"wid:{ROOT}@{','.join(held_out)}?antenna_x_m={antenna_x_m!r}", ckpt, progress=False)
+        train(cfg, data, ckpt, progress=False)
+    cal = calibration_of(load_model(ckpt, expected_type="wminet_hi")[1])
+    if "reference_step_rms_m" not in cal.report.get("validation", {}):
+        calibrate_checkpoint(ckpt, data)  # a cached net calibrated before the reference's noise counted
+        cal = calibration_of(load_model(ckpt, expected_type="wminet_hi")[1])
+    if "graph_inflate_choice" not in cal.report:
+        choose_graph_inflate(ckpt, data)  # on its validation trial, as the shipped network's
     return {"wminet_hi": load_model(ckpt, expected_type="wminet_hi")}
 
 
@@ -129,6 +143,7 @@ def main() -> None:
         }
         print(
             f"trial {test}: chose {settings[best]} (inner final errors {np.round(table[best], 3).tolist()} %), "
+            f"its network's graph inflation x{calibration_of(models['wminet_hi'][1]).graph_inflate:g}, "
             f"{time.perf_counter() - t_start:.0f} s so far",
             flush=True,
         )

@@ -25,7 +25,7 @@ from wmigraph.protocol import Protocol
 from wmigraph.training import load_model, validation_recordings
 
 #: Candidate inflations (x the calibrated per-step variance).
-GRAPH_INFLATE_CANDIDATES = (1.0, 3.0, 10.0, 30.0, 100.0)
+GRAPH_INFLATE_CANDIDATES = (1.0, 3.0, 10.0, 30.0, 100.0, 300.0, 1000.0)
 
 
 def choose_graph_inflate(
