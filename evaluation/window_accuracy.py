@@ -15,7 +15,7 @@ Prints, for each, its time, its cost in the whole graph and the reference point'
 two solvers' stopping points as much as the windows. "The optimum" is the one LM finds from the
 windowed estimate: before the hubs' level tie (``GraphConfig.level_sigma_rad``) the whole batch,
 continued, found a lower one on a 60-minute run, the hubs' height difference mirrored
-(evaluation/README.md, "The hubs' level tie").
+(evaluation/logs/scale.md, "The hubs' level tie").
 """
 
 from __future__ import annotations

@@ -34,7 +34,7 @@ simulation:
   gt_yaw_noise_deg: 0.2
 # The GNSS graphs' over-spin model for this vehicle, from its GNSS training runs (the outages
 # preset's six training runs with RTK fixes, every fix given, the prior uninformative; python
-# evaluation/vehicle_prior.py, evaluation/README.md "The ROSbot's over-spin"): the regressor's
+# evaluation/vehicle_prior.py, evaluation/logs/gnss_outages.md "The ROSbot's over-spin"): the regressor's
 # smoothing c with the smallest radius-scale error against the truth (0.043 % mean abs; 0.088 % with
 # |yaw rate|), and the over-spin prior as the runs' mean and spread (0.090 +- 0.020 per rad/s; the
 # default 0 +- 0.01 sat 5-11 sigma below the runs). The GNSS graphs only (as gnss_rho_sigma): without
@@ -48,6 +48,6 @@ gnss_graph_config:
 # train on the six RTK runs; the outage errors, gnss_settings.py on the six standard ones): the
 # defaults 1e-4 / 1e-3 let the estimates wander 0.1 % and 0.01 per rad/s in 100 s, where
 # a run's tyres and terrain hold them; 1e-5 / 1e-4: largest online radius error 0.176 -> 0.141 %
-# mean, outages smoothed 0.880 -> 0.872 m, online 1.424 -> 1.395 m (evaluation/README.md).
+# mean, outages smoothed 0.880 -> 0.872 m, online 1.424 -> 1.395 m (evaluation/logs/gnss_outages.md).
   rho_rw: 1.0e-5
   slip_rw: 1.0e-4

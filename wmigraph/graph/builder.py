@@ -133,7 +133,7 @@ class GraphConfig:
     # correlation time [s] (0: the fixes as independent), the fix then white at gnss_white_frac of
     # it. Chosen on six training runs of the outages preset (its three and three of another seed;
     # 60 s outages every 180 s, standard fixes; evaluation/gnss_settings.py, table in
-    # evaluation/README.md): x1 with 60 s, in graph_gnss's configuration (methods._gnss_config),
+    # evaluation/logs/gnss_outages.md): x1 with 60 s, in graph_gnss's configuration (methods._gnss_config),
     # smoothed and online alike. On its three alone the choice was noise (120 s, then 240 s with
     # the sigma x1.5, which the test runs scored 13 % worse).
     gnss_sigma_inflate: float = 1.0
