@@ -86,8 +86,7 @@ def main() -> None:
             spec = f"wid:{ROOT}@{trial}"
             model, ckpt = load_model(ckpt_path, expected_type="wminet_hi")
             cal = calibration_of(ckpt)
-            if cal is None or "reference_step_rms_m" not in cal.report.get("validation", {}):
-                # none yet, or fitted before the reference's own noise was counted: fitted again
+            if cal is None or not cal.counts_reference_noise:  # none yet, or an older fit: fitted again
                 calibrate_checkpoint(ckpt_path, spec)
                 model, ckpt = load_model(ckpt_path, expected_type="wminet_hi")
             recs = load_recordings(spec)

@@ -67,7 +67,7 @@ def network(held_out: list[str], work: Path, antenna_x_m: float) -> dict:
         cfg = TrainConfig.from_yaml(REPO / "training" / "wid_wminet_hi.yaml")
         train(cfg, data, ckpt, progress=False)
     cal = calibration_of(load_model(ckpt, expected_type="wminet_hi")[1])
-    if "reference_step_rms_m" not in cal.report.get("validation", {}):
+    if not cal.counts_reference_noise:
         calibrate_checkpoint(ckpt, data)  # a cached net calibrated before the reference's noise counted
         cal = calibration_of(load_model(ckpt, expected_type="wminet_hi")[1])
     if "graph_inflate_choice" not in cal.report:

@@ -54,6 +54,7 @@ def test_fit_counts_the_references_noise_as_known():
         c = consistency(resid[sel], cal.apply(var[sel], step[sel]), ref[sel])
         assert c["mean_nees"] == pytest.approx(2.0, rel=0.05) and c["inside_95"] == pytest.approx(0.95, abs=0.01)
     assert cal.report["validation"]["reference_step_rms_m"] == pytest.approx(np.sqrt(np.mean(ref)), rel=1e-6)
+    assert cal.counts_reference_noise and not VarianceCalibration().counts_reference_noise
     # Without it, the reference's noise goes into the floor: the net's variance over 4x too large on
     # the clean half.
     blind = fit_variance_calibration(resid, var, step)

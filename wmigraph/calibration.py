@@ -44,6 +44,12 @@ class VarianceCalibration:
     #: What the fit saw and what it gave: {"validation": consistency(...), "recordings": [...], ...}.
     report: dict = field(default_factory=dict)
 
+    @property
+    def counts_reference_noise(self) -> bool:
+        """Fitted with the reference's own step noise counted (since 2026-12-22; an older fit holds
+        it in its floor and is fitted again by :func:`wmigraph.training.calibrate_checkpoint`)."""
+        return "reference_step_rms_m" in self.report.get("validation", {})
+
     def apply(self, var_m2: np.ndarray, step_m: np.ndarray) -> np.ndarray:
         """Calibrated (..., 2) variance [m^2] of steps ``step_m`` (..., 2) predicted with ``var_m2``."""
         step_len = np.linalg.norm(step_m, axis=-1, keepdims=True)
