@@ -520,6 +520,25 @@ def test_config_override_types_values_and_names_unknown_fields():
         GraphConfig.override("rho_rv=1e-5")
 
 
+def test_rolling_chords_at_once_are_the_chord_of_each_interval():
+    """The gate's vectorised chord geometry (``_rolling_chords``, all of a chain's network steps at
+    once) is the per-epoch factors' ``_rolling_chord`` (kept scalar: it runs on every epoch's
+    build), interval by interval, across the -pi/pi wrap too."""
+    from wmigraph.graph.builder import _rolling_chord, _rolling_chords
+
+    rng = np.random.default_rng(5)
+    lever = np.array([0.12, -0.09, 0.03])
+    yaw0 = rng.uniform(-np.pi, np.pi, 50)
+    yaw1 = np.concatenate([yaw0[:-2] + rng.normal(0.0, 0.2, 48), [np.pi - 0.01, -np.pi + 0.01]])
+    yaw0[-2:] = [-np.pi + 0.01, np.pi - 0.01]
+    fwd, rigid, Fm = _rolling_chords(lever, yaw0, yaw1)
+    for m in range(len(yaw0)):
+        f, r, F = _rolling_chord(lever, yaw0[m], yaw1[m])
+        np.testing.assert_allclose(fwd[m], f, atol=1e-15)
+        np.testing.assert_allclose(rigid[m], r, atol=1e-15)
+        np.testing.assert_allclose(Fm[m], F, atol=1e-15)
+
+
 def test_ackermann_rolling_is_the_bicycle_model_and_skid_steer_is_not(sample, models):
     """A car turning on a circle about its rear axle's centre (the kinematic bicycle model): each
     hub's step as the rolling factor predicts it (the body's x-velocity along the mean heading plus
