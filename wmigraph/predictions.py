@@ -41,11 +41,17 @@ def calibration_of(ckpt: dict) -> VarianceCalibration | None:
 
 
 def window_predictions(
-    model, ckpt: dict, rec: Recording, imu_name: str, stride: int | None = None, causal_bias: bool = False
+    model,
+    ckpt: dict,
+    rec: Recording,
+    imu_name: str,
+    stride: int | None = None,
+    causal_bias: bool = False,
+    reference_noise: bool = True,
 ):
     """(windows, mean (W, steps, 2) [m], clamped raw variance (W, steps, 2) [m^2] or None, clamped
     window count) of ``model`` on ``imu_name``'s windows (stride: the window, unless given;
-    ``causal_bias``: see :func:`wmigraph.windows.make_windows`)."""
+    ``causal_bias``, ``reference_noise``: see :func:`wmigraph.windows.make_windows`)."""
     if imu_name not in rec.imus:
         raise DataError(rec.name, "imus", f"{ckpt['model_type']} needs the {imu_name} IMU it was trained on")
     cfg = ckpt["train_config"]
@@ -56,6 +62,7 @@ def window_predictions(
         stride or cfg["window"],
         bias_calibration_s=cfg.get("bias_calibration_s"),
         causal_bias=causal_bias,
+        reference_noise=reference_noise,
     )
     return (ws, *predict_windows(model, ws.acc_mps2, ws.gyr_radps))
 
@@ -78,7 +85,9 @@ def step_predictions(
     and for the heading-invariant net the per-interval variances [m^2] (calibrated where the
     checkpoint has a calibration; else None). With ``with_arrival`` also the epoch at which each
     interval's window ends (-1 where none covers it)."""
-    ws, mean, v, clamped = window_predictions(model, ckpt, rec, imu_name, causal_bias=causal_bias)
+    ws, mean, v, clamped = window_predictions(
+        model, ckpt, rec, imu_name, causal_bias=causal_bias, reference_noise=False
+    )
     steps = mean.shape[1]
     disp = np.zeros((n_epochs - 1, 2))
     var = np.full((n_epochs - 1, 2), np.nan) if v is not None else None

@@ -144,7 +144,15 @@ def _tensors(cfg: TrainConfig, recs, reference_noise: bool = False) -> dict:
         front, rear, wheelbase = [], [], []
         for r in recs:
             a, b = (
-                make_windows(r, n, cfg.window, cfg.stride, bias_calibration_s=cfg.bias_calibration_s) for n in cfg.imus
+                make_windows(
+                    r,
+                    n,
+                    cfg.window,
+                    cfg.stride,
+                    bias_calibration_s=cfg.bias_calibration_s,
+                    reference_noise=reference_noise,
+                )
+                for n in cfg.imus
             )
             common = np.intersect1d(a.epoch, b.epoch)
             front.append(a.subset(np.isin(a.epoch, common)))
@@ -170,7 +178,9 @@ def _tensors(cfg: TrainConfig, recs, reference_noise: bool = False) -> dict:
         )
     ws = WindowSet.concat(
         [
-            make_windows(r, n, cfg.window, cfg.stride, bias_calibration_s=cfg.bias_calibration_s)
+            make_windows(
+                r, n, cfg.window, cfg.stride, bias_calibration_s=cfg.bias_calibration_s, reference_noise=reference_noise
+            )
             for r in recs
             for n in cfg.imus
         ]

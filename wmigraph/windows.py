@@ -131,12 +131,16 @@ def make_windows(
     stride: int = 24,
     bias_calibration_s: float | None = None,
     causal_bias: bool = False,
+    reference_noise: bool = True,
 ) -> WindowSet:
     """Windows of one IMU, each starting at a ground-truth epoch.
 
     ``window`` and ``stride`` are in IMU samples and must be whole numbers of ground-truth intervals
     (24 samples at 120 Hz IMU / 5 Hz ground truth). ``causal_bias``: calibrate with the biases an
-    online run knows (:func:`wmigraph.rest.gyro_bias_radps`).
+    online run knows (:func:`wmigraph.rest.gyro_bias_radps`). ``reference_noise`` False: the
+    targets' noise is not measured (``ref_var_m2`` NaN), for callers that do not use it (the
+    graph's predictions, which read no target; the training tensors, which the loss reads without
+    it).
     """
     imu = rec.imu(imu_name)
     gt = rec.ground_truth
@@ -161,7 +165,7 @@ def make_windows(
     )
     ep = j[:, None] + np.arange(steps + 1)
     pos = track[ep]  # (N, steps+1, 2)
-    ref_var = reference_step_var_m2(gt.t_s, track)[ep[:, :-1]]
+    ref_var = reference_step_var_m2(gt.t_s, track)[ep[:, :-1]] if reference_noise else np.full(ep[:, :-1].shape, np.nan)
     disp_n = np.diff(pos, axis=1)
     yaw0 = gt.yaw_rad[ep[:, :-1]]
     c, s = np.cos(yaw0), np.sin(yaw0)
