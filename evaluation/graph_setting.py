@@ -4,11 +4,13 @@ For each candidate value of a ``GraphConfig`` field this runs the batch graph on
 recording of the folders given and prints PRMSE [m] per recording and the mean, with the final
 radius scale's range; the smallest mean is the choice. By default the graph without the network
 (``graph_no_nn``: the network's own training runs would be in-sample for it); ``--method
-graph_batch`` adds the shipped paper networks. Recordings run in parallel processes (each
-single-threaded); the numbers do not depend on the number of workers.
+graph_batch`` adds the shipped paper networks, ``graph_no_physics`` is the ablation without the
+physics family (for how a setting moves it, not to choose one). Recordings run in parallel
+processes (each single-threaded); the numbers do not depend on the number of workers.
 
     python evaluation/graph_setting.py --data /tmp/wide --field rho_sigma --candidates 0.003,0.006,0.012,0.024 --jobs 2
     python evaluation/graph_setting.py --data /tmp/varied --field level_sigma_rad --candidates 0,0.05,0.1,0.2
+    python evaluation/graph_setting.py --data <paper cache> --field level_sigma_rad --candidates 0,0.1,1 --method graph_no_physics
 """
 
 from __future__ import annotations
@@ -33,11 +35,14 @@ def _one(args):
     from wmigraph.protocol import Protocol
 
     rec = load_recording(path)
-    nn = method == "graph_batch"
+    nn = method != "graph_no_nn"
     models = load_models(REPO / "data" / "checkpoints" / "paper", {"wminet_hi"}) if nn else {}
     cfg = GraphConfig.for_recording(rec, nn=nn, **{field: value})
+    if method == "graph_no_physics":
+        cfg = cfg.without("physics")
     res = BatchSmoother(rec, Protocol.from_recording(rec), models, cfg, covariance=False).solve()
-    return path, value, prmse_m(rec.ground_truth.score_xy_n_m, res.xy_n_m), float(res.vehicle[0])
+    scale = float("nan") if res.vehicle is None else float(res.vehicle[0])  # no vehicle vector without physics
+    return path, value, prmse_m(rec.ground_truth.score_xy_n_m, res.xy_n_m), scale
 
 
 def main() -> None:
@@ -47,7 +52,7 @@ def main() -> None:
     )
     ap.add_argument("--field", default="rho_sigma", help="a GraphConfig field (default: the radius-scale prior)")
     ap.add_argument("--candidates", default="0.003,0.006,0.012,0.024", help="comma-separated values of the field")
-    ap.add_argument("--method", choices=("graph_no_nn", "graph_batch"), default="graph_no_nn")
+    ap.add_argument("--method", choices=("graph_no_nn", "graph_batch", "graph_no_physics"), default="graph_no_nn")
     ap.add_argument("--jobs", type=int, default=2)
     args = ap.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")

@@ -8,6 +8,7 @@ as if the reference were exact, with the reference's step noise (RMS per axis) b
 
     python evaluation/nn_calibration.py --models data/checkpoints/paper --data DIR|wid:PATH@08 [--data ...]
     python evaluation/nn_calibration.py --wid-loo /tmp/wid_nested        # each trial with its leave-one-out net
+    python evaluation/nn_calibration.py --wid-loo /tmp/wid_nested --worst 10   # and where each NEES comes from
 
 Test recordings of each ``--data`` (all when none is labelled), the checkpoint's trained wheels,
 non-overlapping windows (as the methods use them). ``--wid-loo`` reads the checkpoints
@@ -32,29 +33,51 @@ ROOT = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "wid-car
 
 
 def residuals(model, ckpt, recs):
-    """(residual, raw variance, predicted step, the reference's noise variance), each (N, 2), over
-    ``recs``' trained wheels."""
-    parts = []
+    """(residual, raw variance, predicted step, the reference's noise variance, target), each
+    (N, 2), over ``recs``' trained wheels, and each step's (wheel, time from the recording's
+    start [s])."""
+    parts, where = [], []
     for rec in recs:
+        t = rec.ground_truth.t_s
         for name in ckpt["train_config"]["imus"]:
             if name in rec.imus:
                 ws, mean, var, _ = window_predictions(model, ckpt, rec, name)
                 ref = ws.ref_var_m2.astype(np.float64)[..., None] * np.ones(2)
-                parts.append((ws.disp_w_m.astype(np.float64) - mean, var, mean, ref))
-    return tuple(np.concatenate([p[k] for p in parts]).reshape(-1, 2) for k in range(4))
+                target = ws.disp_w_m.astype(np.float64)
+                parts.append((target - mean, var, mean, ref, target))
+                where += [(name, t[e] - t[0]) for e in (ws.epoch[:, None] + np.arange(mean.shape[1])).ravel()]
+    return (*(np.concatenate([p[k] for p in parts]).reshape(-1, 2) for k in range(5)), where)
 
 
-def line(label: str, model, ckpt, recs) -> str:
-    r, v, d, ref = residuals(model, ckpt, recs)
+def line(label: str, model, ckpt, recs, worst: int = 0) -> str:
+    r, v, d, ref, target, where = residuals(model, ckpt, recs)
     raw = consistency(r, v, ref)
     cal = calibration_of(ckpt)
     nan = {"mean_nees": float("nan"), "inside_95": float("nan")}
     after = consistency(r, cal.apply(v, d), ref) if cal else nan
     exact = consistency(r, cal.apply(v, d)) if cal else nan
-    return (
+    out = (
         f"| {label} | {raw['steps']} | {raw['mean_nees']:.3g} | {raw['inside_95']:.2f} | "
         f"{after['mean_nees']:.3g} | {after['inside_95']:.2f} | {exact['mean_nees']:.3g} ({np.sqrt(ref.mean()):.3f} m) |"
     )
+    if worst and cal:
+        # Where the calibrated NEES comes from: per axis, the share of the top 1 % of steps, and
+        # the steps with the largest NEES (wheel, time, target and residual (forward, lateral), sigma).
+        sd = np.sqrt(cal.apply(v, d) + ref)
+        per_step = (r / sd) ** 2
+        total = per_step.sum(axis=1)
+        top = np.sort(total)[::-1]
+        out += (
+            f"\n  {label}: mean NEES forward / lateral {per_step[:, 0].mean():.2f} / {per_step[:, 1].mean():.2f}, "
+            f"median {np.median(total):.2f}, "
+            f"the top 1 % of steps hold {top[: max(1, len(top) // 100)].sum() / top.sum():.0%} of it"
+        )
+        for i in np.argsort(total)[::-1][:worst]:
+            out += (
+                f"\n    {where[i][0]} t {where[i][1]:6.1f} s: target {np.round(target[i], 3)}, "
+                f"residual {np.round(r[i], 3)}, sigma {np.round(sd[i], 3)}, NEES {total[i]:.0f}"
+            )
+    return out
 
 
 def main() -> None:
@@ -62,6 +85,7 @@ def main() -> None:
     ap.add_argument("--models", type=Path)
     ap.add_argument("--data", action="append", default=[])
     ap.add_argument("--wid-loo", type=Path)
+    ap.add_argument("--worst", type=int, default=0, help="also print the N steps of largest NEES of each scored set")
     args = ap.parse_args()
     print(
         "| data | steps | mean NEES, predicted (ideal 2) | inside 95 % | mean NEES, calibrated | inside 95 % "
@@ -79,7 +103,7 @@ def main() -> None:
             )
         for spec in args.data:
             recs = load_recordings(spec)
-            print(line(spec, model, ckpt, [r for r in recs if r.split == "test"] or recs))
+            print(line(spec, model, ckpt, [r for r in recs if r.split == "test"] or recs, args.worst))
     if args.wid_loo:
         for ckpt_path in sorted(args.wid_loo.glob("wminet_hi_without_??.pt")):
             trial = ckpt_path.stem.rsplit("_", 1)[1]
@@ -96,7 +120,7 @@ def main() -> None:
                 f"{val['raw']['mean_nees']:.3g} | {val['raw']['inside_95']:.2f} | {val['calibrated']['mean_nees']:.3g} | "
                 f"{val['calibrated']['inside_95']:.2f} | |"
             )
-            print(line(f"WID {trial} (held out)", model, ckpt, [r for r in recs if r.split == "test"]))
+            print(line(f"WID {trial} (held out)", model, ckpt, [r for r in recs if r.split == "test"], args.worst))
 
 
 if __name__ == "__main__":

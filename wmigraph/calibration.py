@@ -11,8 +11,9 @@ floor what it cannot see at all, the relative term a radius it cannot know, whic
 distance rolled). The residuals are against a reference that has noise of its own (each step's
 ``ref_var_m2``, :func:`wmigraph.windows.reference_step_var_m2`): the fit adds it as known, so the
 calibration describes the network's error, not the reference's. Fitted on a validation recording
-with a noisy reference (WID trial 06: 2-77 cm a fix), a calibration without it put 0.4-0.6 m a step
-into the floor and made the net's variance about 90x too large on a clean trial (NEES 0.022).
+with a noisy reference (WID trial 06: 2-77 cm a fix), a calibration without it gave the net a
+sigma of 0.4-0.6 m a step (its floor alone 8-10 cm) and a variance about 90x too large on a clean
+trial (NEES 0.022).
 
 ``graph_inflate`` is a separate factor for the graph only: consecutive steps' errors are correlated
 (a per-run radius, a slow slip), which a factor graph that treats every step as independent must
