@@ -9,6 +9,8 @@ as if the reference were exact, with the reference's step noise (RMS per axis) b
     python evaluation/nn_calibration.py --models data/checkpoints/paper --data DIR|wid:PATH@08 [--data ...]
     python evaluation/nn_calibration.py --wid-loo /tmp/wid_nested        # each trial with its leave-one-out net
     python evaluation/nn_calibration.py --wid-loo /tmp/wid_nested --worst 10   # and where each NEES comes from
+                                                                              # (the worst steps; each wheel's lateral
+                                                                              # error against its lever swing)
 
 Test recordings of each ``--data`` (all when none is labelled), the checkpoint's trained wheels,
 non-overlapping windows (as the methods use them). ``--wid-loo`` reads the checkpoints
@@ -33,9 +35,9 @@ ROOT = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "wid-car
 
 
 def residuals(model, ckpt, recs):
-    """(residual, raw variance, predicted step, the reference's noise variance, target), each
-    (N, 2), over ``recs``' trained wheels, and each step's (wheel, time from the recording's
-    start [s])."""
+    """(residual, raw variance, predicted step, the reference's noise variance, target, the target's
+    lever swing), each (N, 2), over ``recs``' trained wheels, and each step's (wheel, time from the
+    recording's start [s])."""
     parts, where = [], []
     for rec in recs:
         t = rec.ground_truth.t_s
@@ -44,13 +46,13 @@ def residuals(model, ckpt, recs):
                 ws, mean, var, _ = window_predictions(model, ckpt, rec, name)
                 ref = ws.ref_var_m2.astype(np.float64)[..., None] * np.ones(2)
                 target = ws.disp_w_m.astype(np.float64)
-                parts.append((target - mean, var, mean, ref, target))
+                parts.append((target - mean, var, mean, ref, target, ws.swing_w_m.astype(np.float64)))
                 where += [(name, t[e] - t[0]) for e in (ws.epoch[:, None] + np.arange(mean.shape[1])).ravel()]
-    return (*(np.concatenate([p[k] for p in parts]).reshape(-1, 2) for k in range(5)), where)
+    return (*(np.concatenate([p[k] for p in parts]).reshape(-1, 2) for k in range(6)), where)
 
 
 def line(label: str, model, ckpt, recs, worst: int = 0) -> str:
-    r, v, d, ref, target, where = residuals(model, ckpt, recs)
+    r, v, d, ref, target, swing, where = residuals(model, ckpt, recs)
     raw = consistency(r, v, ref)
     cal = calibration_of(ckpt)
     nan = {"mean_nees": float("nan"), "inside_95": float("nan")}
@@ -72,6 +74,17 @@ def line(label: str, model, ckpt, recs, worst: int = 0) -> str:
             f"median {np.median(total):.2f}, "
             f"the top 1 % of steps hold {top[: max(1, len(top) // 100)].sum() / top.sum():.0%} of it"
         )
+        # What of each wheel's lateral error is its lever arm's swing in turns (the part a net
+        # serving front and rear wheels cannot tell; ~0 for one trained without it).
+        wheels = np.array([w for w, _ in where])
+        for wheel in dict.fromkeys(wheels):
+            e, sw = r[wheels == wheel, 1], swing[wheels == wheel, 1]
+            k = float(e @ sw / max(sw @ sw, 1e-12))
+            out += (
+                f"\n  {label} {wheel}: lateral error RMS {1000 * np.sqrt(np.mean(e**2)):.1f} mm, the lever swing's "
+                f"{1000 * np.sqrt(np.mean(sw**2)):.1f} mm, error = {k:+.2f} x swing + "
+                f"{1000 * np.sqrt(np.mean((e - k * sw) ** 2)):.1f} mm RMS"
+            )
         for i in np.argsort(total)[::-1][:worst]:
             out += (
                 f"\n    {where[i][0]} t {where[i][1]:6.1f} s: target {np.round(target[i], 3)}, "

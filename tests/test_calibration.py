@@ -95,10 +95,16 @@ def test_training_stores_a_calibration_that_the_predictions_use(tiny_data, tiny_
 
 def test_graph_inflation_is_chosen_on_the_validation_recordings(tiny_data, tiny_models, tmp_path):
     """``choose_graph_inflate`` runs the graph on the checkpoint's own validation recordings only,
-    stores the candidate with the lowest mean PRMSE, and keeps the per-step calibration."""
+    stores the candidate with the lowest mean PRMSE (ties to the one that trusts the network
+    least), and keeps the per-step calibration."""
     import shutil
 
-    from wmigraph.tuning import choose_graph_inflate
+    from wmigraph.tuning import choose_graph_inflate, pick_inflation
+
+    # A tie (within 1 %) goes to the larger inflation; a real difference to the better one.
+    assert pick_inflation({1.0: 2.0, 100.0: 2.01, 1000.0: 2.5}) == 100.0
+    assert pick_inflation({1.0: 2.0, 100.0: 2.03, 1000.0: 2.5}) == 1.0
+    assert pick_inflation({100.0: 2.282, 300.0: 2.282, 1000.0: 2.283}) == 1000.0
 
     path = tmp_path / "hi.pt"
     shutil.copy(tiny_models / "wminet_hi.pt", path)
@@ -108,7 +114,7 @@ def test_graph_inflation_is_chosen_on_the_validation_recordings(tiny_data, tiny_
     assert set(table) == {1.0, 100.0, "no_nn"} and all(
         len(v) == len(ckpt["recordings"]["validation"]) for v in table.values()
     )
-    assert cal.graph_inflate == min((1.0, 100.0), key=lambda c: np.mean(table[c]))
+    assert cal.graph_inflate == pick_inflation({c: np.mean(table[c]) for c in (1.0, 100.0)})
     stored = calibration_of(ckpt)
     assert (
         stored.graph_inflate == cal.graph_inflate

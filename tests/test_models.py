@@ -48,6 +48,63 @@ def test_reference_step_noise_is_measured_from_the_track():
     assert np.sqrt(np.median(var[t[:-1] > 70])) == pytest.approx(np.sqrt(2) * 0.03, rel=0.1)
 
 
+def test_without_the_lever_swing_front_and_rear_targets_are_one_point():
+    """A rigid body: a front and a rear hub on one side move, in the wheel frame, by what the point
+    between them on the body's axis moves plus their own lever arm's swing; removed, the two targets
+    agree up to the ground truth's yaw noise (0.2 deg: 0.17 m x 2^0.5 x 3.5 mrad = 0.84 mm RMS),
+    where with it they differ by the swing's lateral part (7.8 mm RMS: the sample slaloms)."""
+    rec = read_recording(SAMPLE)
+    f, r = make_windows(rec, "front_left"), make_windows(rec, "rear_left")
+    assert np.array_equal(f.epoch, r.epoch)
+    lever = rec.imus["front_left"].mounting.lever_arm_m[0] - rec.imus["rear_left"].mounting.lever_arm_m[0]
+    assert lever > 0.1
+    with_swing = f.disp_w_m - r.disp_w_m
+    without = (f.disp_w_m - f.swing_w_m) - (r.disp_w_m - r.swing_w_m)
+    assert np.sqrt(np.mean(with_swing[..., 1] ** 2)) > 0.006
+    assert np.sqrt(np.mean(without**2, axis=(0, 1))).max() < 0.001
+    # The swing from the chassis gyro (what a run knows) against the ground truth's (its yaw noise).
+    from wmigraph.predictions import swing_of_windows
+
+    sw = swing_of_windows(rec, "front_left", f.epoch, f.disp_w_m.shape[1])
+    assert np.sqrt(np.mean((sw - f.swing_w_m) ** 2)) < 5e-4
+    from wmigraph.windows import hub_lever_x_m
+
+    assert (hub_lever_x_m(rec, "front_left"), hub_lever_x_m(rec, "rear_left")) == (0.085, -0.085)
+    assert hub_lever_x_m(rec, "chassis") == 0.0
+
+
+def test_a_net_trained_without_the_swing_predicts_the_hubs_step(tiny_models, tiny_data):
+    """Its predictions carry the swing (every reader gets the hub's displacement), its training
+    targets do not, and the swing needs the heading-invariant net without the wheelbase term."""
+    from wmigraph.datasets import load_recordings
+    from wmigraph.predictions import predict_windows, swing_of_windows, window_predictions
+    from wmigraph.training import _tensors
+
+    model, ckpt = load_model(tiny_models / "wminet_hi.pt")
+    rec = read_recording(SAMPLE)
+    ws, plain, _, _ = window_predictions(model, ckpt, rec, "front_left")
+    swung = {**ckpt, "train_config": {**ckpt["train_config"], "swing_removed": True}}
+    _, mean, _, _ = window_predictions(model, swung, rec, "front_left")
+    np.testing.assert_allclose(mean - plain, swing_of_windows(rec, "front_left", ws.epoch, 5), atol=1e-9)
+    assert np.abs(mean - plain).max() > 0.001
+    assert np.allclose(plain, predict_windows(model, ws.acc_mps2, ws.gyr_radps)[0])
+
+    recs = load_recordings(tiny_data)[:1]
+    cfg = TrainConfig(model="wminet_hi", swing_removed=True)
+    t = _tensors(cfg, recs, reference_noise=True)
+    a, b = (make_windows(recs[0], n, 120, 24) for n in cfg.imus)
+    np.testing.assert_allclose(t["y"].numpy(), np.concatenate([a.disp_w_m - a.swing_w_m, b.disp_w_m - b.swing_w_m]))
+    assert "swing" in t
+    with pytest.raises(WmigraphError, match="swing_removed"):
+        TrainConfig.from_yaml(_yaml(tiny_data, "model: wminet_hi\nswing_removed: true\nwc_in_nll: true\n"))
+
+
+def _yaml(folder, text):
+    path = folder.parent / "swing.yaml"
+    path.write_text(text)
+    return path
+
+
 def test_window_stride_must_be_whole_intervals():
     with pytest.raises(WmigraphError, match="multiples of the 24 IMU samples"):
         make_windows(read_recording(SAMPLE), "front_left", stride=12)
@@ -215,11 +272,17 @@ def test_shipped_checkpoints_match_their_configs(model):
     """The demo's checkpoints were trained with the committed configs (training/README.md)."""
     from conftest import REPO
 
+    from wmigraph.tuning import pick_inflation
+
     net, ckpt = load_model(REPO / "data" / "checkpoints" / "paper" / f"{model}.pt", expected_type=model)
     # The graph's network covers every preset's speeds (the `wide` preset); the published
     # comparison models stay as published, on the paper preset.
     config, preset = ("wminet_hi_wide", "wide") if model == "wminet_hi" else (model, "paper")
-    assert ckpt["train_config"] == TrainConfig.from_yaml(REPO / "training" / f"{config}.yaml").to_dict()
+    # (keys added since, swing_removed, at their defaults)
+    assert (
+        TrainConfig.of_checkpoint(ckpt).to_dict()
+        == TrainConfig.from_yaml(REPO / "training" / f"{config}.yaml").to_dict()
+    )
     assert ckpt["epoch"] == ckpt["train_config"]["epochs"]
     assert all(
         name.startswith(f"{preset}_") and "_test_" not in name
@@ -231,14 +294,17 @@ def test_shipped_checkpoints_match_their_configs(model):
         assert cal["report"]["validation"]["calibrated"]["mean_nees"] == pytest.approx(2.0, rel=0.05)
         choice = cal["report"]["graph_inflate_choice"]
         assert set(choice["recordings"]) == set(ckpt["recordings"]["validation"])
-        means = {k: sum(v) / len(v) for k, v in choice["prmse_m"].items() if k != "no_nn"}
-        assert float(min(means, key=means.get)) == cal["graph_inflate"]
+        means = {float(k): sum(v) / len(v) for k, v in choice["prmse_m"].items() if k != "no_nn"}
+        assert pick_inflation(means) == cal["graph_inflate"]
 
 
 def test_shipped_morpinet_dnet_is_trained_on_the_published_list():
     from conftest import REPO
 
     _, ckpt = load_model(REPO / "data" / "checkpoints" / "morpinet" / "dnet.pt", expected_type="dnet")
-    assert ckpt["train_config"] == TrainConfig.from_yaml(REPO / "training" / "dnet_morpinet.yaml").to_dict()
+    assert (
+        TrainConfig.of_checkpoint(ckpt).to_dict()
+        == TrainConfig.from_yaml(REPO / "training" / "dnet_morpinet.yaml").to_dict()
+    )
     used = ckpt["recordings"]["train"] + ckpt["recordings"]["validation"]
     assert sorted(used) == [f"morpinet_{m}" for m in "hjklmnor"] and len(ckpt["recordings"]["validation"]) == 1

@@ -63,6 +63,24 @@ def test_a_bag_streamed_gives_the_incremental_smoothers_estimates(sample, models
     assert most < rate * 17.0 < sum(len(s) for s in rec.imus.values())
 
 
+def test_a_net_trained_without_the_lever_swing_streams_as_it_smooths(sample, models):
+    """A net whose predictions need the lever's swing added (``swing_removed``): the streaming
+    front end adds it from its own running heading, the recorded run's from the chassis gyro; the
+    two give the same estimates, and not those of the net without the swing (the one-epoch net
+    trusted, ungated: front and rear swing opposite ways, so it is the heading that moves: 8e-5 rad;
+    streamed against recorded: 1.3e-6 rad, 2e-7 m)."""
+    rec, proto = sample
+    model, ckpt = models["wminet_hi"]
+    swung = {"wminet_hi": (model, {**ckpt, "train_config": {**ckpt["train_config"], "swing_removed": True}})}
+    cfg = GraphConfig.for_recording(rec, causal_biases=True, fixed_lag_s=3.0, nn_var_inflate=1.0, nn_gate_chi2=0.0)
+    ref = run_incremental(rec, proto, swung, cfg).running_result()
+    _, emitted, _ = _streamed(rec, proto, swung, cfg)
+    assert np.abs(np.array([e.xy_n_m for e in emitted]) - ref.xy_n_m).max() < 1e-6
+    assert np.abs(np.array([e.yaw_rad for e in emitted]) - ref.yaw_rad).max() < 1e-5
+    plain = run_incremental(rec, proto, models, cfg).running_result()
+    assert np.abs(plain.yaw_rad - ref.yaw_rad).max() > 4e-5
+
+
 def test_the_biases_of_a_later_rest_are_not_known_before_it(sample, models):
     """Causal biases differ from the whole recording's (which smooth over the final rest too) only
     by what the future rest says: before the second rest they equal the first rest's alone."""

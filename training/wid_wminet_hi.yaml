@@ -12,3 +12,7 @@ seed: 0
 val_fraction: 0.34
 # The WID trials start with a few seconds at rest, not ten.
 bias_calibration_s: 3.0
+# One net serves the front and the rear wheels, 1.31 m ahead of and behind the wheelbase's middle:
+# without the hubs' lever swing in a turn (wmigraph.windows.lever_swing_w_m; the predictions add it
+# back from the chassis gyro), they share one target, the middle's step on their side.
+swing_removed: true

@@ -5,7 +5,9 @@ Windows do not overlap (stride = window, as the paper's 5 Hz position update fro
 first window starts at the first epoch whose window fits in the data. The heading-invariant net's
 variances are clamped (a net that says 0, NaN or inf about a step must not become an infinitely
 stiff or a NaN factor) and then calibrated with the checkpoint's :class:`VarianceCalibration`
-(fitted on its validation recordings) where it has one.
+(fitted on its validation recordings) where it has one. A net trained without the hub's lever-arm
+swing (``swing_removed``) has it added back here from the chassis gyro's turn over each step, so
+that every reader gets the hub's displacement.
 """
 
 from __future__ import annotations
@@ -15,9 +17,10 @@ import torch
 
 from wmigraph.calibration import VarianceCalibration
 from wmigraph.errors import DataError
+from wmigraph.heading import chassis_yaw_at
 from wmigraph.recording import Recording
 from wmigraph.rest import rests_of
-from wmigraph.windows import make_windows
+from wmigraph.windows import hub_lever_x_m, lever_swing_w_m, make_windows
 
 #: Predicted per-step variances are kept within these [m^2] before calibration. 1 mm is finer than
 #: any network here has been on held-out data; 1 m is more than any step moves.
@@ -51,7 +54,9 @@ def window_predictions(
 ):
     """(windows, mean (W, steps, 2) [m], clamped raw variance (W, steps, 2) [m^2] or None, clamped
     window count) of ``model`` on ``imu_name``'s windows (stride: the window, unless given;
-    ``causal_bias``, ``reference_noise``: see :func:`wmigraph.windows.make_windows`)."""
+    ``causal_bias``, ``reference_noise``: see :func:`wmigraph.windows.make_windows`). The mean is
+    the hub's displacement: with the lever's swing (:func:`swing_of_windows`) for a net trained
+    without it."""
     if imu_name not in rec.imus:
         raise DataError(rec.name, "imus", f"{ckpt['model_type']} needs the {imu_name} IMU it was trained on")
     cfg = ckpt["train_config"]
@@ -64,7 +69,20 @@ def window_predictions(
         causal_bias=causal_bias,
         reference_noise=reference_noise,
     )
-    return (ws, *predict_windows(model, ws.acc_mps2, ws.gyr_radps))
+    mean, var, clamped = predict_windows(model, ws.acc_mps2, ws.gyr_radps)
+    if cfg.get("swing_removed"):
+        mean = mean + swing_of_windows(rec, imu_name, ws.epoch, mean.shape[1], causal_bias)
+    return ws, mean, var, clamped
+
+
+def swing_of_windows(rec: Recording, imu_name: str, epoch: np.ndarray, steps: int, causal_bias: bool = False):
+    """(W, steps, 2) the lever-arm swing (:func:`wmigraph.windows.lever_swing_w_m`) of ``imu_name``'s
+    hub over each step of the windows starting at ground-truth epochs ``epoch``, from the chassis
+    gyro's turn (what a run knows; ``causal_bias``: the biases an online run knows)."""
+    t = rec.ground_truth.t_s
+    yaw = chassis_yaw_at(rec, t, 0.0, causal=causal_bias)
+    ep = np.asarray(epoch, int)[:, None] + np.arange(steps + 1)
+    return lever_swing_w_m(np.diff(yaw[ep], axis=1), hub_lever_x_m(rec, imu_name))
 
 
 def predict_windows(model, acc_mps2: np.ndarray, gyr_radps: np.ndarray):

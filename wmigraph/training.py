@@ -51,6 +51,10 @@ class TrainConfig:
     bias_calibration_s: float | None = None
     wc_weights: tuple[float, float, float] = (0.5, 0.4, 0.1)
     wc_in_nll: bool = False  # heading-invariant net: add the wheelbase term (needs a front/rear pair)
+    # Heading-invariant net: targets without the hub's lever arm swinging with the body's turn
+    # (wmigraph.windows.lever_swing_w_m), which one net serving front and rear wheels cannot tell;
+    # predictions add it back from the chassis gyro's turn.
+    swing_removed: bool = False
     lr_plateau_patience: int | None = None  # D-Net: ReduceLROnPlateau(patience, factor 0.5)
     loss: str = "mse"  # mse | l1 (D-Net)
     net: dict = field(default_factory=dict)
@@ -67,10 +71,17 @@ class TrainConfig:
         cfg = cls(**raw)
         if cfg.model == "wminet_wc" and len(cfg.imus) != 2:
             raise ConfigError(f"{path}: wminet_wc needs exactly two imus (front, rear on one side)")
+        if cfg.swing_removed and (cfg.model != "wminet_hi" or cfg.wc_in_nll):
+            raise ConfigError(f"{path}: swing_removed is for the heading-invariant net without wc_in_nll")
         return cfg
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        return {**asdict(self), "wc_weights": list(self.wc_weights)}  # as YAML and checkpoints hold it
+
+    @classmethod
+    def of_checkpoint(cls, ckpt: dict) -> "TrainConfig":
+        """The settings a checkpoint was trained with; a key it predates has its default."""
+        return cls(**ckpt["train_config"])
 
 
 #: Dataset kind -> (config file prefix, models that evaluation needs for it).
@@ -186,11 +197,15 @@ def _tensors(cfg: TrainConfig, recs, reference_noise: bool = False) -> dict:
         ]
     )
     key = "disp_w_m" if cfg.model == "wminet_hi" else "disp_n_m"
+    y = ws.disp_w_m - ws.swing_w_m if cfg.swing_removed else getattr(ws, key)
+    extra = {"ref": torch.from_numpy(ws.ref_var_m2)} if reference_noise else {}
+    if reference_noise and cfg.swing_removed:
+        extra["swing"] = torch.from_numpy(ws.swing_w_m)  # the calibration's relative term: the hub's step
     return {
         "acc": torch.from_numpy(ws.acc_mps2),
         "gyr": torch.from_numpy(ws.gyr_radps),
-        "y": torch.from_numpy(getattr(ws, key)),
-    } | ({"ref": torch.from_numpy(ws.ref_var_m2)} if reference_noise else {})
+        "y": torch.from_numpy(y),
+    } | extra
 
 
 def fingerprint(tensors: dict, names: list[str]) -> str:
@@ -298,7 +313,7 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, resume: bool = Fa
     history, start_epoch, best = [], 0, (float("inf"), None, -1)
     if resume and out.exists():
         ckpt = torch.load(out, map_location=device, weights_only=False)
-        if ckpt.get("data_fingerprint") != fp or ckpt.get("train_config") != cfg.to_dict():
+        if ckpt.get("data_fingerprint") != fp or TrainConfig.of_checkpoint(ckpt).to_dict() != cfg.to_dict():
             raise WmigraphError(f"{out}: cannot resume: the checkpoint was trained on other data or another config")
         model.load_state_dict(ckpt["state_dict"])
         opt.load_state_dict(ckpt["optimizer"])
@@ -385,7 +400,8 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, resume: bool = Fa
 def _residuals(model, tensors: dict, batch_size: int = 4096):
     """(residual, clamped predicted variance, predicted step, the reference's noise variance), each
     (N, 2), of the heading-invariant net over every step of ``tensors``' windows (both wheels of a
-    pair); the last zero where ``tensors`` carry no ``ref``."""
+    pair); the last zero where ``tensors`` carry no ``ref``. The predicted step is the hub's: with
+    the lever's swing where the targets are without it (``swing``), as predictions give it."""
     pairs = (
         [("acc1", "gyr1", "y1", "ref1"), ("acc2", "gyr2", "y2", "ref2")]
         if "acc1" in tensors
@@ -406,7 +422,8 @@ def _residuals(model, tensors: dict, batch_size: int = 4096):
                     if ref in tensors
                     else np.zeros_like(m)
                 )
-                out.append((tensors[y][i : i + batch_size].cpu().numpy().astype(np.float64) - m, var, m, noise))
+                step = m + tensors["swing"][i : i + batch_size].numpy().astype(np.float64) if "swing" in tensors else m
+                out.append((tensors[y][i : i + batch_size].cpu().numpy().astype(np.float64) - m, var, step, noise))
     return tuple(np.concatenate([o[k] for o in out]).reshape(-1, 2) for k in range(4))
 
 
@@ -434,7 +451,7 @@ def calibrate_checkpoint(path: str | Path, data: str | Path, out: str | Path | N
     model, ckpt = load_model(path, expected_type="wminet_hi")
     if "members" in ckpt:
         raise WmigraphError(f"{path}: an ensemble's members validated on different recordings; calibrate each member")
-    cfg = TrainConfig(**{**ckpt["train_config"], "wc_weights": tuple(ckpt["train_config"]["wc_weights"])})
+    cfg = TrainConfig.of_checkpoint(ckpt)
     names = ckpt["recordings"]["validation"]
     cal = fit_calibration(model, _tensors(cfg, validation_recordings(ckpt, data, path), reference_noise=True), names)
     old = ckpt.get("calibration")

@@ -26,6 +26,18 @@ from wmigraph.training import load_model, validation_recordings
 
 #: Candidate inflations (x the calibrated per-step variance).
 GRAPH_INFLATE_CANDIDATES = (1.0, 3.0, 10.0, 30.0, 100.0, 300.0, 1000.0)
+#: Candidates whose validation PRMSE is within this fraction of the best are a tie, which the one
+#: that trusts the network least wins: a learned factor earns its weight, and a network's errors
+#: are correlated over a recording in ways few validation recordings show (on the WID car 08's
+#: network, validated on noisy-reference trial 06, scored 2.282 m at x100 and 2.283 at x1000 and
+#: without the network, and made trial 08 twice as bad at x100).
+TIE_FRACTION = 0.01
+
+
+def pick_inflation(score: dict) -> float:
+    """The inflation of {candidate: mean validation PRMSE [m]} to use: the largest of those within
+    ``TIE_FRACTION`` of the lowest."""
+    return max(c for c in score if score[c] <= min(score.values()) * (1.0 + TIE_FRACTION))
 
 
 def choose_graph_inflate(
@@ -33,7 +45,8 @@ def choose_graph_inflate(
 ) -> tuple[VarianceCalibration, dict]:
     """Run ``graph_batch`` on the validation recordings of the calibrated checkpoint ``path`` (read
     from its training ``data``) with each candidate inflation, and without the network; store the
-    one with the lowest mean PRMSE in the checkpoint. Returns the calibration and the table
+    one with the lowest mean PRMSE in the checkpoint (of those within ``TIE_FRACTION`` of it, the
+    largest). Returns the calibration and the table
     {candidate or "no_nn": [PRMSE per recording]}."""
     model, ckpt = load_model(path, expected_type="wminet_hi")
     cal = calibration_of(ckpt)
@@ -56,7 +69,7 @@ def choose_graph_inflate(
         )
         if progress:
             progress(rec.name, {k: v[-1] for k, v in table.items()})
-    best = min(candidates, key=lambda c: float(np.mean(table[float(c)])))
+    best = pick_inflation({float(c): float(np.mean(table[float(c)])) for c in candidates})
     chosen = with_graph_inflate(
         cal,
         best,

@@ -7,6 +7,11 @@ and in the wheel's own frame at the start of each interval (forward along the ro
 lateral along the axle, positive left), which is what the heading-invariant network regresses.
 Right wheels' samples are turned to read as a left wheel's (:func:`as_left_wheel`).
 
+A hub ahead of or behind the middle of the wheelbase swings sideways when the body turns (a car's
+front wheels 13-15 cm a 0.2 s step in a U-turn): :func:`lever_swing_w_m`. One network serves front
+and rear wheels and cannot tell which it is on, so a net may be trained on the targets without it
+(``swing_w_m``) and have it added back from the chassis gyro's turn (:mod:`wmigraph.predictions`).
+
 The targets are only as good as the reference they come from: each step also carries the
 reference's own noise variance (:func:`reference_step_var_m2`), so that a calibration or a
 consistency check does not charge the network with the reference's errors.
@@ -34,7 +39,9 @@ class WindowSet:
     start_xy_n_m: (N, 2) position at the window's first epoch. yaw0_rad: (N, steps) yaw at the start
     of each step. epoch: (N,) index of the first epoch. recording, imu: (N,) names. ref_var_m2:
     (N, steps) the reference's own noise variance of each step's target, per horizontal axis [m^2]
-    (:func:`reference_step_var_m2`).
+    (:func:`reference_step_var_m2`). swing_w_m: (N, steps, 2) the part of ``disp_w_m`` that is the
+    hub's along-body lever arm swinging with the body's turn (:func:`lever_swing_w_m`, ground-truth
+    yaw).
     """
 
     acc_mps2: np.ndarray
@@ -47,6 +54,7 @@ class WindowSet:
     recording: np.ndarray
     imu: np.ndarray
     ref_var_m2: np.ndarray
+    swing_w_m: np.ndarray
 
     def __len__(self) -> int:
         return int(self.acc_mps2.shape[0])
@@ -66,6 +74,28 @@ def as_left_wheel(imu) -> np.ndarray:
     given to the networks so; a network trained on left wheels then serves both sides."""
     u = imu.mounting.radial_direction_s()
     return 2.0 * np.outer(u, u) - np.eye(3)
+
+
+def lever_swing_w_m(dyaw_rad: np.ndarray, lever_x_m: float) -> np.ndarray:
+    """(..., 2) the wheel-frame (forward, lateral) displacement [m] over a step in which the body
+    turns by ``dyaw_rad`` (...) of a point ``lever_x_m`` ahead of a point on the body's axis, beyond
+    what that point moves: ``(Rz(dyaw) - I) (x, 0)``. The lever's lateral part (the
+    same on both sides) stays in the targets: a wheel's own spin measures it."""
+    d = np.asarray(dyaw_rad, float)
+    return np.stack([(np.cos(d) - 1.0) * lever_x_m, np.sin(d) * lever_x_m], -1)
+
+
+def hub_lever_x_m(rec: Recording, imu_name: str) -> float:
+    """The hub's x [m] from the middle of the wheelbase (+ half of it on the front axle, - on the
+    rear; 0 for an IMU on no wheel): the lever :func:`lever_swing_w_m` swings, fixed by the vehicle,
+    not by where a recording's reference point happens to be (WID's moves with its antenna). The
+    middle, not the point a car turns about (its rear axle): on the WID car's validation trials
+    the nets without the swing about the middle helped the graph more (evaluation/logs/
+    learned_factors.md, 2026-12-22)."""
+    mount = rec.imu(imu_name).mounting
+    if not mount.is_wheel:
+        return 0.0
+    return (0.5 if mount.location.startswith("front") else -0.5) * float(rec.geometry.wheelbase_m)
 
 
 def track_xy_n_m(rec: Recording, imu_name: str) -> np.ndarray:
@@ -168,6 +198,9 @@ def make_windows(
     ref_var = reference_step_var_m2(gt.t_s, track)[ep[:, :-1]] if reference_noise else np.full(ep[:, :-1].shape, np.nan)
     disp_n = np.diff(pos, axis=1)
     yaw0 = gt.yaw_rad[ep[:, :-1]]
+    dyaw = np.diff(gt.yaw_rad[ep], axis=1)
+    dyaw = (dyaw + np.pi) % (2.0 * np.pi) - np.pi  # a step turns less than half a turn
+    swing = lever_swing_w_m(dyaw, hub_lever_x_m(rec, imu_name))
     c, s = np.cos(yaw0), np.sin(yaw0)
     disp_w = np.stack([c * disp_n[..., 0] + s * disp_n[..., 1], -s * disp_n[..., 0] + c * disp_n[..., 1]], -1)
     n = len(j)
@@ -182,4 +215,5 @@ def make_windows(
         recording=np.full(n, rec.name),
         imu=np.full(n, imu_name),
         ref_var_m2=ref_var.astype(np.float32),
+        swing_w_m=swing.astype(np.float32),
     )

@@ -58,7 +58,7 @@ from wmigraph.rest import (
     piecewise_bias_radps,
     rest_bins,
 )
-from wmigraph.windows import epoch_window_starts, sensor_windows
+from wmigraph.windows import epoch_window_starts, hub_lever_x_m, lever_swing_w_m, sensor_windows
 
 #: A rest is final once its end is this far behind the newest sample of every stream: the detector
 #: looks half a 1 s window ahead, closes 0.2 s holes and keeps rests of at least 1 s.
@@ -606,6 +606,8 @@ class StreamingSmoother:
             bias = self._bias_samples(ch.name) if tcfg.get("bias_calibration_s") else None
             acc, gyr = sensor_windows(s, first, window, bias)
             mean, var, clamped = predict_windows(model, acc, gyr)
+            if tcfg.get("swing_removed"):  # the hub's displacement, as window_predictions gives it
+                mean = mean + lever_swing_w_m(np.diff(inp.yaw[j : k + 1]), hub_lever_x_m(self.rig, ch.name))[None]
             inp.clamped_windows += clamped
             if var is not None:
                 cal = calibration_of(ckpt)
