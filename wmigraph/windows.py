@@ -79,8 +79,9 @@ def as_left_wheel(imu) -> np.ndarray:
 def lever_swing_w_m(dyaw_rad: np.ndarray, lever_x_m: float) -> np.ndarray:
     """(..., 2) the wheel-frame (forward, lateral) displacement [m] over a step in which the body
     turns by ``dyaw_rad`` (...) of a point ``lever_x_m`` ahead of a point on the body's axis, beyond
-    what that point moves: ``(Rz(dyaw) - I) (x, 0)``. The lever's lateral part (the
-    same on both sides) stays in the targets: a wheel's own spin measures it."""
+    what that point moves: ``(Rz(dyaw) - I) (x, 0)``. The hub's sideways offset turns with the body
+    too; that part stays in the targets (each side's own spin measures it, and the right wheels'
+    samples read as a left wheel's)."""
     d = np.asarray(dyaw_rad, float)
     return np.stack([(np.cos(d) - 1.0) * lever_x_m, np.sin(d) * lever_x_m], -1)
 
