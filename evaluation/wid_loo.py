@@ -27,7 +27,8 @@ over the trial, and the graph ended 1.29 % where it is 0.27 % without the networ
 detector's and gap thresholds are physical constants (``wmigraph.rest``, ``wmigraph.gaps``), not
 tuned.
 
-Checkpoints are cached under ``--work`` (a rerun only evaluates). Prints the table of final errors
+Checkpoints are cached under ``--work`` (a rerun only evaluates; a cached net of another training
+config is retrained). Prints the table of final errors
 [% of distance] and PRMSE [m] and, per fold, the chosen setting with its inner score.
 """
 
@@ -63,8 +64,9 @@ def network(held_out: list[str], work: Path, antenna_x_m: float) -> dict:
     those trials give (its labels, the hubs' steps, are the antenna track's through the levers)."""
     ckpt = work / f"wminet_hi_without_{'_'.join(sorted(held_out))}.pt"
     data = f"wid:{ROOT}@{','.join(held_out)}?antenna_x_m={antenna_x_m!r}"
-    if not ckpt.is_file():
-        cfg = TrainConfig.from_yaml(REPO / "training" / "wid_wminet_hi.yaml")
+    cfg = TrainConfig.from_yaml(REPO / "training" / "wid_wminet_hi.yaml")
+    # A cached net trained with another config (the committed one has changed since) is retrained.
+    if not ckpt.is_file() or TrainConfig.of_checkpoint(load_model(ckpt)[1]).to_dict() != cfg.to_dict():
         train(cfg, data, ckpt, progress=False)
     cal = calibration_of(load_model(ckpt, expected_type="wminet_hi")[1])
     if not cal.counts_reference_noise:
