@@ -2,7 +2,8 @@
 
 For each candidate value of a ``GraphConfig`` field this runs the batch graph on every ``train``
 recording of the folders given and prints PRMSE [m] per recording and the mean, with the final
-radius scale's range; the smallest mean is the choice. By default the graph without the network
+radius scale's range (and, on simulated recordings, its RMS error against the truth: reported, not
+chosen on); the smallest mean is the choice. By default the graph without the network
 (``graph_no_nn``: the network's own training runs would be in-sample for it); ``--method
 graph_batch`` adds the shipped paper networks, ``graph_no_physics`` is the ablation without the
 physics family (for how a setting moves it, not to choose one). Recordings run in parallel
@@ -42,7 +43,12 @@ def _one(args):
         cfg = cfg.without("physics")
     res = BatchSmoother(rec, Protocol.from_recording(rec), models, cfg, covariance=False).solve()
     scale = float("nan") if res.vehicle is None else float(res.vehicle[0])  # no vehicle vector without physics
-    return path, value, prmse_m(rec.ground_truth.score_xy_n_m, res.xy_n_m), scale
+    truth = float("nan")
+    if "simulation" in rec.meta:  # reported, never chosen on: what the tyres really were
+        from wmigraph.sim.truth import radius_scale
+
+        truth = radius_scale(rec)
+    return path, value, prmse_m(rec.ground_truth.score_xy_n_m, res.xy_n_m), scale, truth
 
 
 def main() -> None:
@@ -68,15 +74,20 @@ def main() -> None:
     with ProcessPoolExecutor(args.jobs) as pool:
         results = list(pool.map(_one, [(p, args.field, c, args.method) for c in cands for p in paths]))
     print(f"training recordings ({len(paths)}): {', '.join(os.path.basename(p) for p in paths)}; {args.method}")
-    print(f"| {args.field} | PRMSE [m] per recording | mean PRMSE [m] | final radius scale, range |")
-    print("|---|---|---|---|")
+    print(
+        f"| {args.field} | PRMSE [m] per recording | mean PRMSE [m] | final radius scale, range "
+        "| its error against the simulator's truth, RMS |"
+    )
+    print("|---|---|---|---|---|")
     means = {}
     for c in cands:
         rows = [r for r in results if r[1] == c]
         means[c] = float(np.mean([r[2] for r in rows]))
         scales = [r[3] for r in rows]
+        err = np.sqrt(np.mean([(r[3] - r[4]) ** 2 for r in rows]))
         print(
-            f"| {c:g} | {' / '.join(f'{r[2]:.3f}' for r in rows)} | {means[c]:.4f} | {min(scales):.4f}-{max(scales):.4f} |"
+            f"| {c:g} | {' / '.join(f'{r[2]:.3f}' for r in rows)} | {means[c]:.4f} | {min(scales):.4f}-{max(scales):.4f} "
+            f"| {100 * err:.2f} % |"
         )
     print(f"chosen: {args.field} {min(cands, key=means.get):g}")
 
