@@ -34,19 +34,13 @@ from wmigraph.datasets import load_recording  # noqa: E402
 from wmigraph.graph.builder import GraphConfig  # noqa: E402
 from wmigraph.graph.smoother import run_incremental  # noqa: E402
 from wmigraph.graph.streaming import StreamingSmoother, samples_in_time_order  # noqa: E402
+from wmigraph.graph.windowed import resident_mb  # noqa: E402
 from wmigraph.metrics import prmse_m  # noqa: E402
 from wmigraph.pipeline import load_models  # noqa: E402
 from wmigraph.protocol import Protocol  # noqa: E402
 from wmigraph.recording_io import list_recordings, write_recording  # noqa: E402
 
 MODELS = REPO / "data" / "checkpoints" / "paper"
-
-
-def _rss_mb() -> float:
-    for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return float(line.split()[1]) / 1024.0
-    return float("nan")
 
 
 def _paper_test_runs(folder: Path) -> Path:
@@ -77,7 +71,7 @@ def stream(rec, proto, models, cfg, every_s: float | None = None):
         emitted += new
         if t >= next_mark:
             states = st.smoother.isam.calculateEstimate().size() if st.smoother.k >= 0 else 0
-            marks.append((round((t - proto.t_s[0]) / 60.0, 1), round(_rss_mb(), 1), st.buffered_samples(), states))
+            marks.append((round((t - proto.t_s[0]) / 60.0, 1), round(resident_mb(), 1), st.buffered_samples(), states))
             next_mark += every_s
     emitted += st.finish()
     # Per sample: the calls that completed no epoch (the others are the epochs' cost, timed apart).
