@@ -1,7 +1,7 @@
 """WID car, leave one trial out with nested tuning: every tuned graph setting is chosen on the
 training trials only.
 
-    python evaluation/wid_loo.py [--trials 02,04,06,08] [--work /tmp/wid_nested]
+    python evaluation/wid_loo.py [--trials 02,04,06,08] [--work /tmp/wid_nested] [--seed N] [--nets-only]
 
 For each test trial T (each of the four shared trials once):
 
@@ -39,6 +39,7 @@ import importlib.util
 import itertools
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -59,12 +60,15 @@ ROOT = REPO / ".." / "shared" / "data" / "wid-car"
 GRID = {"gyro_noise_inflate": [10.0, 30.0, 100.0, 300.0]}
 
 
-def network(held_out: list[str], work: Path, antenna_x_m: float) -> dict:
+def network(held_out: list[str], work: Path, antenna_x_m: float, seed: int | None = None, choose: bool = True) -> dict:
     """wminet_hi trained on the shared trials not in ``held_out`` (cached), loaded with the antenna
-    those trials give (its labels, the hubs' steps, are the antenna track's through the levers)."""
+    those trials give (its labels, the hubs' steps, are the antenna track's through the levers);
+    ``seed``: in place of the config's; ``choose`` False: no graph inflation chosen."""
     ckpt = work / f"wminet_hi_without_{'_'.join(sorted(held_out))}.pt"
     data = f"wid:{ROOT}@{','.join(held_out)}?antenna_x_m={antenna_x_m!r}"
     cfg = TrainConfig.from_yaml(REPO / "training" / "wid_wminet_hi.yaml")
+    if seed is not None:
+        cfg = replace(cfg, seed=seed)
     # A cached net trained with another config (the committed one has changed since) is retrained.
     if not ckpt.is_file() or TrainConfig.of_checkpoint(load_model(ckpt)[1]).to_dict() != cfg.to_dict():
         train(cfg, data, ckpt, progress=False)
@@ -72,7 +76,7 @@ def network(held_out: list[str], work: Path, antenna_x_m: float) -> dict:
     if not cal.counts_reference_noise:
         calibrate_checkpoint(ckpt, data)  # a cached net calibrated before the reference's noise counted
         cal = calibration_of(load_model(ckpt, expected_type="wminet_hi")[1])
-    if "graph_inflate_choice" not in cal.report:
+    if choose and "graph_inflate_choice" not in cal.report:
         choose_graph_inflate(ckpt, data)  # on its validation trial, as the shipped network's
     return {"wminet_hi": load_model(ckpt, expected_type="wminet_hi")}
 
@@ -101,6 +105,10 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--trials", default="02,04,06,08")
     ap.add_argument("--work", type=Path, default=Path(tempfile.gettempdir()) / "wid_nested_antenna")
+    ap.add_argument("--seed", type=int, help="every network's training seed in place of the config's")
+    ap.add_argument(
+        "--nets-only", action="store_true", help="train the outer networks (calibrated) and stop: for nn_calibration.py"
+    )
     args = ap.parse_args()
     args.work.mkdir(parents=True, exist_ok=True)
     trials = args.trials.split(",")
@@ -119,6 +127,11 @@ def main() -> None:
             loaded[key] = load_trial(ROOT / f"trial{trial}", test=True, antenna_x_m=antenna_of(train))
         return loaded[key]
 
+    if args.nets_only:
+        for test in trials:
+            network([test], args.work, antenna_of([v for v in trials if v != test]), args.seed, choose=False)
+        print(f"the outer networks in {args.work}")
+        return
     settings = [dict(zip(GRID, values)) for values in itertools.product(*GRID.values())]
     rows, chosen = {}, {}
     t_start = time.perf_counter()
@@ -127,13 +140,13 @@ def main() -> None:
         table = np.zeros((len(settings), len(inner)))
         for j, val in enumerate(inner):
             fold = [t for t in inner if t != val]
-            models = network([test, val], args.work, antenna_of(fold))
+            models = network([test, val], args.work, antenna_of(fold), args.seed)
             rec_val = rec_of(val, fold)
             for i, s in enumerate(settings):
                 table[i, j] = scores(rec_val, graph(rec_val, models, s))[0]
         best = int(np.argmin(table.mean(axis=1)))
         chosen[test] = (settings[best], table[best].tolist())
-        models = network([test], args.work, antenna_of(inner))
+        models = network([test], args.work, antenna_of(inner), args.seed)
         rec = rec_of(test, inner)
         proto = Protocol.from_recording(rec)
         rows[test] = {
