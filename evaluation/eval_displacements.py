@@ -29,20 +29,19 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def _predict(model, ckpt, rec, imu):
+    """(prediction, truth, yaw at each step's start or None for D-Net's distances)."""
+    if ckpt["model_type"] == "wminet_hi":
+        # The hub's step as every reader gets it (with the lever's swing for a net trained without).
+        ws, w, _, _ = window_predictions(model, ckpt, rec, imu)
+        c, s = np.cos(ws.yaw0_rad), np.sin(ws.yaw0_rad)
+        return np.stack([c * w[..., 0] - s * w[..., 1], s * w[..., 0] + c * w[..., 1]], -1), ws.disp_n_m, ws.yaw0_rad
     cfg = ckpt["train_config"]
     ws = make_windows(rec, imu, cfg["window"], cfg["window"], bias_calibration_s=cfg.get("bias_calibration_s"))
     with torch.inference_mode():
         if ckpt["model_type"] == "dnet":
             x = torch.from_numpy(np.concatenate([ws.acc_mps2, ws.gyr_radps], axis=-1))
             return model(x).numpy(), np.linalg.norm(ws.disp_n_m.sum(axis=1), axis=-1), None
-    if ckpt["model_type"] == "wminet_hi":
-        # The hub's step as every reader gets it (with the lever's swing for a net trained without).
-        ws, w, _, _ = window_predictions(model, ckpt, rec, imu)
-        c, s = np.cos(ws.yaw0_rad), np.sin(ws.yaw0_rad)
-        pred = np.stack([c * w[..., 0] - s * w[..., 1], s * w[..., 0] + c * w[..., 1]], -1)
-    else:
-        with torch.inference_mode():
-            pred = model(torch.from_numpy(ws.acc_mps2), torch.from_numpy(ws.gyr_radps)).numpy()
+        pred = model(torch.from_numpy(ws.acc_mps2), torch.from_numpy(ws.gyr_radps)).numpy()
     return pred, ws.disp_n_m, ws.yaw0_rad
 
 
