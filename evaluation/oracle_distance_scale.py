@@ -8,7 +8,11 @@ chassis accelerometer alone says of the scale (its lateral specific force agains
 nominal speed x the gyro's yaw rate, 1 s averages, least squares with an offset; +- one sigma from
 the residual), to show how far the only other handle on the scale is from the 0.1 % needed.
 
-    python evaluation/oracle_distance_scale.py [--data FOLDER] [--models data/checkpoints/paper]
+``--truth radius``: the prior is instead the tyres' true mean radius scale as the graph sees it
+(:func:`wmigraph.sim.truth.radius_scale`, held tight, over-spin left to the graph), for graph_batch
+and graph_no_nn: what the distance error left to the graph would be if only the radius were known.
+
+    python evaluation/oracle_distance_scale.py [--data FOLDER] [--models data/checkpoints/paper] [--truth radius]
 
 FOLDER defaults to the cached paper preset (simulated on first use).
 """
@@ -30,6 +34,7 @@ from wmigraph.metrics import path_length_m, prmse_m
 from wmigraph.pipeline import load_models
 from wmigraph.protocol import Protocol
 from wmigraph.rest import gyro_bias_radps, rest_specific_force_mps2
+from wmigraph.sim.truth import radius_scale
 
 
 def true_distance_scale(rec, proto) -> float:
@@ -63,34 +68,47 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", default=None, help="simulated recordings (default: the cached paper preset)")
     ap.add_argument("--models", default="data/checkpoints/paper")
+    ap.add_argument("--truth", choices=("distance", "radius"), default="distance", help="what the oracle is given")
     args = ap.parse_args()
     recs = [r for r in load_recordings(args.data or cached_simulation("paper")) if r.split == "test"]
     if not recs or any(r.ground_truth.exact_xy_n_m is None for r in recs):
         raise SystemExit("needs simulated test recordings (with truth.csv)")
     models = load_models(args.models, {"wminet_hi"})
     rows = []
+    radius = args.truth == "radius"
+    given = "true radius" if radius else "true scale"
+    extra = f" {'graph_no_nn':>11} {'no_nn, ' + given:>18}" if radius else ""
     print(
-        f"{'recording':<16} {'scale':>8} {'acc. scale':>16} {'odometry':>9} {'graph':>9} {'graph, true scale':>18}   PRMSE [m]"
+        f"{'recording':<16} {'scale':>8} {'acc. scale':>16} {'odometry':>9} {'graph':>9} {'graph, ' + given:>18}"
+        f"{extra}   PRMSE [m]"
     )
     for rec in recs:
         proto = Protocol.from_recording(rec)
         truth = rec.ground_truth.score_xy_n_m
-        scale = true_distance_scale(rec, proto)
+        scale = radius_scale(rec) if radius else true_distance_scale(rec, proto)
         acc_scale, acc_sigma = accelerometer_distance_scale(rec)
-        oracle = GraphConfig.for_recording(rec, rho_prior=scale, slip_prior=0.0, rho_sigma=1e-5, slip_sigma=1e-4)
+        if radius:  # the over-spin left to the graph
+            oracle = GraphConfig.for_recording(rec, rho_prior=scale, rho_sigma=1e-5)
+        else:
+            oracle = GraphConfig.for_recording(rec, rho_prior=scale, slip_prior=0.0, rho_sigma=1e-5, slip_sigma=1e-4)
         row = [
             prmse_m(truth, wheel_odometry(rec, proto).xy_n_m),
             prmse_m(truth, batch(rec, proto, models).xy_n_m),
             prmse_m(truth, batch(rec, proto, models, oracle).xy_n_m),
         ]
+        if radius:
+            row += [
+                prmse_m(truth, batch(rec, proto, models, GraphConfig.for_recording(rec).without("nn")).xy_n_m),
+                prmse_m(truth, batch(rec, proto, models, oracle.without("nn")).xy_n_m),
+            ]
         rows.append(row)
-        print(
-            f"{rec.name:<16} {scale:8.4f} {acc_scale:8.4f} +-{acc_sigma:.4f} {row[0]:9.4f} {row[1]:9.4f} {row[2]:18.4f}"
-        )
+        cells = "".join(f" {v:{w}.4f}" for v, w in zip(row, (9, 9, 18, 11, 18)))
+        print(f"{rec.name:<16} {scale:8.4f} {acc_scale:8.4f} +-{acc_sigma:.4f}{cells}")
     mean = np.mean(rows, axis=0)
+    cells = "".join(f" {v:{w}.4f}" for v, w in zip(mean, (9, 9, 18, 11, 18)))
     print(
-        f"{'mean':<16} {'':>8} {'':>16} {mean[0]:9.4f} {mean[1]:9.4f} {mean[2]:18.4f}   "
-        f"(graph {mean[1] / mean[0]:.2f}x odometry; with the true scale {mean[2] / mean[0]:.2f}x)"
+        f"{'mean':<16} {'':>8} {'':>16}{cells}   "
+        f"(graph {mean[1] / mean[0]:.2f}x odometry; with the {given} {mean[2] / mean[0]:.2f}x)"
     )
 
 

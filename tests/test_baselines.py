@@ -64,3 +64,27 @@ def test_protocol_needs_ground_truth():
     rec.ground_truth = None
     with pytest.raises(DataError, match="evaluation needs ground truth"):
         Protocol.from_recording(rec)
+
+
+def _turning_chassis_imu(rate_radps: float, duration_s: float = 4.0, roll_rad: float = 0.05):
+    """A chassis IMU (body axes, slightly rolled) turning at ``rate_radps`` about up from its first sample."""
+    from wmigraph.frames import G_MPS2
+    from wmigraph.recording import ImuStream, Mounting
+
+    t = np.arange(0.0, duration_s, 1.0 / 120.0)
+    up_b = np.array([0.0, np.sin(roll_rad), np.cos(roll_rad)])  # gravity's reaction in the rolled body
+    acc = np.tile(G_MPS2 * up_b, (len(t), 1))
+    gyr = np.tile(rate_radps * up_b, (len(t), 1))
+    return ImuStream("chassis", t, acc, gyr, Mounting("chassis", (0.0, 0.0, 0.0)), 120.0)
+
+
+def test_morpinet_ahrs_follows_the_gyro_from_the_first_sample():
+    """The AHRS's start-up (3 s with the heading held) is done before the recording, as the published
+    code does it on a prepended static period: a recording that starts turning is followed at once."""
+    from wmigraph.baselines.morpinet import ahrs_yaw_rad
+
+    imu = _turning_chassis_imu(0.5)
+    yaw = ahrs_yaw_rad(imu)
+    turned = yaw - yaw[0]
+    k = np.searchsorted(imu.t_s, [0.5, 2.0, 3.5])
+    np.testing.assert_allclose(turned[k], 0.5 * imu.t_s[k], atol=np.deg2rad(0.5))

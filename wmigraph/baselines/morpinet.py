@@ -2,10 +2,15 @@
 AHRS, dead reckoning (WMINet paper eq. 9).
 
 AHRS: the x-io Fusion AHRS of the ``imufusion`` package with its default settings (gain 0.5, no
-magnetometer, no gyro offset correction), at the IMU's rate, fed body-frame (FLU) samples from the
-start of the recording so that its start-up phase passes during the standstill (the published
-warm-up). Heading: the protocol's initial yaw plus the AHRS yaw change; per window the circular
-mean of the AHRS yaw over the window's samples (the published code's plain mean breaks at +-180 deg).
+magnetometer, no gyro offset correction), at the IMU's rate, fed body-frame (FLU) samples. Its
+start-up phase (3 s of high gain, the heading held at zero) runs before the first sample, as the
+published code runs it on a static period of the raw IMU file prepended to the synchronised data:
+here the filter starts levelled from the first half second's specific force with its start-up
+skipped, so it follows the gyro from the first sample whether or not the recording begins at rest
+(none of the shared missions does: fed from their start, the held heading left the AHRS 34 and
+48 deg off the gyro's own turn 10 s into missions m and o). Heading: the protocol's initial yaw plus the AHRS yaw change;
+per window the circular mean of the AHRS yaw over the window's samples (the published code's plain
+mean breaks at +-180 deg).
 """
 
 from __future__ import annotations
@@ -13,10 +18,11 @@ from __future__ import annotations
 import imufusion
 import numpy as np
 import torch
+from scipy.spatial.transform import Rotation
 
 from wmigraph.errors import WmigraphError
 from wmigraph.frames import G_MPS2
-from wmigraph.inertial import R_b_s
+from wmigraph.inertial import R_b_s, level_body_attitude
 from wmigraph.protocol import Protocol
 from wmigraph.recording import Recording, pick_imu
 from wmigraph.trajectory import Trajectory, dead_reckon, point_to_reference
@@ -32,6 +38,12 @@ def ahrs_yaw_rad(imu) -> np.ndarray:
     R = R_b_s(imu)
     gyr_dps = np.rad2deg(imu.gyr_radps @ R.T)
     acc_g = (imu.acc_mps2 @ R.T) / G_MPS2
+    # The start-up done beforehand (module docstring): levelled on the first half second, which
+    # need not be at rest (a moving start's acceleration tilts it by a few degrees; gain 0.5 corrects that).
+    f0 = acc_g[imu.t_s < imu.t_s[0] + 0.5].mean(axis=0)  # (the loaders drop non-finite samples)
+    q_xyzw = Rotation.from_matrix(level_body_attitude(f0, 0.0)).as_quat()
+    ahrs.set_quaternion(q_xyzw[[3, 0, 1, 2]])
+    ahrs.skip_startup()
     yaw = np.empty(len(imu))
     for k in range(len(imu)):
         ahrs.update_no_magnetometer(gyr_dps[k], acc_g[k])
