@@ -69,16 +69,19 @@ def network(held_out: list[str], work: Path, antenna_x_m: float, seed: int | Non
     cfg = TrainConfig.from_yaml(REPO / "training" / "wid_wminet_hi.yaml")
     if seed is not None:
         cfg = replace(cfg, seed=seed)
-    # A cached net trained with another config (the committed one has changed since) is retrained.
-    if not ckpt.is_file() or TrainConfig.of_checkpoint(load_model(ckpt)[1]).to_dict() != cfg.to_dict():
+    loaded = load_model(ckpt, expected_type="wminet_hi") if ckpt.is_file() else None
+    # A cached net trained with another config (the committed one has changed since) is retrained;
+    # the file is read again only after a step below rewrote it.
+    if loaded is None or TrainConfig.of_checkpoint(loaded[1]).to_dict() != cfg.to_dict():
         train(cfg, data, ckpt, progress=False)
-    cal = calibration_of(load_model(ckpt, expected_type="wminet_hi")[1])
-    if not cal.counts_reference_noise:
+        loaded = load_model(ckpt, expected_type="wminet_hi")
+    if not calibration_of(loaded[1]).counts_reference_noise:
         calibrate_checkpoint(ckpt, data)  # a cached net calibrated before the reference's noise counted
-        cal = calibration_of(load_model(ckpt, expected_type="wminet_hi")[1])
-    if choose and "graph_inflate_choice" not in cal.report:
+        loaded = load_model(ckpt, expected_type="wminet_hi")
+    if choose and "graph_inflate_choice" not in calibration_of(loaded[1]).report:
         choose_graph_inflate(ckpt, data)  # on its validation trial, as the shipped network's
-    return {"wminet_hi": load_model(ckpt, expected_type="wminet_hi")}
+        loaded = load_model(ckpt, expected_type="wminet_hi")
+    return {"wminet_hi": loaded}
 
 
 def scores(rec, traj) -> tuple[float, float]:
