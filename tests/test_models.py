@@ -5,7 +5,7 @@ import pytest
 import torch
 from conftest import SAMPLE
 
-from wmigraph.errors import WmigraphError
+from wmigraph.errors import ConfigError, WmigraphError
 from wmigraph.execution import call_unit
 from wmigraph.models import DNet, Ensemble, WMINet, WMINetConfig, gaussian_nll, wc_loss, wheelbase_residual
 from wmigraph.recording_io import read_recording
@@ -240,6 +240,7 @@ def test_ensemble_is_the_members_average_with_their_spread_as_variance(tiny_data
     spread = 0.25 * (m0 - m1) ** 2
     assert torch.allclose(torch.exp(log_var), 0.5 * (torch.exp(lv0) + torch.exp(lv1)) + spread, rtol=1e-5)
     assert not torch.allclose(m0, m1)  # the members differ: other seeds, other validation recordings
+    assert "recordings" not in loaded and "calibration" not in loaded  # no one split to calibrate on
     dnets = [DNet().eval(), DNet().eval()]  # single-output members (D-Net, nav-frame WMINet): the mean
     x = torch.randn(4, 24, 6)
     with torch.inference_mode():
@@ -308,3 +309,47 @@ def test_shipped_morpinet_dnet_is_trained_on_the_published_list():
     )
     used = ckpt["recordings"]["train"] + ckpt["recordings"]["validation"]
     assert sorted(used) == [f"morpinet_{m}" for m in "hjklmnor"] and len(ckpt["recordings"]["validation"]) == 1
+
+
+def test_validation_on_the_most_precise_reference_whatever_the_seed(tmp_path):
+    """``validation: precise_reference`` validates on the recordings whose reference track is the
+    least noisy (what a variance calibration needs); "random" draws them with the seed."""
+    from dataclasses import replace
+
+    from wmigraph.recording_io import read_recording
+    from wmigraph.training import _split_recordings
+    from wmigraph.windows import reference_noise_m
+
+    base = read_recording(SAMPLE)
+    rng = np.random.default_rng(3)
+    recs = []
+    for name, sigma_m in (("a", 0.05), ("b", 0.002), ("c", 0.2)):
+        gt = replace(
+            base.ground_truth, pos_n_m=base.ground_truth.pos_n_m + rng.normal(0, sigma_m, (len(base.ground_truth), 3))
+        )
+        recs.append(replace(base, name=name, ground_truth=gt, split="train"))
+    noise = [reference_noise_m(r) for r in recs]
+    assert noise[1] < noise[0] < noise[2] and noise[2] > 0.1
+    for seed in range(4):
+        train_recs, val = _split_recordings(recs, 0.34, seed, "precise_reference")
+        assert [r.name for r in val] == ["b"] and [r.name for r in train_recs] == ["a", "c"]
+    drawn = {_split_recordings(recs, 0.34, seed)[1][0].name for seed in range(8)}
+    assert len(drawn) > 1
+    with pytest.raises(ConfigError, match="validation must be one of"):
+        TrainConfig.from_yaml(_yaml(tmp_path / "x", "model: wminet_hi\nvalidation: best\n"))
+
+
+def test_an_ensemble_that_shares_its_validation_is_calibrated_as_one_net(tiny_data, tmp_path):
+    """``validation: precise_reference``: every member validates on the same recording, so the
+    mixture's variance is calibrated there, as a single net's is (mean NEES 2 on it)."""
+    from wmigraph.predictions import calibration_of
+
+    cfg = TrainConfig(model="wminet_hi", epochs=2, batch_size=64, val_fraction=0.34, validation="precise_reference")
+    ckpt = train_ensemble(cfg, tiny_data, tmp_path / "e.pt", members=2, progress=False)
+    vals = [m["recordings"]["validation"] for m in ckpt["members"]]
+    assert vals[0] == vals[1] == ckpt["recordings"]["validation"]
+    cal = calibration_of(ckpt)
+    assert cal.report["validation"]["recordings"] == vals[0] and cal.counts_reference_noise
+    assert cal.report["validation"]["calibrated"]["mean_nees"] == pytest.approx(2.0, rel=0.05)
+    _, loaded = load_model(tmp_path / "e.pt", expected_type="wminet_hi")
+    assert loaded["calibration"] == ckpt["calibration"]

@@ -164,7 +164,7 @@ def train(
     ensemble: int = typer.Option(
         1,
         "--ensemble",
-        help="Train this many members per model (seeds seed, seed+1, ...; each holds out its own validation recordings) and save their average.",
+        help="Train this many members per model (seeds seed, seed+1, ...; each holds out its own validation recordings, unless the config's validation is precise_reference) and save their average.",
     ),
     rig: Optional[Path] = RIG,
     workers: Optional[int] = WORKERS,

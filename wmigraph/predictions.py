@@ -38,7 +38,7 @@ def clamp_variance_m2(var_m2: np.ndarray) -> tuple[np.ndarray, int]:
 
 def calibration_of(ckpt: dict) -> VarianceCalibration | None:
     """The checkpoint's variance calibration, None for one without (trained before it existed, or
-    an ensemble, whose members validated on different recordings)."""
+    an ensemble whose members validated on different recordings)."""
     raw = ckpt.get("calibration")
     return VarianceCalibration.from_dict(raw) if raw else None
 

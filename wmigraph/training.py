@@ -26,9 +26,10 @@ from wmigraph.errors import ConfigError, WmigraphError
 from wmigraph.models import DNet, Ensemble, WMINet, WMINetConfig, gaussian_nll, wc_loss, wheelbase_residual
 from wmigraph.predictions import clamp_variance_m2
 from wmigraph.presets import load_yaml
-from wmigraph.windows import WindowSet, make_windows
+from wmigraph.windows import WindowSet, make_windows, reference_noise_m
 
 MODEL_TYPES = ("wminet", "wminet_wc", "wminet_hi", "dnet")
+VALIDATION_CHOICES = ("random", "precise_reference")
 CHECKPOINT_FORMAT = "wmigraph-checkpoint-1"
 
 
@@ -45,6 +46,13 @@ class TrainConfig:
     lr: float = 0.002
     seed: int = 0
     val_fraction: float = 0.15
+    # Which training recordings validate: "random" (drawn with the seed) or "precise_reference" (the
+    # least noisy reference tracks, whatever the seed: windows.reference_noise_m). The variance
+    # calibration is fitted on them, and against a reference noisier than the net's error it cannot
+    # tell the one from the other (the WID car: 0.7 cm a step on trial 08, 27 cm on 06; its config
+    # keeps "random": withholding its cleanest trial from training cost the graph more, see
+    # evaluation/logs/learned_factors.md).
+    validation: str = "random"
     early_stopping_patience: int | None = None
     # Set (any positive number, the old 'first seconds' length): windows get their gyro biases from
     # the recording's detected rests (wmigraph.rest); unset: raw gyro. Kept by name for old checkpoints.
@@ -71,6 +79,8 @@ class TrainConfig:
         cfg = cls(**raw)
         if cfg.model == "wminet_wc" and len(cfg.imus) != 2:
             raise ConfigError(f"{path}: wminet_wc needs exactly two imus (front, rear on one side)")
+        if cfg.validation not in VALIDATION_CHOICES:
+            raise ConfigError(f"{path}: validation must be one of {VALIDATION_CHOICES}, got {cfg.validation!r}")
         if cfg.swing_removed and (cfg.model != "wminet_hi" or cfg.wc_in_nll):
             raise ConfigError(f"{path}: swing_removed is for the heading-invariant net without wc_in_nll")
         return cfg
@@ -122,12 +132,17 @@ def build_model(model_type: str, net: dict) -> torch.nn.Module:
 # ---------------------------------------------------------------- data
 
 
-def _split_recordings(recs, val_fraction, seed):
-    """Training recordings (split 'train' or unlabelled) split by recording into train / validation."""
+def _split_recordings(recs, val_fraction, seed, validation: str = "random"):
+    """Training recordings (split 'train' or unlabelled) split by recording into train / validation:
+    ``validation`` "random" draws the validation ones with ``seed``, "precise_reference" takes those
+    with the least noisy reference (ties by name)."""
     usable = sorted((r for r in recs if r.split != "test"), key=lambda r: r.name)
     if len(usable) < 2:
         raise WmigraphError(f"need at least 2 training recordings to validate by recording, found {len(usable)}")
-    order = np.random.default_rng(seed).permutation(len(usable))
+    if validation == "precise_reference":
+        order = np.argsort([reference_noise_m(r) for r in usable], kind="stable")
+    else:
+        order = np.random.default_rng(seed).permutation(len(usable))
     n_val = max(1, int(round(val_fraction * len(usable))))
     val_idx = set(order[:n_val].tolist())
     return [r for i, r in enumerate(usable) if i not in val_idx], [r for i, r in enumerate(usable) if i in val_idx]
@@ -299,7 +314,7 @@ def train(cfg: TrainConfig, data: str | Path, out: str | Path, resume: bool = Fa
     out = Path(out)
     device = torch.device(cfg.device if cfg.device != "cuda" or torch.cuda.is_available() else "cpu")
     torch.manual_seed(cfg.seed)
-    train_recs, val_recs = _split_recordings(load_recordings(data), cfg.val_fraction, cfg.seed)
+    train_recs, val_recs = _split_recordings(load_recordings(data), cfg.val_fraction, cfg.seed, cfg.validation)
     train_t, val_t = _tensors(cfg, train_recs), _tensors(cfg, val_recs, reference_noise=cfg.model == "wminet_hi")
     names = [r.name for r in train_recs + val_recs]
     fp = fingerprint(train_t, names)
@@ -449,7 +464,7 @@ def calibrate_checkpoint(path: str | Path, data: str | Path, out: str | Path | N
     validation recordings, read again from ``data`` (the training data); written to ``out``
     (default: in place). The graph inflation is kept."""
     model, ckpt = load_model(path, expected_type="wminet_hi")
-    if "members" in ckpt:
+    if "members" in ckpt and "recordings" not in ckpt:
         raise WmigraphError(f"{path}: an ensemble's members validated on different recordings; calibrate each member")
     cfg = TrainConfig.of_checkpoint(ckpt)
     names = ckpt["recordings"]["validation"]
@@ -477,8 +492,10 @@ def train_ensemble(
     cfg: TrainConfig, data: str | Path, out: str | Path, members: int, progress: bool = True, executor=None
 ) -> dict:
     """``members`` trainings of ``cfg`` with seeds ``cfg.seed``, ``cfg.seed + 1``, ... (each its own
-    shuffles, initial weights and validation recordings), written as one checkpoint that
-    :func:`load_model` turns into a :class:`wmigraph.models.Ensemble`. Members' metrics are kept;
+    shuffles, initial weights and, where ``cfg.validation`` draws them, validation recordings),
+    written as one checkpoint that :func:`load_model` turns into a :class:`wmigraph.models.Ensemble`.
+    Members that share their validation recordings make an ensemble with one split
+    (``recordings``), whose heading-invariant variance is calibrated as one net's. Members' metrics are kept;
     the ensemble's ``metrics`` are their means (validation: each on its own held-out recordings).
     ``executor`` (:mod:`wmigraph.execution`; default in this process) trains the members, each
     with one torch thread, so the checkpoint is the same whatever the backend."""
@@ -519,8 +536,17 @@ def train_ensemble(
         },
         "torch_version": torch.__version__,
     }
+    shared = len({tuple(m["recordings"]["validation"]) for m in trained}) == 1
+    if shared:  # (validation: precise_reference) the ensemble has one split, and so can be calibrated
+        ckpt["recordings"] = trained[0]["recordings"]
     with atomic_file(out, "wb") as fh:
         torch.save(ckpt, fh)
+    if shared and cfg.model == "wminet_hi":
+        try:  # the mixture's variance, fitted on the members' common validation recordings
+            calibrate_checkpoint(out, data)
+        except ValueError as exc:  # too few validation steps, as for one network
+            tqdm.write(f"{out}: variance not calibrated ({exc})")
+        return load_model(out)[1]
     return ckpt
 
 

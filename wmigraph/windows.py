@@ -126,6 +126,15 @@ def reference_step_var_m2(t_s: np.ndarray, track_xy_n_m: np.ndarray) -> np.ndarr
     return h2[:-1] + h2[1:]
 
 
+def reference_noise_m(rec: Recording) -> float:
+    """RMS [m] over a recording of its reference's step noise per horizontal axis
+    (:func:`reference_step_var_m2` on the reference-point track): how precise its targets are."""
+    gt = rec.ground_truth
+    if gt is None:
+        raise DataError(rec.name, "gt.csv", "missing: the reference's noise needs ground truth")
+    return float(np.sqrt(np.mean(reference_step_var_m2(gt.t_s, gt.pos_n_m[:, :2]))))
+
+
 def epoch_window_starts(imu, t_s: np.ndarray, window: int, steps: int, epoch_stride: int):
     """Windows of ``window`` samples starting at every ``epoch_stride``-th of the epochs ``t_s`` (each
     covering ``steps`` intervals): (epoch indices, first sample indices) of those that fit in the
