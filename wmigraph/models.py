@@ -156,8 +156,9 @@ def gaussian_nll(mean, log_var, target):
 
 class Ensemble(nn.Module):
     """Independently trained members of one model type (other seeds, and where the seed draws
-    them other validation recordings), averaged. A (mean, log-variance) output becomes the mixture's: the mean of the
-    means and log(mean variance + the means' spread), so disagreement reads as uncertainty."""
+    them other validation recordings), averaged. A (mean, log-variance) output becomes the
+    mixture's: the mean of the means and log(mean variance + the means' spread), so disagreement
+    reads as uncertainty."""
 
     def __init__(self, members: list[nn.Module]):
         super().__init__()

@@ -495,8 +495,9 @@ def train_ensemble(
     shuffles, initial weights and, where ``cfg.validation`` draws them, validation recordings),
     written as one checkpoint that :func:`load_model` turns into a :class:`wmigraph.models.Ensemble`.
     Members that share their validation recordings make an ensemble with one split
-    (``recordings``), whose heading-invariant variance is calibrated as one net's. Members' metrics are kept;
-    the ensemble's ``metrics`` are their means (validation: each on its own held-out recordings).
+    (``recordings``), whose heading-invariant variance is calibrated as one net's. Members' metrics
+    are kept; the ensemble's ``metrics`` are their means (validation: each on its own held-out
+    recordings).
     ``executor`` (:mod:`wmigraph.execution`; default in this process) trains the members, each
     with one torch thread, so the checkpoint is the same whatever the backend."""
     from wmigraph.execution import InProcess, Unit, run_units

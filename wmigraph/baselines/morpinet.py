@@ -8,9 +8,9 @@ published code runs it on a static period of the raw IMU file prepended to the s
 here the filter starts levelled from the first half second's specific force with its start-up
 skipped, so it follows the gyro from the first sample whether or not the recording begins at rest
 (none of the shared missions does: fed from their start, the held heading left the AHRS 34 and
-48 deg off the gyro's own turn 10 s into missions m and o). Heading: the protocol's initial yaw plus the AHRS yaw change;
-per window the circular mean of the AHRS yaw over the window's samples (the published code's plain
-mean breaks at +-180 deg).
+48 deg off the gyro's own turn 10 s into missions m and o). Heading: the protocol's initial yaw
+plus the AHRS yaw change; per window the circular mean of the AHRS yaw over the window's samples
+(the published code's plain mean breaks at +-180 deg).
 """
 
 from __future__ import annotations
