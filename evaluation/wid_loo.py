@@ -2,12 +2,13 @@
 training trials only.
 
     python evaluation/wid_loo.py [--trials 02,04,06,08] [--work /tmp/wid_nested] [--seed N] [--nets-only]
+                                 [--validation random|precise_reference] [--ensemble N]
 
 For each test trial T (each of the four shared trials once):
 
-1. inner folds: for each other trial V, the heading-invariant WMINet is trained on the remaining two
-   trials (``training/wid_wminet_hi.yaml``; calibrated and its graph inflation chosen on its own
-   validation trial), and ``graph_batch`` runs on V with every setting of the grid below; the
+1. inner folds: for each other trial V, the heading-invariant WMINet (an ensemble) is trained on
+   the remaining two trials (``training/wid_wminet_hi.yaml``; calibrated and its graph inflation
+   chosen on its own validation trial), and ``graph_batch`` runs on V with every setting of the grid below; the
    setting with the lowest mean final error over the three V is chosen;
 2. outer: the network is trained on the three training trials, and every method runs on T, the
    graph with the chosen setting.
@@ -27,8 +28,14 @@ over the trial, and the graph ended 1.29 % where it is 0.27 % without the networ
 detector's and gap thresholds are physical constants (``wmigraph.rest``, ``wmigraph.gaps``), not
 tuned.
 
+Every network is a three-member ensemble (seeds seed, seed + 1, seed + 2), as the WID config
+asks: its members share the validation trial with the most precise reference (``validation:
+precise_reference``) and the ensemble is calibrated there. ``--ensemble N`` (1: single networks)
+and ``--validation random`` (members drawing their own trials, then uncalibratable as an
+ensemble) remake the experiments of ``evaluation/logs/learned_factors.md``.
+
 Checkpoints are cached under ``--work`` (a rerun only evaluates; a cached net of another training
-config is retrained). Prints the table of final errors
+config or member count is retrained). Prints the table of final errors
 [% of distance] and PRMSE [m] and, per fold, the chosen setting with its inner score.
 """
 
@@ -47,12 +54,13 @@ import numpy as np
 from wmigraph.baselines.networks import wminet_hi
 from wmigraph.baselines.odometry import wheel_odometry
 from wmigraph.datasets.wid import load_trial
+from wmigraph.execution import make_executor
 from wmigraph.graph.builder import GraphConfig
 from wmigraph.graph.methods import batch
 from wmigraph.metrics import trajectory_metrics
 from wmigraph.predictions import calibration_of
 from wmigraph.protocol import Protocol
-from wmigraph.training import TrainConfig, calibrate_checkpoint, load_model, train
+from wmigraph.training import VALIDATION_CHOICES, TrainConfig, calibrate_checkpoint, load_model, train, train_ensemble
 from wmigraph.tuning import choose_graph_inflate
 
 REPO = Path(__file__).resolve().parents[1]
@@ -60,21 +68,41 @@ ROOT = REPO / ".." / "shared" / "data" / "wid-car"
 GRID = {"gyro_noise_inflate": [10.0, 30.0, 100.0, 300.0]}
 
 
-def network(held_out: list[str], work: Path, antenna_x_m: float, seed: int | None = None, choose: bool = True) -> dict:
+def network(
+    held_out: list[str],
+    work: Path,
+    antenna_x_m: float,
+    seed: int | None = None,
+    choose: bool = True,
+    validation: str | None = None,
+    ensemble: int = 1,
+) -> dict:
     """wminet_hi trained on the shared trials not in ``held_out`` (cached), loaded with the antenna
     those trials give (its labels, the hubs' steps, are the antenna track's through the levers);
-    ``seed``: in place of the config's; ``choose`` False: no graph inflation chosen."""
+    ``seed``, ``validation``: in place of the config's; ``ensemble``: members; ``choose`` False: no
+    graph inflation chosen."""
     ckpt = work / f"wminet_hi_without_{'_'.join(sorted(held_out))}.pt"
     data = f"wid:{ROOT}@{','.join(held_out)}?antenna_x_m={antenna_x_m!r}"
     cfg = TrainConfig.from_yaml(REPO / "training" / "wid_wminet_hi.yaml")
     if seed is not None:
         cfg = replace(cfg, seed=seed)
+    if validation is not None:
+        cfg = replace(cfg, validation=validation)
     loaded = load_model(ckpt, expected_type="wminet_hi") if ckpt.is_file() else None
-    # A cached net trained with another config (the committed one has changed since) is retrained;
-    # the file is read again only after a step below rewrote it.
-    if loaded is None or TrainConfig.of_checkpoint(loaded[1]).to_dict() != cfg.to_dict():
-        train(cfg, data, ckpt, progress=False)
+    # A cached net trained with another config (the committed one has changed since) or another
+    # member count is retrained; the file is read again only after a step below rewrote it.
+    if (
+        loaded is None
+        or TrainConfig.of_checkpoint(loaded[1]).to_dict() != cfg.to_dict()
+        or loaded[1]["metrics"].get("members", 1) != ensemble
+    ):
+        if ensemble > 1:
+            train_ensemble(cfg, data, ckpt, ensemble, progress=False, executor=make_executor())
+        else:
+            train(cfg, data, ckpt, progress=False)
         loaded = load_model(ckpt, expected_type="wminet_hi")
+    if calibration_of(loaded[1]) is None:
+        raise SystemExit(f"{ckpt}: an ensemble whose members validated on different trials has no calibration")
     if not calibration_of(loaded[1]).counts_reference_noise:
         calibrate_checkpoint(ckpt, data)  # a cached net calibrated before the reference's noise counted
         loaded = load_model(ckpt, expected_type="wminet_hi")
@@ -112,7 +140,12 @@ def main() -> None:
     ap.add_argument(
         "--nets-only", action="store_true", help="train the outer networks (calibrated) and stop: for nn_calibration.py"
     )
+    ap.add_argument(
+        "--validation", choices=VALIDATION_CHOICES, help="every network's validation choice (default: the config's)"
+    )
+    ap.add_argument("--ensemble", type=int, default=3, help="members per network (the WID config's 3; 1: single nets)")
     args = ap.parse_args()
+    variant = (args.validation, args.ensemble)
     args.work.mkdir(parents=True, exist_ok=True)
     trials = args.trials.split(",")
     # The antenna's place along the car is fitted too (evaluation/wid_antenna.py): a trial is
@@ -132,7 +165,7 @@ def main() -> None:
 
     if args.nets_only:
         for test in trials:
-            network([test], args.work, antenna_of([v for v in trials if v != test]), args.seed, choose=False)
+            network([test], args.work, antenna_of([v for v in trials if v != test]), args.seed, False, *variant)
         print(f"the outer networks in {args.work}")
         return
     settings = [dict(zip(GRID, values)) for values in itertools.product(*GRID.values())]
@@ -143,13 +176,13 @@ def main() -> None:
         table = np.zeros((len(settings), len(inner)))
         for j, val in enumerate(inner):
             fold = [t for t in inner if t != val]
-            models = network([test, val], args.work, antenna_of(fold), args.seed)
+            models = network([test, val], args.work, antenna_of(fold), args.seed, True, *variant)
             rec_val = rec_of(val, fold)
             for i, s in enumerate(settings):
                 table[i, j] = scores(rec_val, graph(rec_val, models, s))[0]
         best = int(np.argmin(table.mean(axis=1)))
         chosen[test] = (settings[best], table[best].tolist())
-        models = network([test], args.work, antenna_of(inner), args.seed)
+        models = network([test], args.work, antenna_of(inner), args.seed, True, *variant)
         rec = rec_of(test, inner)
         proto = Protocol.from_recording(rec)
         rows[test] = {

@@ -49,9 +49,8 @@ class TrainConfig:
     # Which training recordings validate: "random" (drawn with the seed) or "precise_reference" (the
     # least noisy reference tracks, whatever the seed: windows.reference_noise_m). The variance
     # calibration is fitted on them, and against a reference noisier than the net's error it cannot
-    # tell the one from the other (the WID car: 0.7 cm a step on trial 08, 27 cm on 06; its config
-    # keeps "random": withholding its cleanest trial from training cost the graph more, see
-    # evaluation/logs/learned_factors.md).
+    # tell the one from the other (the WID car: 0.7 cm a step on trial 08, 27 cm on 06). Members of
+    # an ensemble then share the split, and the ensemble is calibrated as one net.
     validation: str = "random"
     early_stopping_patience: int | None = None
     # Set (any positive number, the old 'first seconds' length): windows get their gyro biases from
