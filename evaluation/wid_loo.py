@@ -8,8 +8,8 @@ For each test trial T (each of the four shared trials once):
 
 1. inner folds: for each other trial V, the heading-invariant WMINet (an ensemble) is trained on
    the remaining two trials (``training/wid_wminet_hi.yaml``; calibrated and its graph inflation
-   chosen on its own validation trial), and ``graph_batch`` runs on V with every setting of the grid below; the
-   setting with the lowest mean final error over the three V is chosen;
+   chosen on its own validation trial), and ``graph_batch`` runs on V with every setting of the
+   grid below; the setting with the lowest mean final error over the three V is chosen;
 2. outer: the network is trained on the three training trials, and every method runs on T, the
    graph with the chosen setting.
 
