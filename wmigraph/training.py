@@ -465,6 +465,16 @@ def calibrate_checkpoint(path: str | Path, data: str | Path, out: str | Path | N
     model, ckpt = load_model(path, expected_type="wminet_hi")
     if "members" in ckpt and "recordings" not in ckpt:
         raise WmigraphError(f"{path}: an ensemble's members validated on different recordings; calibrate each member")
+    cal = _checkpoint_calibration(model, ckpt, data, path)
+    ckpt["calibration"] = cal.to_dict()
+    with atomic_file(Path(out or path), "wb") as fh:
+        torch.save(ckpt, fh)
+    return cal
+
+
+def _checkpoint_calibration(model, ckpt: dict, data: str | Path, path: str | Path) -> VarianceCalibration:
+    """The calibration of ``model`` (checkpoint ``ckpt``, saved as ``path``) fitted on its
+    validation recordings read from ``data``, keeping the graph inflation it had."""
     cfg = TrainConfig.of_checkpoint(ckpt)
     names = ckpt["recordings"]["validation"]
     cal = fit_calibration(model, _tensors(cfg, validation_recordings(ckpt, data, path), reference_noise=True), names)
@@ -473,9 +483,6 @@ def calibrate_checkpoint(path: str | Path, data: str | Path, out: str | Path | N
         cal = with_graph_inflate(
             cal, old.get("graph_inflate", 1.0), **{k: v for k, v in old.get("report", {}).items() if k != "validation"}
         )
-    ckpt["calibration"] = cal.to_dict()
-    with atomic_file(Path(out or path), "wb") as fh:
-        torch.save(ckpt, fh)
     return cal
 
 
@@ -536,17 +543,16 @@ def train_ensemble(
         },
         "torch_version": torch.__version__,
     }
-    shared = len({tuple(m["recordings"]["validation"]) for m in trained}) == 1
-    if shared:  # (validation: precise_reference) the ensemble has one split, and so can be calibrated
+    if len({tuple(m["recordings"]["validation"]) for m in trained}) == 1:
+        # (validation: precise_reference) the ensemble has one split, and so can be calibrated
         ckpt["recordings"] = trained[0]["recordings"]
+        if cfg.model == "wminet_hi":
+            try:  # the mixture's variance, fitted on the members' common validation recordings
+                ckpt["calibration"] = _checkpoint_calibration(model_of(ckpt), ckpt, data, out).to_dict()
+            except ValueError as exc:  # too few validation steps, as for one network
+                tqdm.write(f"{out}: variance not calibrated ({exc})")
     with atomic_file(out, "wb") as fh:
         torch.save(ckpt, fh)
-    if shared and cfg.model == "wminet_hi":
-        try:  # the mixture's variance, fitted on the members' common validation recordings
-            calibrate_checkpoint(out, data)
-        except ValueError as exc:  # too few validation steps, as for one network
-            tqdm.write(f"{out}: variance not calibrated ({exc})")
-        return load_model(out)[1]
     return ckpt
 
 
@@ -563,6 +569,11 @@ def load_model(path: str | Path, expected_type: str | None = None) -> tuple[torc
         raise WmigraphError(f"{path}: not a wmigraph checkpoint")
     if expected_type is not None and ckpt["model_type"] != expected_type:
         raise WmigraphError(f"{path}: model_type is {ckpt['model_type']!r}, expected {expected_type!r}")
+    return model_of(ckpt), ckpt
+
+
+def model_of(ckpt: dict) -> torch.nn.Module:
+    """The network a checkpoint dict holds (an :class:`Ensemble` for one with members), in eval mode."""
 
     def built(state_dict):
         m = build_model(ckpt["model_type"], ckpt["net_config"])
@@ -573,4 +584,4 @@ def load_model(path: str | Path, expected_type: str | None = None) -> tuple[torc
         Ensemble([built(m["state_dict"]) for m in ckpt["members"]]) if "members" in ckpt else built(ckpt["state_dict"])
     )
     model.eval()
-    return model, ckpt
+    return model
